@@ -58,6 +58,10 @@ class WorldConfig(_Section):
                                    "goal drawn.")
     dynamic_view_radius: int = Field(7, ge=1, le=64, description="How far a dynamic obstacle sees the entities "
                                      "it replans around.")
+    dynamic_patience: int | None = Field(10, ge=1, le=2**31 - 1, description="Steps without moving after which "
+                                         "a dynamic obstacle gives up its goal and draws the next one; None = "
+                                         "never (the authors' obstacles). Default 10: without it obstacles jam "
+                                         "for good in the hard maps' passages (docs/experiments/recipe.md).")
 
     @model_validator(mode="before")
     @classmethod
@@ -85,6 +89,12 @@ class ObservationConfig(_Section):
                                            "of t-1, t-2, ... (older is fainter; its length is the history).")
     dynamic_trail: tuple[float, ...] = Field((-0.8, -0.7, -0.6), description="Added at dynamic obstacles' "
                                              "positions of t-1, t-2, ...; same length as agent_trail.")
+    trail_order: Literal["recent_strongest", "paper"] = Field("recent_strongest", description="Which end of "
+                                                             "the trail gets the strongest value. "
+                                                             "'recent_strongest' (the authors' code): t-1 gets the "
+                                                             "first value of each trail. 'paper' (its text: an "
+                                                             "earlier point 'has a smaller value than the later "
+                                                             "one'): the order is reversed, t-1 gets the last.")
 
     @model_validator(mode="after")
     def _check(self) -> ObservationConfig:
@@ -186,6 +196,14 @@ class ModelConfig(_Section):
         return self
 
 
+A2C_RECIPES: dict[str, dict[str, Any]] = {
+    # This project's default: measured to learn stage 1 (docs/experiments/recipe.md).
+    "stable": dict(reward_scale=0.1, normalize_advantage=True, max_grad_norm=5.0),
+    # The paper's plain A2C (III-B, Algorithm 1): raw rewards and advantages, no clipping.
+    "paper": dict(reward_scale=1.0, normalize_advantage=False, max_grad_norm=None),
+}
+
+
 class A2CConfig(_Section):
     """The learner: n-step A2C with bootstrapping (paper III-B)."""
 
@@ -204,10 +222,30 @@ class A2CConfig(_Section):
     reward_scale: float = Field(0.1, gt=0.0, description="Rewards are multiplied by this for the learner only, so "
                                 "value targets are of order 1 (the goal's +30 becomes 3); results report "
                                 "unscaled returns. With 1.0 stage 1 collapsed onto 'wait' (measured).")
+    recipe: Literal["stable", "paper"] = Field("stable", description="Named loss shaping; fields given "
+                                               "explicitly win. 'stable' (this project's default): reward_scale "
+                                               "0.1, standardised advantages, max_grad_norm 5. 'paper': the "
+                                               "paper's plain A2C: reward_scale 1, raw advantages, no gradient "
+                                               "clipping (the code notes list none).")
+    returns: Literal["nstep", "monte_carlo"] = Field("nstep", description="'nstep': an update every n_steps "
+                                                     "with bootstrapped returns. 'monte_carlo': Algorithm 1's "
+                                                     "inner loop, one update per episode of every world with "
+                                                     "undiscounted-to-the-end (gamma-discounted) returns and no "
+                                                     "bootstrap; n_steps is then unused.")
     bf16: bool = Field(False, description="bf16 autocast for the learner's forward/backward where the CPU "
-                       "supports it.")
+                       "has native bf16 (AMX or AVX512-BF16; elsewhere fp32 is kept, as emulated bf16 is slower: "
+                       "docs/experiments/recipe.md).")
     channels_last: bool = Field(True, description="channels_last memory format for the convolutions.")
     greedy_eval: bool = Field(True, description="Evaluation acts greedily (argmax).")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _expand_recipe(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            recipe = data.get("recipe", "stable")
+            if recipe in A2C_RECIPES:
+                return {**A2C_RECIPES[recipe], **data}
+        return data
 
 
 class EvolutionConfig(_Section):
@@ -230,9 +268,11 @@ class PopulationConfig(_Section):
                                      "in-process rollouts (right on a small machine).")
     worlds_per_worker: int = Field(4, ge=1, le=1024, description="Worlds each rollout worker steps together.")
     worker_cpus: float = Field(1.0, gt=0.0, description="CPUs per rollout-worker actor.")
-    interaction: Literal["self", "mixed"] = Field("self", description="'self': a member controls all learning "
-                                                  "agents of its worlds; 'mixed': some agents are driven by "
-                                                  "snapshots of other members' policies.")
+    interaction: Literal["self", "mixed", "shared"] = Field(
+        "self", description="'self': a member controls all learning agents of its worlds; 'mixed': some "
+        "agents are driven by snapshots of other members' policies; 'shared' (the paper's population): "
+        "every world holds agents of every member, slot k belonging to member k mod size, all acting "
+        "with their members' current weights and each member learning from its own slots only.")
     mixed_share: float = Field(0.5, ge=0.0, lt=1.0, description="'mixed': share of agents driven by others.")
     max_restarts: int = Field(3, ge=0, description="Ray restarts of a dead member actor.")
     member_timeout_s: float = Field(600.0, gt=0.0, description="How long the coordinator waits for a member's "
@@ -264,6 +304,10 @@ class RunConfig(_Section):
     output: str = Field("results", description="Directory under which <run_id>/ is written.")
     max_generations: int | None = Field(None, ge=1, description="Stop after this many generations in total.")
     max_wall_time_s: float | None = Field(None, gt=0.0, description="Stop after this much wall time.")
+    max_agent_steps: int | None = Field(None, ge=1, description="Stop after the generation in which the "
+                                        "population's agent-steps reach this (equal budgets across runs).")
+    alert_window: int = Field(10, ge=2, description="Generations over which a member whose return rises while "
+                          "its success falls is flagged as reward hacking (the `alerts` table).")
     checkpoint_every: int = Field(1, ge=1, description="Checkpoint every N generations.")
     torch_threads: int = Field(1, ge=1, description="torch threads per process (1 on shared cores).")
     algorithm: Literal["mapper", "a3c"] = Field("mapper", description="'mapper': evolutionary A2C population; "
@@ -291,6 +335,20 @@ class Config(_Section):
             if index < len(self.curriculum) - 1 and stage.generations is None and stage.success_threshold is None:
                 raise ValueError(f"curriculum[{index}] ({stage.name}) never ends: set generations or "
                                  "success_threshold")
+        pop = self.population
+        if pop.interaction == "shared":
+            if self.run.algorithm == "a3c":
+                raise ValueError("population.interaction = 'shared': run.algorithm 'a3c' trains one network; "
+                                 "expected interaction 'self'")
+            for index, stage in enumerate(self.curriculum):
+                agents = self.stage_env(index).world.num_agents
+                if pop.size > agents:
+                    raise ValueError(f"population.size = {pop.size}: interaction 'shared' gives every member "
+                                     f"at least one agent slot per world, but curriculum[{index}] "
+                                     f"({stage.name}) has num_agents = {agents}; expected size <= {agents}")
+            if pop.num_rollout_workers != 0:
+                raise ValueError(f"population.num_rollout_workers = {pop.num_rollout_workers}: interaction "
+                                 "'shared' steps each member's worlds in the member's own process; expected 0")
         return self
 
     def stage_env(self, index: int) -> EnvConfig:

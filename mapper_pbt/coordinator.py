@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from . import checkpoint
+from .alerts import reward_hacking
 from .config import Config
 from .errors import MapperError
 from .results import ResultWriter
@@ -65,10 +66,15 @@ def _resolve(value: Any) -> Any:
 
 
 class _LocalMethod:
-    def __init__(self, handle: LocalHandle, name: str) -> None:
-        self._handle, self._name = handle, name
+    def __init__(self, handle: LocalHandle, name: str, num_returns: int = 1) -> None:
+        self._handle, self._name, self._num_returns = handle, name, num_returns
 
-    def remote(self, *args: Any, **kwargs: Any) -> concurrent.futures.Future:
+    def options(self, num_returns: int = 1) -> _LocalMethod:
+        """As Ray's ``method.options(num_returns=n)``: ``remote`` then returns n futures, one per item of
+        the method's returned sequence."""
+        return _LocalMethod(self._handle, self._name, num_returns)
+
+    def remote(self, *args: Any, **kwargs: Any) -> Any:
         handle = self._handle
         executor = handle._control if self._name in CONTROL_METHODS else handle._executor
         method = getattr(handle.target, self._name)
@@ -76,7 +82,21 @@ class _LocalMethod:
         def call() -> Any:
             return method(*[_resolve(a) for a in args], **{k: _resolve(v) for k, v in kwargs.items()})
 
-        return executor.submit(call)
+        future = executor.submit(call)
+        if self._num_returns == 1:
+            return future
+        parts = [concurrent.futures.Future() for _ in range(self._num_returns)]
+
+        def split(done: concurrent.futures.Future) -> None:
+            error = done.exception()
+            for index, part in enumerate(parts):
+                if error is not None:
+                    part.set_exception(error)
+                else:
+                    part.set_result(done.result()[index])
+
+        future.add_done_callback(split)
+        return parts
 
 
 class LocalHandle:
@@ -148,6 +168,11 @@ class Coordinator:
         self.curriculum_done = False
         self.empty_generations = 0
         self.late: set[int] = set()  # members that did not answer in time in the last generation
+        self.agent_steps = 0  # the population's agent-steps over the run (run.max_agent_steps)
+        #: (mean return, mean success) per generation of each member and of the population (-1), for the
+        #: reward-hacking alert; restarts empty after a resume.
+        self.trends: dict[int, list[tuple[float, float]]] = {}
+        self.last_alert: dict[int, int] = {}
         self.history: list[dict[str, Any]] = []
         self._stop = threading.Event()
         self._restore()
@@ -158,7 +183,7 @@ class Coordinator:
                 "stage_generations": self.stage_generations, "elapsed_s": self.elapsed_s,
                 "rng": self.rng.bit_generator.state, "opponent_rng": self.opponent_rng.bit_generator.state,
                 "done": self.done, "done_reason": self.done_reason, "curriculum_done": self.curriculum_done,
-                "member_ids": sorted(self.members)}
+                "member_ids": sorted(self.members), "agent_steps": self.agent_steps}
 
     def _restore(self) -> None:
         latest = checkpoint.latest_complete(self.run_dir)
@@ -171,6 +196,7 @@ class Coordinator:
         self.elapsed_s = float(state["elapsed_s"])
         self.rng = checkpoint.rng_from_state(state["rng"])
         self.opponent_rng = checkpoint.rng_from_state(state["opponent_rng"])
+        self.agent_steps = int(state.get("agent_steps", 0))
         # A finished curriculum stays finished; the run's limits are those of the config now (a resume
         # may raise run.max_generations or run.max_wall_time_s).
         self.curriculum_done = bool(state.get("curriculum_done", False))
@@ -262,18 +288,22 @@ class Coordinator:
         stage = self.config.curriculum[stage_index]
         start = time.perf_counter()
         member_ids = sorted(self.members)
-        if self.config.population.interaction == "mixed" and self.config.run.algorithm != "a3c":
-            self._exchange_opponents(member_ids)
-        futures = self._call_all("run_generation", member_ids, generation, stage_index, self.elapsed_s)
-        hook = self.hooks.get("after_dispatch")
-        if hook is not None:
-            hook(self, generation, futures)
-        late: set[int] = set()
-        reports, failures = self._gather(futures, self.timeout_s, late)
-        self.late = late
-        for member_id in member_ids:
-            if member_id not in futures:
-                failures[member_id] = "could not submit run_generation"
+        if self.config.population.interaction == "shared":
+            reports, failures = self._run_shared(generation, stage_index, member_ids)
+            self.late = set()
+        else:
+            if self.config.population.interaction == "mixed" and self.config.run.algorithm != "a3c":
+                self._exchange_opponents(member_ids)
+            futures = self._call_all("run_generation", member_ids, generation, stage_index, self.elapsed_s)
+            hook = self.hooks.get("after_dispatch")
+            if hook is not None:
+                hook(self, generation, futures)
+            late: set[int] = set()
+            reports, failures = self._gather(futures, self.timeout_s, late)
+            self.late = late
+            for member_id in member_ids:
+                if member_id not in futures:
+                    failures[member_id] = "could not submit run_generation"
         stopped = self._stop.is_set() or any(r.get("stopped") for r in reports.values())
         returns = {i: r["accumulated_return"] for i, r in reports.items()
                    if not r.get("stopped") and math.isfinite(r["accumulated_return"])}
@@ -322,12 +352,19 @@ class Coordinator:
         summary.update(selection=selection, replaced=replacements, copy_failures=copy_failures,
                        selection_s=selection_s, copy_s=copy_s, best_member_id=selection.best_member_id)
 
+        alerts = self._alerts(generation, {i: reports[i] for i in returns})
+        summary["alerts"] = alerts
+        if alerts:
+            self.writer.append("alerts", [
+                {"generation": generation, "member_id": a.member_id, "kind": a.kind, "window": a.window,
+                 "return_change": a.return_change, "success_change": a.success_change, "message": a.message}
+                for a in alerts])
         rows = []
         for row in selection.to_rows():
             row.update(generation=generation, selection_s=selection_s, copy_s=copy_s, stage=stage.name,
                        eta=eta)
             rows.append(row)
-        self.writer.append("selection", rows)
+        self.writer.append("selection", rows)  # last: completed_generations relies on it
         self.writer.flush()
 
         # Checkpoint: the members that reported, after selection, then the coordinator.
@@ -337,6 +374,7 @@ class Coordinator:
 
         best_success = max(reports[i]["mean_success"] for i in returns)
         mean_success = float(np.mean([reports[i]["mean_success"] for i in returns]))
+        self.agent_steps += int(sum(r["env_steps"] for r in reports.values()))
         self.generation = generation + 1
         self.stage_generations += 1
         self._advance_curriculum(best_success)
@@ -355,6 +393,75 @@ class Coordinator:
             elapsed_s=self.elapsed_s)
         self.history.append(summary)
         return summary
+
+    # ------------------------------------------------------------------ interaction: shared
+    def _submit(self, member_id: int, method: str, num_returns: int, *args: Any) -> list[Any]:
+        call = getattr(self.members[member_id], method)
+        if num_returns == 1:
+            return [call.remote(*args)]
+        return list(call.options(num_returns=num_returns).remote(*args))
+
+    def _run_shared(self, generation: int, stage_index: int,
+                    member_ids: list[int]) -> tuple[dict[int, Any], dict[int, str]]:
+        """One shared generation in rounds; on a failure every member rolls back to the last complete
+        checkpoint and the generation runs again (at most population.max_restarts + 1 attempts)."""
+        attempts = self.config.population.max_restarts + 1
+        failures: dict[int, str] = {}
+        for attempt in range(attempts):
+            reports, failures = self._shared_attempt(generation, stage_index, member_ids)
+            if not failures:
+                return reports, failures
+            if self._stop.is_set():
+                break
+            rollback = self._call_all("shared_abort", member_ids, generation)
+            restored, abort_failures = self._gather(rollback, self.timeout_s)
+            print(f"generation {generation}: shared attempt {attempt + 1} failed ({failures}); members rolled "
+                  f"back to generation {sorted(set(restored.values()), key=str)}"
+                  + (f", rollback failed for {abort_failures}" if abort_failures else ""), flush=True)
+        return {}, failures
+
+    def _shared_attempt(self, generation: int, stage_index: int,
+                        member_ids: list[int]) -> tuple[dict[int, Any], dict[int, str]]:
+        """Rounds until every member has counted K episodes (module doc of mapper_pbt.member, 'shared')."""
+        size = len(member_ids)
+        if size != self.config.population.size:
+            missing = sorted(set(range(self.config.population.size)) - set(member_ids))
+            return {}, {m: "member handle missing: a shared world needs every member" for m in missing}
+        _, failures = self._gather(self._call_all("shared_begin", member_ids, generation, stage_index),
+                                   self.timeout_s)
+        if failures:
+            return {}, failures
+        interval = self.config.evolution.interval_episodes
+        n_steps = None if self.config.a2c.returns == "monte_carlo" else self.config.a2c.n_steps
+        published = {m: self.members[m].publish.remote() for m in member_ids}
+        hook = self.hooks.get("after_dispatch")
+        first = True
+        stopped = False
+        while True:
+            try:
+                pieces = {h: self._submit(h, "shared_sample", size, generation, n_steps,
+                                          *[published[j] for j in member_ids]) for h in member_ids}
+                outs = {m: self._submit(m, "shared_learn", 2, generation, self.elapsed_s,
+                                        *[pieces[h][index] for h in member_ids])
+                        for index, m in enumerate(member_ids)}
+            except Exception as error:  # a handle that cannot even submit
+                return {}, {-1: self.runtime.describe(error)}
+            published = {m: outs[m][0] for m in member_ids}
+            progress_refs = {m: outs[m][1] for m in member_ids}
+            if first and hook is not None:
+                hook(self, generation, progress_refs)
+            first = False
+            progress, failures = self._gather(progress_refs, self.timeout_s)
+            if failures:
+                return {}, failures
+            if self._stop.is_set():
+                stopped = True
+                break
+            if all(p["counted"] >= interval for p in progress.values()):
+                break
+        reports, failures = self._gather(self._call_all("shared_end", member_ids, generation, stopped),
+                                         self.timeout_s)
+        return reports, failures
 
     def _advance_curriculum(self, best_success: float) -> None:
         stage = self.config.curriculum[self.stage_index]
@@ -379,6 +486,27 @@ class Coordinator:
             self.done, self.done_reason = True, f"run.max_generations = {run.max_generations} reached"
         elif run.max_wall_time_s is not None and self.elapsed_s >= run.max_wall_time_s:
             self.done, self.done_reason = True, f"run.max_wall_time_s = {run.max_wall_time_s:g} reached"
+        elif run.max_agent_steps is not None and self.agent_steps >= run.max_agent_steps:
+            self.done, self.done_reason = True, f"run.max_agent_steps = {run.max_agent_steps} reached"
+
+    def _alerts(self, generation: int, reports: Mapping[int, Mapping[str, Any]]) -> list[Any]:
+        """The reward-hacking rule (mapper_pbt.alerts) on each member's and the population's trend; a
+        member alerted once is not alerted again within the same window."""
+        window = self.config.run.alert_window
+        points = {i: (float(r["mean_return"]), float(r["mean_success"])) for i, r in reports.items()}
+        if points:
+            points[-1] = (float(np.mean([p[0] for p in points.values()])),
+                          float(np.mean([p[1] for p in points.values()])))
+        alerts = []
+        for member_id, point in sorted(points.items()):
+            trend = self.trends.setdefault(member_id, [])
+            trend.append(point)
+            del trend[:-window]
+            alert = reward_hacking(trend, window, member_id)
+            if alert is not None and generation - self.last_alert.get(member_id, -(10**9)) >= window:
+                self.last_alert[member_id] = generation
+                alerts.append(alert)
+        return alerts
 
     # ------------------------------------------------------------------ the whole run
     def run(self, on_generation: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
@@ -435,6 +563,8 @@ class Coordinator:
                 f"| replaced {sorted(summary['replaced'])} | ETA {eta_text}")
         if summary.get("failures"):
             line += f" | left out {sorted(summary['failures'])}"
+        for alert in summary.get("alerts", ()):
+            line += f" | ALERT {alert.message}"
         return line
 
     def close(self) -> None:

@@ -107,12 +107,16 @@ class RolloutBatch:
 
 
 def bf16_supported() -> bool:
-    """Whether bf16 autocast on this CPU runs natively (oneDNN with bf16 instructions).
+    """Whether bf16 autocast on this CPU runs natively (AMX tiles or AVX512-BF16 instructions).
 
-    Where it does not, autocast would still run but emulate bf16 slowly, so the learner keeps fp32.
+    oneDNN also reports bf16 support on plain AVX-512 CPUs, where it emulates bf16: measured on a 2-core
+    Skylake Xeon, the batch-16 forward ran at 766 samples/s in emulated bf16 against 1,864 in fp32. There
+    the learner keeps fp32.
     """
     try:
-        return bool(torch.amp.is_autocast_available("cpu") and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        if not torch.amp.is_autocast_available("cpu"):
+            return False
+        return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
     except (AttributeError, RuntimeError):
         return False
 

@@ -91,6 +91,15 @@ def concat_batches(batches: list[RolloutBatch]) -> RolloutBatch:
                      "bootstrap_vectors", "bootstrap_active")})
 
 
+def _copy_batch(batch: RolloutBatch) -> RolloutBatch:
+    # A worker's batch is its reusable buffer: the pieces handed to other members must own their arrays.
+    return RolloutBatch(**{name: np.array(getattr(batch, name)) for name in _BATCH_FIELDS})
+
+
+_BATCH_FIELDS = ("images", "vectors", "actions", "rewards", "dones", "active", "bootstrap_images",
+                 "bootstrap_vectors", "bootstrap_active")
+
+
 def member_seed(run_seed: int, member_id: int) -> int:
     """Member ``member_id``'s seed, derived from ``run.seed`` (every draw of the member follows from it)."""
     return int(np.random.SeedSequence([int(run_seed) & (2**63 - 1), int(member_id)]).generate_state(1)[0])
@@ -136,11 +145,13 @@ class Member:
         image_shape = config.env.observation.image_shape
         self.learner = A2CLearner(config.model, config.a2c, image_shape, seed=learner_seed)
         self.stage_index = 0
+        self.shared_interaction = config.population.interaction == "shared"
         if rollouts is None:
             mixed = config.population.mixed_share if config.population.interaction == "mixed" else 0.0
+            shared = (self.member_id, config.population.size) if self.shared_interaction else None
             worker = RolloutWorker(config.stage_env(0), config.population.worlds_per_worker, rollout_seed,
                                    config.model, config.a2c, policy=self.learner.policy, mixed_share=mixed,
-                                   torch_threads=config.run.torch_threads)
+                                   torch_threads=config.run.torch_threads, shared=shared)
             rollouts = LocalRollouts(worker, shared=True)
         self.rollouts = rollouts
         self.writer = ResultWriter(self.run_dir, run_id, f"member-{self.member_id}")
@@ -150,6 +161,9 @@ class Member:
         self.restored_generation: int | None = None
         self._stop = threading.Event()
         self._submitted = False  # asynchronous mode: every worker has a rollout in flight
+        self._generation: dict[str, Any] | None = None  # shared: the generation in progress
+        # shared: what a rollback before the first checkpoint returns to
+        self._initial_state = self.checkpoint_state() if self.shared_interaction else None
         self._restore()
 
     # ------------------------------------------------------------------ checkpoints
@@ -157,7 +171,10 @@ class Member:
         generation = find_checkpoint(self.run_dir, self.member_id)
         if generation is None:
             return
-        state = checkpoint.load_member(self.run_dir, generation, self.member_id)
+        self._load_checkpoint_state(checkpoint.load_member(self.run_dir, generation, self.member_id))
+        self.restored_generation = generation
+
+    def _load_checkpoint_state(self, state: Mapping[str, Any]) -> None:
         self.learner.load_state_dict(state["learner"])
         counters = state.get("counters", {})
         self.episodes = int(counters.get("episodes", 0))
@@ -172,7 +189,6 @@ class Member:
             except MapperError:
                 pass  # a different number of rollout workers now: they start from their own seeds
         self._push_weights()
-        self.restored_generation = generation
 
     def checkpoint_state(self) -> dict[str, Any]:
         """Everything a restarted member needs: learner (weights + Adam), counters, stage, rollout RNGs."""
@@ -298,6 +314,12 @@ class Member:
         t0 = time.perf_counter()
         self.writer.flush()
         timing["write"] += time.perf_counter() - t0
+        return self._summary(generation, stage_index, counted, first_episode, first_update, first_steps,
+                             time.perf_counter() - start, self._stop.is_set(), timing)
+
+    def _summary(self, generation: int, stage_index: int, counted: list[tuple[float, float]], first_episode: int,
+                 first_update: int, first_steps: int, wall_s: float, stopped: bool,
+                 timing: Mapping[str, float]) -> dict[str, Any]:
         returns = [r for r, _ in counted]
         return {
             "member_id": self.member_id, "generation": generation, "stage_index": stage_index,
@@ -306,8 +328,8 @@ class Member:
             "mean_success": float(np.mean([s for _, s in counted])) if counted else float("nan"),
             "episodes": self.episodes - first_episode, "counted_episodes": len(counted),
             "updates": self.updates - first_update, "env_steps": self.env_steps - first_steps,
-            "wall_s": time.perf_counter() - start, "stopped": self._stop.is_set(),
-            "restored_generation": self.restored_generation, "timings": timing,
+            "wall_s": wall_s, "stopped": stopped,
+            "restored_generation": self.restored_generation, "timings": dict(timing),
         }
 
     def _episode_row(self, row: Mapping[str, Any], generation: int, stage: str, wall: float) -> dict[str, Any]:
@@ -323,6 +345,102 @@ class Member:
         row.update(generation=generation, member_id=self.member_id, update=self.updates, stage=stage,
                    env_steps=self.env_steps, wall_time_s=wall)
         return row
+
+    # ------------------------------------------------------------------ interaction: shared
+    # The coordinator drives a shared generation in rounds (coordinator module doc): every member's
+    # worlds hold every member's agents, so each round is: every member samples its worlds with all
+    # members' published weights (shared_sample, one piece per member), then every member learns from its
+    # pieces of all worlds (shared_learn) and publishes its new weights for the next round.
+
+    def publish(self) -> dict[str, Any]:
+        """This member's current weights and their version (its update count), for the others' worlds."""
+        return {"member_id": self.member_id, "version": self.learner.updates, "weights": self.get_weights()}
+
+    def shared_begin(self, generation: int, stage_index: int) -> None:
+        """Start shared generation ``generation``: its stage, no rows of an earlier attempt, fresh tallies."""
+        if stage_index != self.stage_index:
+            self._set_stage(stage_index)
+        self._remove_own_rows(generation)
+        self._generation = {"generation": generation, "stage": self.config.curriculum[stage_index].name,
+                            "stage_index": stage_index, "start": time.perf_counter(), "counted": [],
+                            "first": (self.episodes, self.updates, self.env_steps),
+                            "timing": {"sample": 0.0, "update": 0.0, "write": 0.0}}
+
+    def _in_generation(self, generation: int) -> dict[str, Any]:
+        state = self._generation
+        if state is None or state["generation"] != generation:
+            # A member restarted mid-generation lost its tallies: the coordinator rolls the generation back.
+            raise MemberError(f"member {self.member_id}: not in shared generation {generation} (restarted "
+                              "since it began?)")
+        return state
+
+    def shared_sample(self, generation: int, n_steps: int | None, *published: Mapping[str, Any]) -> list[Any]:
+        """One rollout of this member's worlds, every member's slots acting with its ``published``
+        weights; returns one piece ``(batch, episodes, versions)`` per member, in member order."""
+        state = self._in_generation(generation)
+        worker = self.rollouts.worker
+        t0 = time.perf_counter()
+        for item in published:
+            if item["member_id"] != self.member_id:
+                worker.set_member_weights(int(item["member_id"]), item["weights"], int(item["version"]))
+        worker.policy_versions[self.member_id] = self.learner.updates
+        versions = dict(worker.policy_versions)
+        pieces = [(_copy_batch(batch), rows, versions) for batch, rows in worker.sample_shared(n_steps)]
+        state["timing"]["sample"] += time.perf_counter() - t0
+        return pieces
+
+    def shared_learn(self, generation: int, wall_time_s: float, *pieces: Any) -> tuple[dict[str, Any], dict]:
+        """Learn from this member's pieces of every member's worlds (``pieces``: one per member, each
+        ``(batch, episodes, versions)``); record the rows; return ``(published weights, progress)``."""
+        state = self._in_generation(generation)
+        t0 = time.perf_counter()
+        batch = concat_batches([piece[0] for piece in pieces])
+        lag = max(self.learner.updates - int(piece[2][self.member_id]) for piece in pieces)
+        stats = self.learner.update(batch)
+        t1 = time.perf_counter()
+        self.env_steps += batch.horizon * batch.batch_size
+        wall = wall_time_s + time.perf_counter() - state["start"]
+        rows = []
+        interval = self.config.evolution.interval_episodes
+        for _, episodes, _ in pieces:
+            for row in episodes:
+                rows.append(self._episode_row(row, generation, state["stage"], wall))
+                if len(state["counted"]) < interval:
+                    state["counted"].append((row["return"], row["success_rate"]))
+        if rows:
+            self.writer.append("episodes", rows)
+        update_row = self._update_row(stats, generation, state["stage"], wall)
+        update_row["policy_lag"] = int(lag)
+        self.writer.append("updates", [update_row])
+        self.updates += 1
+        state["timing"]["update"] += t1 - t0
+        state["timing"]["write"] += time.perf_counter() - t1
+        return self.publish(), {"member_id": self.member_id, "counted": len(state["counted"]),
+                                "policy_lag": int(lag)}
+
+    def shared_end(self, generation: int, stopped: bool = False) -> dict[str, Any]:
+        """Close shared generation ``generation``: flush its rows; the summary of :meth:`run_generation`."""
+        state = self._in_generation(generation)
+        t0 = time.perf_counter()
+        self.writer.flush()
+        state["timing"]["write"] += time.perf_counter() - t0
+        self._generation = None
+        first_episode, first_update, first_steps = state["first"]
+        return self._summary(generation, state["stage_index"], state["counted"], first_episode, first_update,
+                             first_steps, time.perf_counter() - state["start"], stopped, state["timing"])
+
+    def shared_abort(self, generation: int) -> int | None:
+        """Roll back to the last complete checkpoint (or the initial state) and remove this generation's
+        rows, so the generation can run again as if it never started; returns the generation restored."""
+        self._generation = None
+        self.writer.discard()
+        self._remove_own_rows(generation)
+        restored = find_checkpoint(self.run_dir, self.member_id)
+        if restored is None:
+            self._load_checkpoint_state(self._initial_state)
+        else:
+            self._load_checkpoint_state(checkpoint.load_member(self.run_dir, restored, self.member_id))
+        return restored
 
     def close(self) -> None:
         """Flush pending rows and release the rollout workers."""

@@ -139,6 +139,9 @@ EPISODES = TableSpec("episodes", (
     _o("num_agents", "int64"),
     _o("num_dynamic", "int64"),
     _o("map", "string"),
+    _o("own_success_rate", "float64", "share of the member's own agents on their goal (shared, mixed: the "
+       "member's slots; self: every agent)"),
+    _o("dynamic_stuck", "int64", "dynamic obstacles that had not moved for 50 steps at the episode's end"),
 ), partition="generation", sort_keys=("generation", "member_id", "episode"))
 
 UPDATES = TableSpec("updates", (
@@ -159,6 +162,8 @@ UPDATES = TableSpec("updates", (
     _o("skipped", "bool", "the update was skipped (no active sample or a non-finite gradient)"),
     _o("env_steps", "int64"),
     _o("wall_time_s", "float64"),
+    _o("policy_lag", "int64", "shared: the most updates any member's acting weights were behind its learner "
+       "when these samples were taken (0 = every agent acted with its member's latest weights)"),
 ), partition="generation", sort_keys=("generation", "member_id", "update"))
 
 SELECTION = TableSpec("selection", (
@@ -216,7 +221,18 @@ EVAL = TableSpec("eval", (
    sort_keys=("setting", "method", "map", "num_agents", "num_dynamic", "seed", "episode"))
 
 #: Every table by name; the only place a column is declared.
-TABLES: dict[str, TableSpec] = {spec.name: spec for spec in (EPISODES, UPDATES, SELECTION, RUN, EVAL)}
+ALERTS = TableSpec("alerts", (
+    _c("run_id", "string"),
+    _c("generation", "int64", "the generation at the end of the window"),
+    _c("member_id", "int64", "-1: the population's mean"),
+    _c("kind", "string", "'reward hacking': return rose while success fell (mapper_pbt.alerts)"),
+    _c("window", "int64", "generations compared (first half against second half)"),
+    _c("return_change", "float64", "mean return, second half minus first half"),
+    _c("success_change", "float64", "mean success, second half minus first half"),
+    _c("message", "string"),
+), partition="generation", sort_keys=("generation", "member_id"))
+
+TABLES: dict[str, TableSpec] = {spec.name: spec for spec in (EPISODES, UPDATES, SELECTION, RUN, EVAL, ALERTS)}
 GENERATION_TABLES = tuple(name for name, spec in TABLES.items() if spec.partition == "generation")
 _WRITER_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
@@ -357,6 +373,10 @@ class ResultWriter:
             buffer.append(row)
             if len(buffer) >= self.flush_rows:
                 self._flush_one(key)
+
+    def discard(self) -> None:
+        """Drop every buffered row unwritten (a generation that is rolled back)."""
+        self._buffers.clear()
 
     def flush(self) -> list[Path]:
         """Write every buffered partition; returns the files written."""

@@ -60,6 +60,8 @@ class EpisodeMetrics:
     reached: int = 0  # agents that reached their goal (the sparse signal)
     dynamic_replans: int = 0
     dynamic_goal_draws: int = 0
+    done: np.ndarray | None = field(default=None, repr=False)  # per-agent: on its goal at the end
+    dynamic_stuck: int = 0  # dynamic obstacles that had not moved for STUCK_STEPS steps at the end
 
 
 @dataclass
@@ -73,6 +75,10 @@ class StepResult:
     collision: np.ndarray  # 0 none, 1 static, 2 agent, 3 dynamic (int8)
     moved: np.ndarray
     episode_over: np.ndarray  # [B]
+
+
+#: A dynamic obstacle that has not moved for this many steps counts as stuck (EpisodeMetrics.dynamic_stuck).
+STUCK_STEPS = 50
 
 
 def _kernels():
@@ -215,8 +221,10 @@ class BatchedWorld:
                               np.zeros(8 * cells + 16, dtype=np.int64))
         #: Budget of one local repair: a few times the cells an obstacle sees.
         self.repair_expansions = 4 * (2 * self.config.world.dynamic_view_radius + 1) ** 2
-        #: Steps without progress after which an obstacle gives up its goal and draws the next one.
-        self.dynamic_patience = 10
+        #: Steps without progress after which an obstacle gives up its goal and draws the next one
+        #: (world.dynamic_patience; None = never, passed to the kernel as the int64 maximum).
+        patience = self.config.world.dynamic_patience
+        self.dynamic_patience = np.iinfo(np.int64).max if patience is None else int(patience)
         self.rng_state = np.zeros(B, dtype=np.uint64)
         self.dyn_rng = np.zeros((B, max(D, 1)), dtype=np.uint64)
         self.hist_agent = np.full((B, self.history, N, 2), -1, dtype=np.int64)
@@ -255,8 +263,10 @@ class BatchedWorld:
         self.goal_draws = np.zeros(B, dtype=np.int64)  # and the goals they drew
         rc = self.config.reward
         self._r_collision = np.array([rc.collision_static, rc.collision_agent, rc.collision_dynamic])
-        self._agent_trail = np.array(self.config.observation.agent_trail, dtype=np.float32)
-        self._dynamic_trail = np.array(self.config.observation.dynamic_trail, dtype=np.float32)
+        ocfg = self.config.observation
+        order = slice(None, None, -1) if ocfg.trail_order == "paper" else slice(None)
+        self._agent_trail = np.array(ocfg.agent_trail[order], dtype=np.float32)
+        self._dynamic_trail = np.array(ocfg.dynamic_trail[order], dtype=np.float32)
 
     # ------------------------------------------------------------------ episodes
     @property
@@ -439,7 +449,8 @@ class BatchedWorld:
             collisions_agent=int(counts[:, 1].sum()), collisions_dynamic=int(counts[:, 2].sum()),
             makespan=int(arrival.max()), sum_of_costs=int(arrival.sum()), extra_time_ratio=extra,
             mean_return=float(returns.mean()), returns=returns, reached=int(done.sum()),
-            dynamic_replans=int(self.replans[b]), dynamic_goal_draws=int(self.goal_draws[b]))
+            dynamic_replans=int(self.replans[b]), dynamic_goal_draws=int(self.goal_draws[b]),
+            done=done.copy(), dynamic_stuck=int((self.dyn_wait[b] >= STUCK_STEPS).sum()))
 
     def pop_finished(self) -> list[EpisodeMetrics]:
         """Metrics of the episodes that ended since the last call."""
