@@ -168,6 +168,7 @@ class Coordinator:
         self.curriculum_done = False
         self.empty_generations = 0
         self.late: set[int] = set()  # members that did not answer in time in the last generation
+        self.shared_attempts: int | None = None  # shared: attempts the last generation took
         self.agent_steps = 0  # the population's agent-steps over the run (run.max_agent_steps)
         #: (mean return, mean success) per generation of each member and of the population (-1), for the
         #: reward-hacking alert; restarts empty after a resume.
@@ -313,7 +314,7 @@ class Coordinator:
         summary: dict[str, Any] = {
             "generation": generation, "stage_index": stage_index, "stage": stage.name,
             "reports": reports, "failures": failures, "stopped": stopped, "done": False, "replaced": {},
-            "selection_s": 0.0, "copy_s": 0.0}
+            "selection_s": 0.0, "copy_s": 0.0, "shared_attempts": getattr(self, "shared_attempts", None)}
         if stopped:
             summary["wall_s"] = time.perf_counter() - start
             self.history.append(summary)
@@ -408,6 +409,7 @@ class Coordinator:
         attempts = self.config.population.max_restarts + 1
         failures: dict[int, str] = {}
         for attempt in range(attempts):
+            self.shared_attempts = attempt + 1
             reports, failures = self._shared_attempt(generation, stage_index, member_ids)
             if not failures:
                 return reports, failures

@@ -66,7 +66,7 @@ class ActorCritic(nn.Module):
         for index, out_channels in enumerate(model_cfg.conv_channels):
             layers.append(nn.Conv2d(in_channels, out_channels, kernel_size=3, padding=1))
             if model_cfg.activation == "relu":
-                layers.append(nn.ReLU())
+                layers.append(nn.ReLU(inplace=True))
             if index in pools:
                 # A kernel larger than the map would make max_pool2d fail on small views; shrink it.
                 kernel = (min(model_cfg.pool_kernel, height), min(model_cfg.pool_kernel, width))
@@ -81,18 +81,18 @@ class ActorCritic(nn.Module):
             flat = int(self.conv(torch.zeros(1, *self.image_shape)).flatten(1).shape[1])
         self.flat_features = flat
 
-        self.image_fc = nn.Sequential(nn.Linear(flat, model_cfg.image_fc), nn.ReLU())
-        self.vector_fc = nn.Sequential(nn.Linear(self.vector_dim, model_cfg.vector_fc), nn.ReLU())
+        self.image_fc = nn.Sequential(nn.Linear(flat, model_cfg.image_fc), nn.ReLU(inplace=True))
+        self.vector_fc = nn.Sequential(nn.Linear(self.vector_dim, model_cfg.vector_fc), nn.ReLU(inplace=True))
         shared: list[nn.Module] = []
         width_in = model_cfg.image_fc + model_cfg.vector_fc
         for width_out in model_cfg.shared_fc:
-            shared += [nn.Linear(width_in, width_out), nn.ReLU()]
+            shared += [nn.Linear(width_in, width_out), nn.ReLU(inplace=True)]
             width_in = width_out
         self.shared = nn.Sequential(*shared)
         hidden = model_cfg.head_hidden
-        self.policy_head = nn.Sequential(nn.Linear(width_in, hidden), nn.ReLU(),
+        self.policy_head = nn.Sequential(nn.Linear(width_in, hidden), nn.ReLU(inplace=True),
                                          nn.Linear(hidden, num_actions))
-        self.value_head = nn.Sequential(nn.Linear(width_in, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.value_head = nn.Sequential(nn.Linear(width_in, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 1))
         self._initialise()
 
     def _initialise(self) -> None:

@@ -226,3 +226,52 @@ def test_smoke_job_submitted_to_a_real_head(tmp_path):
     run_dir = tmp_path / submission_id  # the submission id is the run id
     assert_rows_once(run_dir, (0, 1))
     assert results.read(run_dir, "run").run_id.tolist() == [submission_id]
+
+
+SHARED = ["population.interaction=shared", 'curriculum.0.world={map: "20_20", num_agents: 4, num_dynamic: 2, '
+          'goal_range: 5}']
+
+
+def test_shared_population_on_real_ray_selects_checkpoints_and_resumes_without_duplicates(tmp_path):
+    """The paper's population on the CLI: two members whose agents share every world; then a resume from
+    generation 0 (as after a crash during generation 1) gives every row once."""
+    done = train("--output", str(tmp_path), "--run-id", "shared", *sets(TINY), *sets(SHARED))
+    assert done.returncode == 0, done.stdout + done.stderr
+    run_dir = tmp_path / "shared"
+    assert_rows_once(run_dir, (0, 1))
+    assert checkpoint.latest_complete(run_dir) == 1
+    assert (results.read(run_dir, "updates").policy_lag == 0).all()
+    checkpoint.mark_complete(run_dir, 0, list(MEMBERS))
+    resumed = train("--output", str(tmp_path), "--resume", "shared", *sets(TINY), *sets(SHARED),
+                    "--set", "run.max_generations=3")
+    assert resumed.returncode == 0, resumed.stdout + resumed.stderr
+    assert_rows_once(run_dir, (0, 1, 2))
+    selection = results.read(run_dir, "selection")
+    assert set(selection.generation) == {0, 1, 2}
+
+
+def test_a_killed_shared_member_rolls_the_generation_back_and_loses_no_row(tmp_path, local_ray):
+    from mapper_pbt import remote
+    from mapper_pbt.config import load_config
+
+    ray = local_ray
+    config = load_config(SMOKE, [*TINY, *SHARED, "evolution.interval_episodes=40", "run.max_generations=3"])
+    run_dir = tmp_path / "kill-shared"
+    job = remote.launch(config, run_dir, "kill-shared")
+    try:
+        first = job.step()
+        assert not first["failures"], first["failures"]
+        pid = ray.get(job.members[1].pid.remote())
+        ref = job.coordinator.step.remote()
+        time.sleep(1.5)
+        ray.kill(job.members[1], no_restart=False)
+        second = ray.get(ref, timeout=240)
+        third = job.step()
+        new_pid = ray.get(job.members[1].pid.remote())
+    finally:
+        job.close()
+    assert new_pid != pid
+    assert second["shared_attempts"] == 2  # the kill ended attempt 1; everyone rolled back, then ran it again
+    assert not second["failures"] and not third["failures"], (second["failures"], third["failures"])
+    assert third["done"]
+    assert_rows_once(run_dir, (0, 1, 2), k=40)

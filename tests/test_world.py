@@ -540,3 +540,37 @@ def test_reference_paths_are_optimal_a_star_paths(corner_cutting):
             expected = astar_path(w.maps[b].obstacles, tuple(cells[0]), tuple(cells[-1]),
                                   corner_cutting=corner_cutting).cost
             assert cost == pytest.approx(expected)
+
+
+def test_paper_trail_order_gives_the_earlier_point_the_smaller_value():
+    # The paper: a trajectory point "in the earlier time has a smaller value than the later one".
+    w = make("""
+        A.....
+        ......
+        ......
+        .....a
+    """, view_radius=5, seed=3, observation={"trail_order": "paper"})
+    for m in [E, E, E]:
+        w.step(np.array([m]))
+    image, c = w.images[0], 5
+    assert image[1][c, c - 1] == pytest.approx(1.0 - 0.1)  # t-1: the latest point, the largest value
+    assert image[1][c, c - 3] == pytest.approx(1.0 - 0.3)  # t-3: the earliest, the smallest
+    assert image[1][c, c - 3] < image[1][c, c - 2] < image[1][c, c - 1]
+
+
+@pytest.mark.parametrize("patience", [3, None])
+def test_a_blocked_dynamic_obstacle_gives_up_after_patience_steps_or_never(patience):
+    # The cooperative obstacle D's only way to any other cell is through the agent A, which waits forever.
+    w = make("""
+        ########
+        #DAa####
+        ########
+    """, dynamic_patience=patience)
+    draws = []
+    for _ in range(20):
+        w.step(np.array([0]))
+        draws.append(int(w.goal_draws[0]))
+    if patience is None:
+        assert draws[-1] == draws[0] and w.dyn_wait[0, 0] >= 19  # holds on to its goal, never moves
+    else:
+        assert draws[-1] > draws[0]  # gave up and drew new goals, every patience + 1 steps

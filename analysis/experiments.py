@@ -1,0 +1,127 @@
+"""Compact results and figures of the recipe experiment (jobs/experiments/recipe.sh).
+
+    python analysis/experiments.py RUNS_DIR            # compact RUNS_DIR/* into docs/experiments/recipe.parquet
+    python analysis/experiments.py --redraw            # figures + docs/experiments/recipe_summary.md from it
+
+The compact table has one row per (run, generation): the population's mean success, return and collision
+rate over the generation's episodes, and the run's cumulative agent-steps and wall time at its end. Runs are
+named <variant>-s<seed>. Reads the runs through mapper_pbt.results (the schemas' owner).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from mapper_pbt import results
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "docs" / "experiments"
+COMPACT = OUT / "recipe.parquet"
+_RUN = re.compile(r"(?P<variant>.+)-s(?P<seed>\d+)")
+TARGET = 0.9
+
+
+def compact(runs_dir: Path) -> pd.DataFrame:
+    frames = []
+    for run_dir in sorted(p for p in runs_dir.iterdir() if p.is_dir()):
+        match = _RUN.fullmatch(run_dir.name)
+        if not match:
+            continue
+        episodes = results.read(run_dir, "episodes")
+        selection = results.read(run_dir, "selection")
+        if episodes.empty or selection.empty:
+            continue
+        done = set(selection.generation)  # generations that completed (selection rows are written last)
+        episodes = episodes[episodes.generation.isin(done)]
+        per_gen = episodes.groupby("generation").agg(
+            success=("success_rate", "mean"), own_success=("own_success_rate", "mean"),
+            ret=("return", "mean"), collision_rate=("collision_rate", "mean"),
+            wall_time_s=("wall_time_s", "max"), episodes=("episode", "size")).reset_index()
+        steps = episodes.groupby(["generation", "member_id"]).env_steps.max().unstack().ffill().sum(axis=1)
+        per_gen["agent_steps"] = per_gen.generation.map(steps).astype("int64")
+        manifest = results.read(run_dir, "run")
+        per_gen.insert(0, "seed", int(match["seed"]))
+        per_gen.insert(0, "variant", match["variant"])
+        per_gen.insert(0, "run", run_dir.name)
+        per_gen["status"] = manifest.status.iloc[0] if len(manifest) else "unknown"
+        frames.append(per_gen)
+    frame = pd.concat(frames, ignore_index=True)
+    OUT.mkdir(parents=True, exist_ok=True)
+    frame.to_parquet(COMPACT, index=False)
+    return frame
+
+
+def summary_table(frame: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for run, g in frame.groupby("run"):
+        g = g.sort_values("generation")
+        hit = g[g.success.rolling(3, min_periods=3).mean() >= TARGET]
+        tail = g.tail(5)
+        rows.append({"variant": g.variant.iloc[0], "seed": int(g.seed.iloc[0]), "status": g.status.iloc[-1],
+                     "generations": int(g.generation.max()) + 1, "agent_steps": int(g.agent_steps.iloc[-1]),
+                     "wall_min": g.wall_time_s.iloc[-1] / 60,
+                     "agent_steps_to_0.9": int(hit.agent_steps.iloc[0]) if len(hit) else None,
+                     "minutes_to_0.9": hit.wall_time_s.iloc[0] / 60 if len(hit) else None,
+                     "final_success": tail.success.mean(), "final_collision_rate": tail.collision_rate.mean(),
+                     "final_return": tail.ret.mean()})
+    return pd.DataFrame(rows).sort_values(["variant", "seed"])
+
+
+def markdown(table: pd.DataFrame) -> str:
+    def cell(value: object) -> str:
+        if value is None or (isinstance(value, float) and np.isnan(value)):
+            return "-"
+        return f"{value:.3f}" if isinstance(value, float) else str(value)
+
+    lines = ["| " + " | ".join(table.columns) + " |", "|" + " --- |" * len(table.columns)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in table.itertuples(index=False)]
+    return "\n".join(lines) + "\n"
+
+
+def redraw(frame: pd.DataFrame) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    for ax, x, label in ((axes[0], "agent_steps", "agent-steps (population total)"),
+                         (axes[1], "wall_time_s", "wall time (s)")):
+        for variant, v in frame.groupby("variant"):
+            grid = np.linspace(0, v.groupby("run")[x].max().min(), 60)
+            curves = []
+            for _, g in v.groupby("run"):
+                g = g.sort_values(x)
+                curves.append(np.interp(grid, g[x], g.success.rolling(3, min_periods=1).mean()))
+            curves = np.array(curves)
+            line, = ax.plot(grid, curves.mean(axis=0), label=f"{variant} ({len(curves)} seeds)")
+            ax.fill_between(grid, curves.min(axis=0), curves.max(axis=0), color=line.get_color(), alpha=0.2)
+        ax.axhline(TARGET, color="grey", lw=0.8, ls="--")
+        ax.set_xlabel(label)
+        ax.set_ylabel("mean success (3-generation average)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Stage 1, population 4: mean over seeds, band = min-max")
+    fig.tight_layout()
+    fig.savefig(OUT / "recipe_success.png", dpi=110)
+    table = summary_table(frame)
+    (OUT / "recipe_summary.md").write_text(markdown(table))
+    print(table.to_string(index=False))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs_dir", nargs="?", type=Path)
+    parser.add_argument("--redraw", action="store_true")
+    args = parser.parse_args()
+    frame = compact(args.runs_dir) if args.runs_dir else pd.read_parquet(COMPACT)
+    redraw(frame)
+
+
+if __name__ == "__main__":
+    main()

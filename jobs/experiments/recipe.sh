@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# The measurement that decides the population scheme and the recipe (docs/experiments/recipe.md):
+# stage 1 (jobs/stage1.yaml), population 4, an equal budget of agent-steps per run, several seeds.
+#   bash jobs/experiments/recipe.sh [OUTPUT_DIR] [BUDGET_AGENT_STEPS]
+# Runs that completed are skipped, runs that were interrupted are resumed (--resume), so the script can be
+# started again after a stop, on this machine or on another one with the run directories copied over.
+# Then: python analysis/experiments.py OUTPUT_DIR   (compact Parquet + figures in docs/experiments/)
+set -uo pipefail
+cd "$(dirname "$0")/../.."
+OUT=${1:-/work/runs/recipe}
+BUDGET=${2:-1500000}
+BIN=${MAPPER_PBT:-.venv/bin/mapper-pbt}
+export OMP_NUM_THREADS=1 RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0
+mkdir -p "$OUT"
+# name | overrides  (the order is the order they run in: first seeds of every scheme, then more seeds)
+VARIANTS=(
+  "shared-evo|--set population.interaction=shared"
+  "self-evo|--set population.interaction=self"
+  "shared-noevo|--set population.interaction=shared --set evolution.enabled=false"
+  "self-noevo|--set population.interaction=self --set evolution.enabled=false"
+  "shared-paper|--set population.interaction=shared --set a2c.recipe=paper"
+)
+SEEDS=${SEEDS:-"0 1 2"}
+for seed in $SEEDS; do
+  for entry in "${VARIANTS[@]}"; do
+    name=${entry%%|*}; overrides=${entry#*|}
+    # 2 seeds suffice for the evolution-off and paper-recipe arms (the issue's minimum)
+    if [[ $seed == 2 && $name != *-evo ]]; then continue; fi
+    run="$name-s$seed"
+    status=$(.venv/bin/python -c "from mapper_pbt import results; import sys
+m = results.read('$OUT/$run', 'run'); print(m.status.iloc[0] if len(m) else 'none')" 2>/dev/null || echo none)
+    if [[ $status == completed ]]; then echo "skip $run (completed)"; continue; fi
+    mode=(--run-id "$run"); [[ -d $OUT/$run ]] && mode=(--resume "$run")
+    echo "$(date -u +%FT%TZ) start $run ($status)"
+    # shellcheck disable=SC2086
+    $BIN train jobs/stage1.yaml --output "$OUT" "${mode[@]}" --quiet $overrides \
+      --set run.seed=$seed --set run.max_agent_steps=$BUDGET --set run.max_wall_time_s=null \
+      > "$OUT/$run.log" 2>&1
+    echo "$(date -u +%FT%TZ) end $run rc=$?"
+  done
+done

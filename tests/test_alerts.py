@@ -1,0 +1,63 @@
+"""The reward-hacking alert: a pure rule, and the coordinator's progress line and `alerts` rows."""
+
+from mapper_pbt import checkpoint, results
+from mapper_pbt.alerts import reward_hacking
+from mapper_pbt.config import load_config
+from mapper_pbt.coordinator import Coordinator, LocalHandle
+
+
+def test_rule_fires_only_when_return_rises_and_success_falls():
+    rising_failing = [(float(g), 0.5 - 0.02 * g) for g in range(10)]
+    assert reward_hacking(rising_failing, 10, 3).member_id == 3
+    assert reward_hacking(rising_failing[:9], 10, 3) is None  # not a full window yet
+    rising_succeeding = [(float(g), 0.5 + 0.02 * g) for g in range(10)]
+    assert reward_hacking(rising_succeeding, 10, 0) is None
+    falling_failing = [(-float(g), 0.5 - 0.02 * g) for g in range(10)]
+    assert reward_hacking(falling_failing, 10, 0) is None
+    flat_noise = [(float(g % 2), 0.5 - 0.001 * g) for g in range(10)]  # success drop below the threshold
+    assert reward_hacking(flat_noise, 10, 0) is None
+
+
+class Hacker:
+    """Member 1's return climbs while its success falls from generation 4 on; member 0 is steady."""
+
+    def __init__(self, member_id, run_dir):
+        self.member_id, self.run_dir = member_id, run_dir
+
+    def run_generation(self, generation, stage_index, wall_time_s=0.0):
+        hacking = self.member_id == 1 and generation >= 4
+        ret = 10.0 + (generation if hacking else 0.0)
+        success = 0.8 - (0.05 * (generation - 3) if hacking else 0.0)
+        return {"member_id": self.member_id, "accumulated_return": ret, "mean_return": ret,
+                "mean_success": success, "env_steps": 100, "stopped": False}
+
+    def get_state(self):
+        return {}
+
+    def set_state(self, state):
+        pass
+
+    def save_checkpoint(self, generation):
+        return str(checkpoint.save_member(self.run_dir, generation, self.member_id, {}))
+
+    def request_stop(self):
+        pass
+
+
+def test_coordinator_reports_the_alert_in_the_progress_line_and_the_alerts_table(tmp_path):
+    config = load_config(None, ["population.size=2", "run.alert_window=6", "evolution.enabled=false",
+                                "run.max_agent_steps=1000"])
+    handles = {i: LocalHandle(Hacker(i, tmp_path)) for i in (0, 1)}
+    coordinator = Coordinator(config, tmp_path, "run", 0, members=handles)
+    lines = [coordinator.step()["progress"] for _ in range(5)]
+    assert coordinator.done and "max_agent_steps = 1000" in coordinator.done_reason  # 5 x 2 x 100 steps
+    assert not any("ALERT" in line for line in lines)
+    coordinator.config = load_config(None, ["population.size=2", "run.alert_window=6", "evolution.enabled=false"])
+    coordinator.done = False
+    lines = [coordinator.step()["progress"] for _ in range(4)]
+    alerted = [line for line in lines if "ALERT" in line]
+    assert alerted and "member 1" in alerted[0]
+    alerts = results.read(tmp_path, "alerts")
+    assert set(alerts.member_id) <= {1, -1} and 1 in set(alerts.member_id)
+    assert (alerts.return_change > 0).all() and (alerts.success_change < -0.05).all()
+    assert len(alerts[alerts.member_id == 1]) == 1  # once per window, not every generation
