@@ -58,7 +58,7 @@ def compact(runs_dir: Path) -> pd.DataFrame:
 
 def summary_table(frame: pd.DataFrame) -> pd.DataFrame:
     rows = []
-    for run, g in frame.groupby("run"):
+    for _, g in frame.groupby("run"):
         g = g.sort_values("generation")
         hit = g[g.success.rolling(3, min_periods=3).mean() >= TARGET]
         tail = g.tail(5)
