@@ -66,9 +66,13 @@ def network_bound(config: Config, seconds: float, seed: int = 0) -> dict[str, An
     """Inference and training samples/s on synthetic data at the rollout's shapes (module doc, 1)."""
     stage = config.stage_env(0)
     agents = stage.world.num_agents
-    own = agents - (opponent_count(agents, config.population.mixed_share)
-                    if config.population.interaction == "mixed" else 0)
-    batch = config.population.worlds_per_worker * own
+    pop = config.population
+    if pop.interaction == "shared":
+        # A member's batch: its own slots of every member's worlds (slot k belongs to member k mod N).
+        own = len([k for k in range(agents) if k % pop.size == 0]) * pop.size
+    else:
+        own = agents - (opponent_count(agents, pop.mixed_share) if pop.interaction == "mixed" else 0)
+    batch = pop.worlds_per_worker * own
     horizon = config.a2c.n_steps
     rng = np.random.default_rng(seed)
     data = _synthetic_batch(config, horizon, batch, rng)
@@ -86,8 +90,53 @@ def network_bound(config: Config, seconds: float, seed: int = 0) -> dict[str, An
             "bf16": bool(policy.bf16), "channels_last": bool(config.a2c.channels_last)}
 
 
+def end_to_end_shared(config: Config, seconds: float, seed: int = 0) -> dict[str, Any]:
+    """``interaction: shared``: the whole population in this one process, driven in rounds as the
+    coordinator drives it (every member samples its worlds, then every member learns from its pieces);
+    agent-steps/s are the population's, so the figure compares with one member of ``self``."""
+    from .member import member_seed
+
+    size = config.population.size
+    n_steps = None if config.a2c.returns == "monte_carlo" else config.a2c.n_steps
+    with tempfile.TemporaryDirectory(prefix="mapper-bench-") as run_dir:
+        members = [Member(i, config, run_dir, "bench", member_seed(seed, i)) for i in range(size)]
+        for member in members:
+            member.shared_begin(0, 0)
+        published = [member.publish() for member in members]
+
+        def one_round() -> int:
+            nonlocal published
+            pieces = [member.shared_sample(0, n_steps, *published) for member in members]
+            outs = [member.shared_learn(0, 0.0, *[pieces[h][i] for h in range(size)])
+                    for i, member in enumerate(members)]
+            published = [out[0] for out in outs]
+            return sum(piece[0].horizon * piece[0].batch_size for host in pieces for piece in host)
+
+        warm_until = time.perf_counter() + min(2.0, seconds / 4)
+        while time.perf_counter() < warm_until:
+            one_round()
+        before = [dict(m._generation["timing"]) for m in members]
+        steps, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            steps += one_round()
+        wall = time.perf_counter() - start
+        timing = {k: sum(m._generation["timing"][k] - b[k] for m, b in zip(members, before, strict=True))
+                  for k in ("sample", "update", "write")}
+        summaries = [member.shared_end(0) for member in members]
+        updates = results.read(run_dir, "updates")
+    phases = {k: v / wall for k, v in timing.items()}
+    phases["other"] = max(0.0, 1.0 - sum(phases.values()))
+    episodes = sum(s["episodes"] for s in summaries)
+    return {"end_to_end_agent_steps_per_s": steps / wall, "updates": int(len(updates)), "episodes": episodes,
+            "seconds": wall, "time_share": phases,
+            "active_share": float(updates.samples.sum()) / max(1, sum(s["env_steps"] for s in summaries)),
+            "mean_success": float(np.mean([s["mean_success"] for s in summaries]))}
+
+
 def end_to_end(config: Config, seconds: float, seed: int = 0) -> dict[str, Any]:
     """Agent-steps/s of one in-process member training on the real worlds (module doc, 2)."""
+    if config.population.interaction == "shared":
+        return end_to_end_shared(config, seconds, seed)
     config = config.model_copy(update={
         "evolution": config.evolution.model_copy(update={"interval_episodes": 10**9}),
         "population": config.population.model_copy(update={"num_rollout_workers": 0})})

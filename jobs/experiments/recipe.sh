@@ -10,7 +10,8 @@ cd "$(dirname "$0")/../.."
 OUT=${1:-/work/runs/recipe}
 BUDGET=${2:-1500000}
 BIN=${MAPPER_PBT:-.venv/bin/mapper-pbt}
-export OMP_NUM_THREADS=1 RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0
+# RAY_worker_niceness=0: Ray starts workers at niceness 15, which starves a run on a machine doing anything else
+export OMP_NUM_THREADS=1 RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 RAY_worker_niceness=0
 mkdir -p "$OUT"
 # name | overrides  (the order is the order they run in: first seeds of every scheme, then more seeds)
 VARIANTS=(
