@@ -5,6 +5,7 @@
 # Runs that completed are skipped, runs that were interrupted are resumed (--resume), so the script can be
 # started again after a stop, on this machine or on another one with the run directories copied over.
 # Then: python analysis/experiments.py OUTPUT_DIR   (compact Parquet + figures in docs/experiments/)
+# Two queues may run side by side on disjoint run names (ONLY=...), never two on the same run.
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 OUT=${1:-/work/runs/recipe}
@@ -22,12 +23,14 @@ VARIANTS=(
   "shared-paper|--set population.interaction=shared --set a2c.recipe=paper"
 )
 SEEDS=${SEEDS:-"0 1 2"}
+ONLY=${ONLY:-.}  # a regular expression on the run name: run only those (e.g. ONLY='^self-' for one arm)
 for seed in $SEEDS; do
   for entry in "${VARIANTS[@]}"; do
     name=${entry%%|*}; overrides=${entry#*|}
     # 2 seeds suffice for the evolution-off and paper-recipe arms (the issue's minimum)
     if [[ $seed == 2 && $name != *-evo ]]; then continue; fi
     run="$name-s$seed"
+    [[ $run =~ $ONLY ]] || continue
     status=$(.venv/bin/python -c "from mapper_pbt import results; import sys
 m = results.read('$OUT/$run', 'run'); print(m.status.iloc[0] if len(m) else 'none')" 2>/dev/null || echo none)
     if [[ $status == completed ]]; then echo "skip $run (completed)"; continue; fi
