@@ -274,6 +274,11 @@ class PopulationConfig(_Section):
         "every world holds agents of every member, slot k belonging to member k mod size, all acting "
         "with their members' current weights and each member learning from its own slots only.")
     mixed_share: float = Field(0.5, ge=0.0, lt=1.0, description="'mixed': share of agents driven by others.")
+    shared_weight_refresh: int = Field(1, ge=1, le=1000, description="'shared': rounds between refreshes of the "
+                                       "other members' weights in a member's worlds. 1 (default): every agent "
+                                       "acts with its member's latest weights (updates.policy_lag = 0); R > 1 "
+                                       "moves R times less weight data between nodes (a population of 64 moves "
+                                       "63 x 0.5 MB into each node per refresh) at up to R - 1 updates of lag.")
     max_restarts: int = Field(3, ge=0, description="Ray restarts of a dead member actor.")
     member_timeout_s: float = Field(600.0, gt=0.0, description="How long the coordinator waits for a member's "
                                     "generation before going on without it.")

@@ -436,13 +436,19 @@ class Coordinator:
         interval = self.config.evolution.interval_episodes
         n_steps = None if self.config.a2c.returns == "monte_carlo" else self.config.a2c.n_steps
         published = {m: self.members[m].publish.remote() for m in member_ids}
+        acting = published  # the weights the other members' slots act with (refreshed every R rounds)
+        refresh = self.config.population.shared_weight_refresh
         hook = self.hooks.get("after_dispatch")
         first = True
         stopped = False
+        round_index = 0
         while True:
+            if round_index % refresh == 0:
+                acting = published
+            round_index += 1
             try:
                 pieces = {h: self._submit(h, "shared_sample", size, generation, n_steps,
-                                          *[published[j] for j in member_ids]) for h in member_ids}
+                                          *[acting[j] for j in member_ids]) for h in member_ids}
                 outs = {m: self._submit(m, "shared_learn", 2, generation, self.elapsed_s,
                                         *[pieces[h][index] for h in member_ids])
                         for index, m in enumerate(member_ids)}

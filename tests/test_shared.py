@@ -78,6 +78,13 @@ def test_each_member_updates_on_exactly_its_own_slots_of_every_world(tmp_path):
     assert (counts[0] == counts[1]).all() and (counts >= 3).all().all()
 
 
+def test_refreshing_other_members_weights_every_r_rounds_bounds_the_lag_by_r_minus_1(tmp_path):
+    *_, summaries = shared_run(tmp_path, "population.shared_weight_refresh=2")
+    assert all(not s["failures"] for s in summaries)
+    lag = results.read(tmp_path, "updates").policy_lag
+    assert lag.max() == 1 and lag.min() == 0  # a member's own slots on other hosts act 0 or 1 update late
+
+
 def test_episode_return_and_own_success_are_the_members_own_slots():
     config = load_config(None, TINY)
     worker = RolloutWorker(config.stage_env(0), 2, 5, config.model, config.a2c, shared=(1, 2))
