@@ -151,3 +151,14 @@ def test_asynchronous_member_updates_per_batch(tmp_path):
     assert member.rollouts.pending() == 1  # the next rollout is already asked for, across generations
     member.run_generation(1, 0)
     assert set(results.read(tmp_path, "episodes").generation) == {0, 1}
+
+
+def test_monte_carlo_member_updates_once_per_episode_of_its_worlds(tmp_path):
+    member = Member(0, tiny_config("a2c.returns=monte_carlo", "evolution.interval_episodes=4"), tmp_path, "run",
+                    seed=2)
+    summary = member.run_generation(0, 0)
+    episodes = results.read(tmp_path, "episodes")
+    updates = results.read(tmp_path, "updates")
+    # Algorithm 1's inner loop: every update follows one whole episode of each of the 2 worlds.
+    assert summary["updates"] == len(updates) and summary["episodes"] == len(episodes) == 2 * len(updates)
+    assert (episodes.steps <= 16).all()

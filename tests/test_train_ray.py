@@ -120,27 +120,33 @@ def local_ray():
     remote.disconnect()
 
 
-def test_a_killed_member_restarts_from_its_checkpoint_and_loses_no_row(tmp_path, local_ray):
+def kill_member_mid_generation(ray, config, run_dir, wait_s):
+    """Run generation 0, kill member 1 (Ray restarts it) ``wait_s`` into generation 1, run generation 2."""
     from mapper_pbt import remote
-    from mapper_pbt.config import load_config
 
-    ray = local_ray
-    # Long enough generations (K = 40) that the kill lands while member 1 is training.
-    config = load_config(SMOKE, [*TINY, "evolution.interval_episodes=40", "run.max_generations=3"])
-    run_dir = tmp_path / "kill"
-    job = remote.launch(config, run_dir, "kill")
+    job = remote.launch(config, run_dir, run_dir.name)
     try:
         first = job.step()
         assert not first["failures"], first["failures"]
         pid = ray.get(job.members[1].pid.remote())
         ref = job.coordinator.step.remote()
-        time.sleep(1.0)
+        time.sleep(wait_s)
         ray.kill(job.members[1], no_restart=False)
-        second = ray.get(ref, timeout=180)
+        second = ray.get(ref, timeout=240)
         third = job.step()
         new_pid = ray.get(job.members[1].pid.remote())
     finally:
         job.close()
+    return pid, new_pid, second, third
+
+
+def test_a_killed_member_restarts_from_its_checkpoint_and_loses_no_row(tmp_path, local_ray):
+    from mapper_pbt.config import load_config
+
+    # Long enough generations (K = 40) that the kill lands while member 1 is training.
+    config = load_config(SMOKE, [*TINY, "evolution.interval_episodes=40", "run.max_generations=3"])
+    run_dir = tmp_path / "kill"
+    pid, new_pid, second, third = kill_member_mid_generation(local_ray, config, run_dir, wait_s=1.0)
     # Ray restarted member 1 (a new process), whose constructor reloaded generation 0, and retried the call.
     assert new_pid != pid
     assert second["reports"][1]["restored_generation"] == 0, second
@@ -251,25 +257,11 @@ def test_shared_population_on_real_ray_selects_checkpoints_and_resumes_without_d
 
 
 def test_a_killed_shared_member_rolls_the_generation_back_and_loses_no_row(tmp_path, local_ray):
-    from mapper_pbt import remote
     from mapper_pbt.config import load_config
 
-    ray = local_ray
     config = load_config(SMOKE, [*TINY, *SHARED, "evolution.interval_episodes=40", "run.max_generations=3"])
     run_dir = tmp_path / "kill-shared"
-    job = remote.launch(config, run_dir, "kill-shared")
-    try:
-        first = job.step()
-        assert not first["failures"], first["failures"]
-        pid = ray.get(job.members[1].pid.remote())
-        ref = job.coordinator.step.remote()
-        time.sleep(1.5)
-        ray.kill(job.members[1], no_restart=False)
-        second = ray.get(ref, timeout=240)
-        third = job.step()
-        new_pid = ray.get(job.members[1].pid.remote())
-    finally:
-        job.close()
+    pid, new_pid, second, third = kill_member_mid_generation(local_ray, config, run_dir, wait_s=1.5)
     assert new_pid != pid
     assert second["shared_attempts"] == 2  # the kill ended attempt 1; everyone rolled back, then ran it again
     assert not second["failures"] and not third["failures"], (second["failures"], third["failures"])
