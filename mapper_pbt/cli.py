@@ -1,4 +1,4 @@
-"""The ``mapper-pbt`` command: train, eval, bench, render, report, maps.
+"""The ``mapper-pbt`` command: train, eval, bench, render, policy, report, maps.
 
 Every error a user can cause ends as one line ``error: ...`` naming the field, the value and what was expected,
 with exit status 2; no traceback from inside the library.
@@ -21,7 +21,11 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--run-id", help="run id (default: a timestamp; under `ray job submit`, the submission id)")
     p.add_argument("--output", help="results directory (default: the config's run.output)")
     p.add_argument("--address", help="Ray cluster address (default: RAY_ADDRESS, else an embedded local Ray)")
-    p.add_argument("--resume", metavar="RUN_ID", help="continue RUN_ID from its last complete generation")
+    p.add_argument("--resume", metavar="RUN_ID", help="continue RUN_ID from its last complete generation "
+                   "(also a run directory copied from another machine into --output)")
+    p.add_argument("--init-from", metavar="POLICY_OR_RUN",
+                   help="start every member from these weights: a shipped policy (mapper, ...), a run "
+                        "directory (its best member of the latest complete generation) or a member checkpoint")
     p.add_argument("--quiet", action="store_true", help="no per-generation progress lines")
 
 
@@ -29,12 +33,16 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="evaluate methods on a fixed, seeded suite")
     p.add_argument("--suite", required=True, help="suite YAML (see jobs/eval/)")
     p.add_argument("--method", action="append", required=True,
-                   help="a checkpoint file or run directory of a trained policy, or 'lra_star' (repeatable)")
+                   help="'lra_star', 'random', a shipped policy (mapper, mapper-no-traj, mapper-no-guid, "
+                        "primal-star), a checkpoint file or run directory, or NAME=SPEC (repeatable)")
     p.add_argument("--output", default="results", help="results directory")
     p.add_argument("--run-id", help="run id of this evaluation")
     p.add_argument("--address", help="Ray cluster address (default: RAY_ADDRESS, else an embedded local Ray)")
     p.add_argument("--episodes", type=int, help="override the episodes per setting")
-    p.add_argument("--sample", action="store_true", help="sample actions instead of acting greedily")
+    p.add_argument("--greedy", action="store_true",
+                   help="learned policies take the most likely action (default: sampled, as the paper's "
+                        "stochastic policy; the `acting` column says which)")
+    p.add_argument("--sample", action="store_true", help="sample actions (the default; kept for old scripts)")
     p.add_argument("--workers", type=int, default=None, help="parallel episode workers (default: CPUs)")
 
 
@@ -70,9 +78,27 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=None, help="at most this many steps")
     p.add_argument("--policy", default="random",
-                   help="'random', 'lra_star', or a checkpoint file / run directory of a trained policy")
+                   help="'random', 'lra_star', a shipped policy (mapper, ...), or a checkpoint file / run "
+                        "directory of a trained policy")
+    p.add_argument("--greedy", action="store_true", help="a learned policy takes the most likely action "
+                   "(default: sampled)")
     p.add_argument("--cell-px", type=int, default=8)
     p.add_argument("--fps", type=int, default=8)
+
+
+def _add_policy(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("policy", help="shipped policies: export a trained run into policies/<name>/, list them")
+    psub = p.add_subparsers(dest="policy_command", required=True)
+    e = psub.add_parser("export", help="write a run's best member of its latest complete generation to "
+                        "policies/<name>/ (weights.pt + manifest.json)")
+    e.add_argument("run_dir", help="a run directory or a member checkpoint file")
+    e.add_argument("--name", required=True, help="policy name: mapper, mapper-no-traj, mapper-no-guid, "
+                   "primal-star, or another")
+    e.add_argument("--to", help="policies directory (default: $MAPPER_PBT_POLICIES, else the checkout's policies/)")
+    e.add_argument("--force", action="store_true", help="replace an existing policies/<name>/")
+    lst = psub.add_parser("list", help="the shipped policies and whether each is present")
+    lst.add_argument("--root", help="policies directory (default: $MAPPER_PBT_POLICIES or policies/)")
+    lst.add_argument("--json", action="store_true")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -82,6 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_eval(sub)
     _add_bench(sub)
     _add_render(sub)
+    _add_policy(sub)
     r = sub.add_parser("report", help="execute the analysis notebooks on a run and write figures and a summary")
     r.add_argument("run_dir")
     r.add_argument("--out", help="output directory (default: <run_dir>/report)")
@@ -109,6 +136,10 @@ def main(argv: list[str] | None = None) -> int:
             from .episode import main_render
 
             return main_render(args)
+        if args.command == "policy":
+            from .policies import main_policy
+
+            return main_policy(args)
         if args.command == "report":
             from .report import main_report
 

@@ -1,8 +1,9 @@
 """Run one episode with a chosen controller and render it: ``mapper-pbt render``.
 
 A controller is a callable ``act(world) -> actions [B*N]`` over a BatchedWorld. ``'random'`` is built in;
-``'lra_star'`` and trained-policy checkpoints are resolved by :func:`load_controller` when those modules are
-installed (baselines, learner).
+``'lra_star'``, shipped policies (``mapper``, ... see :mod:`mapper_pbt.policies`) and trained-policy
+checkpoints are resolved by :func:`load_controller`. Learned policies sample their actions (the paper's
+stochastic policy) unless ``greedy``.
 """
 
 from __future__ import annotations
@@ -29,21 +30,29 @@ def random_controller(seed: int = 0) -> Controller:
     return act
 
 
-def load_controller(spec: str, env_config: EnvConfig, seed: int = 0, greedy: bool = True) -> Controller:
-    """'random', 'lra_star', or a checkpoint file / run directory of a trained policy."""
+def _is_policy(spec: str) -> bool:
+    from .policies import is_name
+
+    return Path(spec).exists() or is_name(spec)
+
+
+def load_controller(spec: str, env_config: EnvConfig, seed: int = 0, greedy: bool = False) -> Controller:
+    """'random', 'lra_star', a shipped policy name, or a checkpoint file / run directory of a trained
+    policy."""
     if spec == "random":
         return random_controller(seed)
     if spec == "lra_star":
         from .baselines.lra_star import LRAStarController
 
         return LRAStarController(env_config)
-    path = Path(spec)
-    if path.exists():
+    if _is_policy(spec):
         from .policy_io import policy_controller
 
-        return policy_controller(path, env_config, seed=seed, greedy=greedy)
-    raise ConfigError(f"policy {spec!r}: expected 'random', 'lra_star', or an existing checkpoint file or run "
-                      "directory")
+        return policy_controller(spec, env_config, seed=seed, greedy=greedy)
+    from .policies import known_names
+
+    raise ConfigError(f"policy {spec!r}: expected 'random', 'lra_star', a shipped policy ({', '.join(known_names())}"
+                      "), or an existing checkpoint file or run directory")
 
 
 def run_episode(env_config: EnvConfig, controller: Controller, seed: int = 0, max_steps: int | None = None,
@@ -68,7 +77,7 @@ def run_episode(env_config: EnvConfig, controller: Controller, seed: int = 0, ma
 def main_render(args: Any) -> int:
     config = load_config(args.config, args.overrides)
     env = config.stage_env(0)
-    if args.config is None and args.policy not in ("random", "lra_star") and Path(args.policy).exists():
+    if args.config is None and args.policy not in ("random", "lra_star") and _is_policy(args.policy):
         from .policy_io import training_env
 
         env = training_env(args.policy)  # a policy plays in the world layout it was trained in
@@ -87,7 +96,7 @@ def main_render(args: Any) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".gif", ".svg"):
         raise ConfigError(f"--out {args.out!r}: expected a .gif or .svg file name")
-    controller = load_controller(args.policy, env, seed=args.seed)
+    controller = load_controller(args.policy, env, seed=args.seed, greedy=getattr(args, "greedy", False))
     metrics, frames = run_episode(env, controller, seed=args.seed, max_steps=args.steps, record=True)
     from .render import save_gif, save_svg
 

@@ -1,7 +1,8 @@
 """``mapper-pbt eval``: every method on the same fixed, seeded test sets; one ``eval`` row per episode.
 
     suite    = load_suite(FILE)                        (pydantic: frozen, unknown keys are errors)
-    methods  = --method ...                            ('random', 'lra_star', a checkpoint, NAME=CHECKPOINT)
+    methods  = --method ...                            ('random', 'lra_star', a shipped policy name such as
+                                                       'mapper', a checkpoint or run dir, NAME=SPEC)
     check every method against every setting           (maps, task sizes, checkpoint compatibility) -- a
                                                        MapperError listing every problem, before anything runs
     tasks    = (method, setting, a few episodes)       (suite.episodes_per_task; the largest settings first)
@@ -14,7 +15,11 @@
 Fixed test sets: episode e of setting s is played in a fresh one-world BatchedWorld seeded
 :func:`episode_seed` (suite seed, s, e), whatever the method. The world draws starts, goals, which
 obstacles are non-cooperative and every dynamic obstacle's goals from that seed alone, so every method
-meets the same episode. Policies act greedily unless ``--sample``.
+meets the same episode. Evaluation seeds carry bit 46 (:data:`EVAL_SEED_DOMAIN`), which no training world
+seed has (training seeds are 32-bit draws plus a world index), so no evaluation episode is a training
+episode. Learned policies sample their actions, as the paper's stochastic policy does (``acting``
+'sampled'); ``--greedy`` takes the argmax instead ('greedy'). Both kinds of rows can share one run
+directory: a method is refused only when its rows of the same suite and acting are there already.
 
 The environment of a method in a setting (:func:`method_env`): the setting's world; the observation and
 guidance a trained policy was trained with (its run's config; the ablations differ exactly there), or the
@@ -54,6 +59,9 @@ from .errors import ConfigError, MapperError
 from .results import ResultWriter
 
 BUILTIN_METHODS = ("lra_star", "random")
+#: Bit 46 of every evaluation world seed: training world seeds stay below 2**33 (a 32-bit SeedSequence draw
+#: plus the world's index in its worker), so the two sets of episodes are disjoint by construction.
+EVAL_SEED_DOMAIN = 1 << 46
 _RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:+-]*")
 _METHOD_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
 
@@ -172,15 +180,17 @@ def load_suite(path: str | Path) -> Suite:
 
 def episode_seed(base_seed: int, setting: str, episode: int) -> int:
     """The world seed of episode ``episode`` of ``setting``: a hash, so it depends on neither the order of
-    the settings nor the methods; 47 bits (the world keeps 48)."""
+    the settings nor the methods; 46 bits of hash with bit 46 set (:data:`EVAL_SEED_DOMAIN`; the world
+    keeps 48)."""
     digest = hashlib.blake2b(f"{base_seed}/{setting}/{episode}".encode(), digest_size=8).digest()
-    return int.from_bytes(digest, "little") & (2**47 - 1)
+    return (int.from_bytes(digest, "little") & (EVAL_SEED_DOMAIN - 1)) | EVAL_SEED_DOMAIN
 
 
 # ---------------------------------------------------------------------- methods
 @dataclass(frozen=True)
 class Method:
-    """``name``: the `method` column; ``spec``: 'lra_star', 'random' or a checkpoint path."""
+    """``name``: the `method` column; ``spec``: 'lra_star', 'random', a shipped policy name or a checkpoint
+    path."""
 
     name: str
     spec: str
@@ -191,8 +201,13 @@ class Method:
 
 
 def parse_method(text: str) -> Method:
-    """'lra_star', 'random', a checkpoint file or run directory, or NAME=CHECKPOINT (to name the column)."""
+    """'lra_star', 'random', a shipped policy name ('mapper', ...), a checkpoint file or run directory, or
+    NAME=SPEC (to name the column)."""
+    from .policies import is_name
+
     if text in BUILTIN_METHODS:
+        return Method(text, text)
+    if not Path(text).exists() and is_name(text):
         return Method(text, text)
     if not Path(text).exists() and "=" in text:
         name, spec = text.split("=", 1)
@@ -200,8 +215,11 @@ def parse_method(text: str) -> Method:
             return Method(name, spec)
     path = Path(text)
     if not path.exists():
-        raise ConfigError(f"--method {text!r}: expected {' or '.join(map(repr, BUILTIN_METHODS))}, an "
-                          "existing checkpoint file or run directory, or NAME=CHECKPOINT")
+        from .policies import known_names
+
+        raise ConfigError(f"--method {text!r}: expected {' or '.join(map(repr, BUILTIN_METHODS))}, a shipped "
+                          f"policy ({', '.join(known_names())}), an existing checkpoint file or run directory, "
+                          "or NAME=SPEC")
     resolved = path.resolve()
     name = resolved.stem if resolved.is_file() else resolved.name
     return Method(name, text)
@@ -230,11 +248,16 @@ class EvalTask:
     map: str
     env: EnvConfig
     episodes: tuple[tuple[int, int], ...]  # (episode index, world seed)
-    greedy: bool = True
+    greedy: bool = False
 
     @property
     def checkpoint(self) -> str | None:
         return None if self.spec in BUILTIN_METHODS else self.spec
+
+    @property
+    def acting(self) -> str | None:
+        """The `acting` column: 'sampled' or 'greedy' for a learned policy, None for a planner or random."""
+        return None if self.checkpoint is None else ("greedy" if self.greedy else "sampled")
 
 
 def make_world(env: EnvConfig, seed: int):
@@ -250,7 +273,7 @@ def _base_row(task: EvalTask, episode: int, seed: int) -> dict[str, Any]:
     world = task.env.world
     return {"run_id": task.run_id, "method": task.method, "suite": task.suite, "setting": task.setting,
             "map": task.map, "num_agents": world.num_agents, "num_dynamic": world.num_dynamic, "seed": seed,
-            "episode": episode, "checkpoint": task.checkpoint}
+            "episode": episode, "checkpoint": task.checkpoint, "acting": task.acting}
 
 
 def _failed_row(task: EvalTask, episode: int, seed: int, error: BaseException) -> dict[str, Any]:
@@ -334,7 +357,7 @@ class Plan:
         return sum(len(t.episodes) for t in self.tasks)
 
 
-def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = True) -> Plan:
+def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = False) -> Plan:
     """Check every method against every setting and cut the suite into tasks; EvaluationError listing
     every problem found, before anything runs."""
     from .maps import load_map
@@ -448,16 +471,25 @@ def _run_ray(tasks: Sequence[EvalTask], address: str | None, workers: int | None
             remote.disconnect()
 
 
-def _check_fresh(run_dir: Path, suite: str, methods: Sequence[Method]) -> None:
+def _check_fresh(run_dir: Path, suite: str, methods: Sequence[Method], greedy: bool = False) -> None:
+    """Refuse methods whose rows of ``suite`` with the same acting are there already (learned policies'
+    sampled and greedy rows may share a run directory; a planner's rows appear once)."""
     from .results import read
 
     existing = read(run_dir, "eval")
     if not len(existing):
         return
-    taken = sorted(set(existing.loc[existing["suite"] == suite, "method"]) & {m.name for m in methods})
+    rows = existing[existing["suite"] == suite]
+    acting = rows["acting"].fillna("")
+    wanted = "greedy" if greedy else "sampled"
+    taken = sorted({m.name for m in methods if m.builtin and (rows["method"] == m.name).any()}
+                   | {m.name for m in methods if not m.builtin
+                      and ((rows["method"] == m.name) & acting.isin([wanted, ""])).any()})
     if taken:
         raise EvaluationError(f"run directory {str(run_dir)!r} already holds eval rows of suite {suite!r} "
-                              f"for method(s) {taken}; expected a new --run-id (or another method name)")
+                              f"for method(s) {taken}" + ("" if all(m.builtin for m in methods if m.name in taken)
+                                                          else f" acting {wanted}")
+                              + "; expected a new --run-id (or another method name)")
 
 
 def summarize(rows: Sequence[Mapping[str, Any]], suite: Suite) -> str:
@@ -471,6 +503,8 @@ def summarize(rows: Sequence[Mapping[str, Any]], suite: Suite) -> str:
     order = [s.name for s in suite.settings if s.name in set(frame["setting"])]
     lines = []
     if len(ok):
+        ok = ok.assign(method=[m if not isinstance(a, str) else f"{m} ({a})"
+                               for m, a in zip(ok["method"], ok["acting"], strict=True)])
         table = ok.pivot_table(index="method", columns="setting", values="success_rate", aggfunc="mean")
         table = table.reindex(columns=[s for s in order if s in table.columns])
         lines.append("mean success rate (method x setting):")
@@ -533,11 +567,14 @@ def main_eval(args: Any) -> int:
     if args.workers is not None and args.workers < 0:
         raise ConfigError(f"--workers {args.workers}: expected >= 0 (0 = in this process, no Ray)")
     run_dir = Path(args.output) / run_id
-    _check_fresh(run_dir, suite.name, methods)
-    the_plan = plan(suite, methods, run_id, greedy=not args.sample)
+    if args.greedy and args.sample:
+        raise ConfigError("--greedy and --sample: expected one (learned policies sample by default)")
+    _check_fresh(run_dir, suite.name, methods, greedy=args.greedy)
+    the_plan = plan(suite, methods, run_id, greedy=args.greedy)
     where = "in this process" if args.workers == 0 else "on Ray"
     print(f"eval {run_id}: suite {suite.name!r}, {len(suite.settings)} settings x {len(methods)} methods "
-          f"({', '.join(m.name for m in methods)}), {the_plan.episodes} episodes in {len(the_plan.tasks)} "
+          f"({', '.join(m.name for m in methods)}; learned policies {'greedy' if args.greedy else 'sampled'}), "
+          f"{the_plan.episodes} episodes in {len(the_plan.tasks)} "
           f"tasks {where}; results in {run_dir / 'eval'}", flush=True)
     _warm_kernels()
     writer = ResultWriter(run_dir, run_id, "eval")

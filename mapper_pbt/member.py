@@ -102,6 +102,13 @@ def member_seeds(seed: int) -> tuple[int, int]:
     return int(learner_seed), int(rollout_seed)
 
 
+def initial_weights_path(run_dir: str | Path) -> Path:
+    """``<run>/init/weights.pt``: the weights ``train --init-from`` gives every member that has no checkpoint
+    yet (a state dict of tensors, as ``policies/<name>/weights.pt``). It lives in the run directory, so a
+    member restarted before the first checkpoint, and a copied run, start from it too."""
+    return Path(run_dir) / "init" / "weights.pt"
+
+
 def find_checkpoint(run_dir: str | Path, member_id: int) -> int | None:
     """The newest generation, at or before the latest complete one, holding this member's file.
 
@@ -156,6 +163,7 @@ class Member:
     def _restore(self) -> None:
         generation = find_checkpoint(self.run_dir, self.member_id)
         if generation is None:
+            self._load_initial_weights()
             return
         state = checkpoint.load_member(self.run_dir, generation, self.member_id)
         self.learner.load_state_dict(state["learner"])
@@ -173,6 +181,13 @@ class Member:
                 pass  # a different number of rollout workers now: they start from their own seeds
         self._push_weights()
         self.restored_generation = generation
+
+    def _load_initial_weights(self) -> None:
+        # train --init-from: the network starts from these weights, Adam and the counters from scratch.
+        path = initial_weights_path(self.run_dir)
+        if path.is_file():
+            self.learner.set_weights({name: np.asarray(value) for name, value in checkpoint.load_state(path).items()})
+            self._push_weights()
 
     def checkpoint_state(self) -> dict[str, Any]:
         """Everything a restarted member needs: learner (weights + Adam), counters, stage, rollout RNGs."""

@@ -1,7 +1,9 @@
 """Trained policies as controllers: find a member checkpoint, read how it was trained, act with it.
 
-A *policy spec* is a member checkpoint file (``<run>/checkpoints/generation=<g>/member_<i>.pt``) or a run
-directory. For a run directory the checkpoint is the one of the latest complete generation
+A *policy spec* is a member checkpoint file (``<run>/checkpoints/generation=<g>/member_<i>.pt``), a run
+directory, or a shipped policy (:mod:`mapper_pbt.policies`: a name such as ``mapper``, or a
+``policies/<name>/`` directory, whose ``manifest.json`` carries the training config).
+For a run directory the checkpoint is the one of the latest complete generation
 (``checkpoints/latest.json``) and, in it, the best member: the ``best_member_id`` of that generation's
 ``selection`` rows (after selection the replaced members hold its weights anyway); without selection rows,
 the member with the highest mean success over its episodes of that generation; failing both, the lowest
@@ -155,7 +157,13 @@ def _model_weights(state: Mapping[str, Any], path: Path) -> dict[str, np.ndarray
 
 
 def load_checkpoint(spec: str | Path) -> PolicyCheckpoint:
-    """Resolve ``spec`` and read its member file and training config."""
+    """Resolve ``spec`` and read its member file and training config (a shipped policy: its weights and
+    manifest)."""
+    from . import policies
+
+    shipped = policies.find(spec)
+    if shipped is not None:
+        return policies.load_policy_checkpoint(shipped)
     path, run_dir, generation, member_id = resolve(spec)
     state = checkpoint.load_state(path)
     return PolicyCheckpoint(path, run_dir, generation, member_id, _training_config(state, path, run_dir),

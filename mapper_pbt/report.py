@@ -296,6 +296,12 @@ def eval_label(method: str, checkpoint: str | None = None) -> str:
         return "LRA*"
     if isinstance(checkpoint, str) and checkpoint:
         path = Path(checkpoint)
+        manifest_file = path.parent / "manifest.json"  # a shipped policy: policies/<name>/weights.pt
+        if path.name == "weights.pt" and manifest_file.is_file():
+            try:
+                return method_label(json.loads(manifest_file.read_text()).get("config"))
+            except (OSError, ValueError, AttributeError):
+                pass
         run_dir = path.parent.parent.parent if path.parent.parent.name == "checkpoints" else None
         if run_dir is not None and (run_dir / "run").is_dir():
             manifest = results.read(run_dir, "run")

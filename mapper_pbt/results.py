@@ -186,6 +186,8 @@ RUN = TableSpec("run", (
     _c("start_time", "timestamp"),
     _c("end_time", "timestamp", "null while running", nullable=True),
     _c("status", "string", "running, completed, failed, stopped"),
+    _o("init_from_json", "string", "train --init-from: where the initial weights came from (JSON)"),
+    _o("budget_json", "string", "agent-steps, generations, wall time and machines of the run (JSON), at its end"),
 ), partition=None, sort_keys=())
 
 EVAL = TableSpec("eval", (
@@ -212,6 +214,7 @@ EVAL = TableSpec("eval", (
     _c("error", "string", "the error message when status != ok", nullable=True),
     _o("checkpoint", "string"),
     _o("steps", "int64"),
+    _o("acting", "string", "a learned policy's actions: sampled (the default) or greedy; null for planners"),
 ), partition="setting",
    sort_keys=("setting", "method", "map", "num_agents", "num_dynamic", "seed", "episode"))
 
@@ -389,7 +392,9 @@ class ResultWriter:
     def write_manifest(self, config_json: str | Mapping[str, Any], start_time: dt.datetime,
                        status: str = "running", end_time: dt.datetime | None = None,
                        git_revision: str | None = None,
-                       package_versions_json: str | Mapping[str, str] | None = None) -> Path:
+                       package_versions_json: str | Mapping[str, str] | None = None,
+                       init_from_json: str | Mapping[str, Any] | None = None,
+                       budget_json: str | Mapping[str, Any] | None = None) -> Path:
         """(Re)write the one-row ``run`` manifest atomically; call at the start and again at the end.
         Mappings are dumped as sorted JSON; ``package_versions_json`` defaults to
         :func:`package_versions`."""
@@ -399,10 +404,13 @@ class ResultWriter:
             package_versions_json = package_versions()
         if not isinstance(package_versions_json, str):
             package_versions_json = json.dumps(dict(package_versions_json), sort_keys=True)
+        optional = {name: value if value is None or isinstance(value, str)
+                    else json.dumps(dict(value), sort_keys=True, default=str)
+                    for name, value in (("init_from_json", init_from_json), ("budget_json", budget_json))}
         rows = validate_rows("run", [{
             "run_id": self.run_id, "config_json": config_json, "git_revision": git_revision,
             "package_versions_json": package_versions_json, "start_time": start_time, "end_time": end_time,
-            "status": status}])
+            "status": status, **optional}])
         directory = self.run_dir / "run"
         directory.mkdir(parents=True, exist_ok=True)
         path = directory / "manifest.parquet"

@@ -4,10 +4,16 @@
     run_id  = --resume | --run-id | $RAY_JOB_SUBMISSION_ID (under `ray job submit`) | a timestamp
     run_dir = (--output | run.output) / run_id
     --resume: results.truncate_after(latest complete generation), so no row is written twice
-    write the `run` manifest (status running); connect to Ray (--address | RAY_ADDRESS | embedded local)
+    --init-from POLICY_OR_RUN: its weights (checked against this run's network) -> <run>/init/weights.pt,
+        which every member without a checkpoint loads (member.initial_weights_path)
+    write the `run` manifest (status running; init_from_json: where the weights came from); connect to Ray
     launch the members and the coordinator (mapper_pbt.remote); one coordinator step per generation,
         a progress line after each
-    the manifest again, with the end time and the status: completed, stopped or failed
+    the manifest again, with the end time, the status (completed, stopped or failed) and the budget
+        (budget_json: agent-steps, generations, wall time, and each session's machine)
+
+A run directory copied from another machine (a checkpoint committed to the repository, say) continues
+with ``--resume RUN_ID --output <the directory holding it>``: nothing in it names the old machine's paths.
 
 Ctrl-C or SIGTERM (``ray job stop`` sends it): the running generation's members stop after their current
 update and flush their rows, the coordinator flushes, the manifest says 'stopped', and the command exits
@@ -92,6 +98,96 @@ def git_revision() -> str | None:
     return revision if out.returncode == 0 and revision else None
 
 
+def machine() -> dict[str, Any]:
+    """This machine, for the budget: host name, CPU model, logical cores, platform."""
+    import platform
+    import socket
+
+    model = platform.processor() or None
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"hostname": socket.gethostname(), "cpu_model": model, "cpu_count": os.cpu_count(),
+            "platform": platform.platform()}
+
+
+def describe_network(weights: Mapping[str, Any], image_shape: Any) -> str:
+    image = "x".join(map(str, image_shape))
+    total = sum(int(np.prod(np.shape(v))) for v in weights.values())
+    return f"image {image}, {len(weights)} tensors, {total:,} parameters"
+
+
+def initial_weights(spec: str, config: Config) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The weights ``--init-from spec`` names and the record of where they came from; TrainError (one line
+    naming both networks) when they do not fit this run's network."""
+    from . import policies
+    from .learner import Policy
+    from .policy_io import load_checkpoint
+
+    ckpt = load_checkpoint(spec)
+    target = Policy(config.model, config.env.observation.image_shape, channels_last=False).get_weights()
+    source = ckpt.weights
+    differs = sorted(set(target) ^ set(source)) or [name for name in target
+                                                    if tuple(np.shape(source[name])) != tuple(target[name].shape)]
+    if differs or tuple(ckpt.image_shape) != tuple(config.env.observation.image_shape):
+        first = differs[0] if differs else None
+
+        def shape(w: Mapping[str, Any]) -> str:
+            return "absent" if first not in w else "x".join(map(str, np.shape(w[first])))
+
+        detail = f"; first difference {first}: {shape(source)} vs {shape(target)}" if first else ""
+        ours = describe_network(target, config.env.observation.image_shape)
+        raise TrainError(f"--init-from {spec!r}: network shapes differ: the source's "
+                         f"{describe_network(source, ckpt.image_shape)} vs this run's {ours}{detail}; "
+                         "expected the same model and observation config")
+    shipped = policies.find(spec)
+    manifest = policies.read_manifest(shipped) if shipped is not None else {}
+    kind = "policy" if shipped is not None else ("run" if Path(spec).is_dir() else "checkpoint")
+    record = {"spec": str(spec), "kind": kind,
+              "name": shipped.name if shipped is not None else None, "path": str(ckpt.path.resolve()),
+              "run_dir": None if ckpt.run_dir is None else str(ckpt.run_dir.resolve()),
+              "generation": ckpt.generation, "member_id": ckpt.member_id,
+              "source": manifest.get("source"), "method": manifest.get("method")}
+    for key in ("observation.trajectory", "guidance.enabled"):
+        section, field = key.split(".")
+        trained = getattr(getattr(ckpt.config.env, section), field)
+        wanted = getattr(getattr(config.env, section), field)
+        if trained != wanted:
+            print(f"warning: --init-from {spec!r} was trained with env.{key} = {trained}, this run has {wanted}",
+                  file=sys.stderr, flush=True)
+    return {name: np.asarray(value) for name, value in source.items()}, record
+
+
+def run_budget(run_dir: Path, previous: Mapping[str, Any] | None, session: Mapping[str, Any]) -> dict[str, Any]:
+    """What the run has cost so far: agent-steps (every member's own counter, summed), completed generations,
+    the run's wall time over every session (the coordinator's clock), episodes, and each session's machine."""
+    updates = results.read(run_dir, "updates")
+    agent_steps = int(updates.groupby("member_id")["env_steps"].max().sum()) if len(updates) else 0
+    episodes = int(len(results.read(run_dir, "episodes")))
+    latest = checkpoint.latest_complete(run_dir)
+    wall_time_s = None
+    if latest is not None and checkpoint.coordinator_path(run_dir, latest).is_file():
+        wall_time_s = float(checkpoint.load_coordinator(run_dir, latest).get("elapsed_s", 0.0))
+    sessions = [*((previous or {}).get("sessions") or []), dict(session)]
+    return {"agent_steps": agent_steps, "generations": 0 if latest is None else latest + 1, "episodes": episodes,
+            "wall_time_s": wall_time_s,
+            "session_wall_s": round(sum(float(s.get("wall_s") or 0.0) for s in sessions), 3),
+            "machine": dict(session.get("machine") or {}), "sessions": sessions}
+
+
+def _previous_manifest(run_dir: Path) -> dict[str, Any]:
+    manifest = results.read(run_dir, "run")
+    if not len(manifest):
+        return {}
+    row = manifest.iloc[0]
+    return {key: json.loads(row[key]) for key in ("init_from_json", "budget_json")
+            if isinstance(row.get(key), str) and row[key]}
+
+
 def warm_kernels(config: Config) -> None:
     """Compile (or load) the world's numba kernels once in the driver, so the members of this node find
     them in the on-disk cache instead of all compiling at once."""
@@ -154,10 +250,24 @@ def main_train(args: argparse.Namespace) -> int:
     output = Path(args.output or config.run.output)
     run_dir = output / run_id
     resume = args.resume is not None
+    init_from = getattr(args, "init_from", None)
+    if init_from and resume:
+        raise TrainError(f"--init-from {init_from!r} and --resume {args.resume!r}: a resumed run continues from its "
+                         "own checkpoint (and its recorded initial weights); expected one of them")
+    init = initial_weights(init_from, config) if init_from else None
     start_time = _prepare_run_dir(run_dir, run_id, resume) or dt.datetime.now(dt.UTC)
+    previous = _previous_manifest(run_dir) if resume else {}
+    if init is not None:
+        import torch
+
+        from .member import initial_weights_path
+
+        tensors = {name: torch.from_numpy(value.copy()) for name, value in init[0].items()}
+        checkpoint.save_state(initial_weights_path(run_dir), tensors)
     writer = results.ResultWriter(run_dir, run_id, "driver")
-    manifest = dict(config_json=config.model_dump_json(), start_time=start_time, git_revision=git_revision())
-    writer.write_manifest(status="running", **manifest)
+    manifest = dict(config_json=config.model_dump_json(), start_time=start_time, git_revision=git_revision(),
+                    init_from_json=init[1] if init is not None else previous.get("init_from_json"))
+    writer.write_manifest(status="running", budget_json=previous.get("budget_json"), **manifest)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
 
     from . import remote
@@ -165,6 +275,8 @@ def main_train(args: argparse.Namespace) -> int:
     embedded = remote.connect(args.address, num_cpus=remote.required_cpus(config))
     status, code, job = "failed", 1, None
     started = time.perf_counter()
+    session_start = dt.datetime.now(dt.UTC)
+    cluster_cpus = remote.cluster_cpus()
     try:
         warm_kernels(config)
         job = remote.launch(config, run_dir, run_id)
@@ -191,7 +303,15 @@ def main_train(args: argparse.Namespace) -> int:
     finally:
         if job is not None:
             job.close()
-        writer.write_manifest(status=status, end_time=dt.datetime.now(dt.UTC), **manifest)
+        end_time = dt.datetime.now(dt.UTC)
+        session = {"machine": machine(), "cluster_cpus": cluster_cpus, "start": session_start.isoformat(),
+                   "end": end_time.isoformat(), "wall_s": round(time.perf_counter() - started, 3), "status": status,
+                   "resumed": resume}
+        try:
+            budget = run_budget(run_dir, previous.get("budget_json"), session)
+        except MapperError as error:  # the budget must not hide the run's own outcome
+            budget = {"error": str(error), "sessions": [session]}
+        writer.write_manifest(status=status, end_time=end_time, budget_json=budget, **manifest)
         if embedded:
             remote.disconnect()
     if status == "stopped":
