@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 export RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER := 0
 export OMP_NUM_THREADS := 1
 
-.PHONY: setup run test lint bench clean clean-cache pogema-venv
+.PHONY: setup run test lint bench results clean clean-cache pogema-venv
 
 $(BIN)/mapper-pbt: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,11 @@ lint: setup
 
 test: lint
 	$(BIN)/python -m pytest -q
+
+# docs/results.md, its figures and executed notebooks, from the compact eval rows committed in docs/results/
+# (packed there with `mapper-pbt report <eval run> --pack docs/results`).
+results: setup
+	$(BIN)/mapper-pbt report docs/results --out docs/results --markdown docs/results.md
 
 bench: setup
 	$(BIN)/mapper-pbt bench env --map 32_32 --agents 20 --dynamic 30 --seconds 10

@@ -112,6 +112,10 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="execute the analysis notebooks on a run and write figures and a summary")
     r.add_argument("run_dir")
     r.add_argument("--out", help="output directory (default: <run_dir>/report)")
+    r.add_argument("--markdown", help="write the summary here instead of <out>/summary.md (make results: "
+                   "docs/results.md)")
+    r.add_argument("--pack", metavar="DIR", help="instead: copy run_dir's eval rows into DIR/<suite>/ as one "
+                   "Parquet file per setting (the compact form kept in docs/results/)")
     sub.add_parser("maps", help="list the bundled maps")
     return parser
 

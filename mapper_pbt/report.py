@@ -11,7 +11,11 @@ write a markdown summary; and the data shaping the notebooks share.
                  replay            checkpoints          one episode of the latest run's policy, as a GIF
     execute each with nbclient (a fresh kernel each, a timeout per cell, no network): the parameters
         are injected as a cell after the notebook's ``parameters`` cell, so every path is the report's
-    OUT_DIR/<notebook>.ipynb (executed, with outputs), OUT_DIR/<notebook>*.png, OUT_DIR/summary.md
+    OUT_DIR/<notebook>.ipynb (executed, with outputs), OUT_DIR/<notebook>*.png, OUT_DIR/summary.md (or
+        --markdown PATH: ``make results`` writes docs/results.md from the packed rows in docs/results/)
+
+``--pack OUT``: copy the eval rows of RUN_DIR into OUT/<suite>/eval/, one Parquet file per setting, the
+compact form committed under docs/results/ (``mapper-pbt report results/table1 --pack docs/results``).
 
 The notebooks read Parquet only through :mod:`mapper_pbt.results` and the helpers below (method labels,
 per-generation aggregates, curve statistics, the paper's Table I). This module imports neither torch nor
@@ -313,28 +317,72 @@ def eval_label(method: str, checkpoint: str | None = None) -> str:
     return _label_from_name(method) or method
 
 
+#: Bootstrap resamples of the success-rate interval, and their fixed seed (the report is reproducible).
+BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED = 2000, 0
+
+
+def wilson_interval(successes: float, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval (95 % by default) of a binomial share: used for CSR, the share of episodes in
+    which every agent arrived (one Bernoulli outcome per episode)."""
+    if trials <= 0:
+        return math.nan, math.nan
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def bootstrap_interval(values: Sequence[float], level: float = 0.95, resamples: int = BOOTSTRAP_RESAMPLES,
+                       seed: int = BOOTSTRAP_SEED) -> tuple[float, float]:
+    """A percentile bootstrap interval of the mean over episodes: used for the success rate, a share of agents
+    per episode whose agents are not independent of each other (so no binomial interval over agents)."""
+    import numpy as np
+
+    data = np.asarray(list(values), dtype=float)
+    data = data[np.isfinite(data)]
+    if not len(data):
+        return math.nan, math.nan
+    means = np.random.default_rng(seed).choice(data, size=(resamples, len(data))).mean(axis=1)
+    low, high = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(low), float(high)
+
+
+def method_column(method: str, acting: Any) -> str:
+    """A method's name in the tables: a learned policy's with how it acted, 'mapper (sampled)'."""
+    return f"{method} ({acting})" if isinstance(acting, str) and acting else method
+
+
 def eval_summary(frame: pd.DataFrame) -> pd.DataFrame:
-    """One row per (suite, setting, method): map, map size, agents, dynamic obstacles, episodes (ok and
-    failed), mean success, share of all-success episodes, mean collision rate, mean makespan, mean
-    extra-time ratio, mean decision time per step, and the method's paper column (``paper_method``)."""
-    columns = ["suite", "setting", "map", "map_size", "num_agents", "num_dynamic", "method", "paper_method",
-               "episodes", "failed", "success_rate", "all_success", "collision_rate", "makespan",
-               "extra_time_ratio", "step_time_ms"]
+    """One row per (suite, setting, method, acting): map, map size, agents, dynamic obstacles, episodes (ok
+    and failed), mean success with its 95 % percentile-bootstrap interval over episodes (``success_low``,
+    ``success_high``), the share of all-success episodes (CSR) with its 95 % Wilson interval, the mean
+    collision rate and mean collisions per episode by kind (static, agent, dynamic), mean makespan (of the
+    all-success episodes), mean extra-time ratio, mean decision time per step, and the method's paper
+    column (``paper_method``). ``acting``: 'sampled' or 'greedy' for learned policies, '' for planners."""
+    columns = ["suite", "setting", "map", "map_size", "num_agents", "num_dynamic", "method", "acting",
+               "paper_method", "episodes", "failed", "success_rate", "success_low", "success_high",
+               "all_success", "all_success_low", "all_success_high", "collision_rate", "collisions_static",
+               "collisions_agent", "collisions_dynamic", "makespan", "extra_time_ratio", "step_time_ms"]
     if not len(frame):
         return pd.DataFrame(columns=columns)
-    frame = frame.assign(ok=frame["status"] == "ok")
+    acting = frame["acting"] if "acting" in frame else pd.Series([None] * len(frame), index=frame.index)
+    frame = frame.assign(ok=frame["status"] == "ok", acting=acting.astype(object).where(acting.notna(), ""))
     checkpoints = frame.groupby("method")["checkpoint"].agg(lambda s: s.dropna().iloc[0] if s.notna().any() else None)
     labels = {m: eval_label(m, checkpoints.get(m)) for m in frame["method"].unique()}
-    keys = ["suite", "setting", "map", "num_agents", "num_dynamic", "method"]
+    keys = ["suite", "setting", "map", "num_agents", "num_dynamic", "method", "acting"]
     rows = []
     for key, group in frame.groupby(keys, sort=False):
         ok = group[group["ok"]]
         row = dict(zip(keys, key, strict=True))
         row.update(map_size=map_size(row["map"]), paper_method=labels[row["method"]], episodes=len(group),
                    failed=int((~group["ok"]).sum()))
-        for name in ("success_rate", "collision_rate", "extra_time_ratio", "step_time_ms"):
-            row[name] = float(ok[name].mean()) if len(ok) else math.nan
+        for name in ("success_rate", "collision_rate", "collisions_static", "collisions_agent",
+                     "collisions_dynamic", "extra_time_ratio", "step_time_ms"):
+            row[name] = float(ok[name].astype(float).mean()) if len(ok) else math.nan
+        row["success_low"], row["success_high"] = bootstrap_interval(ok["success_rate"].astype(float))
         row["all_success"] = float(ok["all_success"].astype(float).mean()) if len(ok) else math.nan
+        row["all_success_low"], row["all_success_high"] = wilson_interval(
+            float(ok["all_success"].astype(float).sum()), len(ok))
         row["makespan"] = float(ok["makespan"].astype(float).mean()) if ok["makespan"].notna().any() else math.nan
         rows.append(row)
     out = pd.DataFrame(rows, columns=columns)
@@ -357,6 +405,8 @@ def table1_comparison(summary: pd.DataFrame) -> pd.DataFrame:
     if not len(summary):
         return pd.DataFrame()
     keys = ["suite", "setting", "map", "map_size", "num_agents", "num_dynamic"]
+    summary = summary.assign(method=[method_column(m, a) for m, a in
+                                     zip(summary["method"], summary.get("acting", [""] * len(summary)), strict=True)])
     ours = summary.pivot_table(index=keys, columns="method", values="success_rate", aggfunc="mean", sort=False,
                                dropna=False)
     ours = ours.dropna(how="all")  # dropna=False keeps map sizes of None (random maps) and adds empty combinations
@@ -378,6 +428,49 @@ def table1_comparison(summary: pd.DataFrame) -> pd.DataFrame:
                                          zip(table["map_size"], table["num_agents"], table["num_dynamic"],
                                              strict=True)]
     return table
+
+
+def _with_interval(value: float, low: float, high: float, digits: int = 3) -> str:
+    if not math.isfinite(value):
+        return "-"
+    return f"{value:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def table1_details(summary: pd.DataFrame) -> pd.DataFrame:
+    """Table I in full, one row per setting and method (learned ones once sampled, once greedy when both were
+    evaluated): success with its 95 % bootstrap interval, CSR with its 95 % Wilson interval, collisions per
+    episode by kind, makespan, extra-time ratio, and the paper's success rate for that method and setting."""
+    if not len(summary):
+        return pd.DataFrame()
+    paper = paper_table1().set_index(["map_size", "num_agents", "num_dynamic"])
+    rows = []
+    for _, r in summary.iterrows():
+        label = r["paper_method"]
+        in_paper = label in PAPER_METHODS and (r["map_size"], r["num_agents"], r["num_dynamic"]) in paper.index
+        rows.append({
+            "setting": r["setting"], "method": r["method"], "acting": r.get("acting") or "-",
+            "paper column": label, "episodes": int(r["episodes"]),
+            "success [95% CI]": _with_interval(r["success_rate"], r["success_low"], r["success_high"]),
+            "paper success": (f"{paper.loc[(r['map_size'], r['num_agents'], r['num_dynamic']), label]:.3f}"
+                              if in_paper else "-"),
+            "CSR [95% CI]": _with_interval(r["all_success"], r["all_success_low"], r["all_success_high"]),
+            "collisions static / agent / dynamic": " / ".join(
+                "-" if not math.isfinite(r[c]) else f"{r[c]:.2f}"
+                for c in ("collisions_static", "collisions_agent", "collisions_dynamic")),
+            "makespan": "-" if not math.isfinite(r["makespan"]) else f"{r['makespan']:.1f}",
+            "extra-time ratio": "-" if not math.isfinite(r["extra_time_ratio"]) else f"{r['extra_time_ratio']:.3f}",
+            "failed": int(r["failed"])})
+    return pd.DataFrame(rows)
+
+
+#: How the intervals of table1_details are computed, for the report's text.
+INTERVALS_NOTE = (f"Success: the mean over episodes of the share of agents that arrived, with a 95 % percentile "
+                  f"bootstrap interval over episodes ({BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}; the "
+                  "agents of one episode are not independent, so no binomial interval over agents). CSR: the "
+                  "share of episodes in which every agent arrived, with a 95 % Wilson score interval. Collisions: "
+                  "mean blocked moves per episode by what blocked them. Makespan: mean over all-success episodes. "
+                  "Learned policies act sampled (the paper's stochastic policy) and, where evaluated with "
+                  "`--greedy`, greedily.")
 
 
 # ---------------------------------------------------------------------- goal ranges
@@ -717,7 +810,15 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "run"
 
 
-def write_summary(root: Path, runs: Sequence[RunInfo], jobs: Sequence[NotebookJob], out_dir: Path) -> Path:
+def write_summary(root: Path, runs: Sequence[RunInfo], jobs: Sequence[NotebookJob], out_dir: Path,
+                  markdown: Path | None = None) -> Path:
+    """``out_dir/summary.md``, or ``markdown`` (links then lead from its directory to ``out_dir``)."""
+    path = Path(markdown) if markdown is not None else out_dir / "summary.md"
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def link(target: Path) -> str:
+        return Path(os.path.relpath(target, path.parent.resolve())).as_posix()
+
     lines = [f"# Report: `{root}`", "",
              f"Written {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M:%S} UTC by `mapper-pbt report`; "
              f"{len(runs)} results director{'y' if len(runs) == 1 else 'ies'}: "
@@ -725,16 +826,17 @@ def write_summary(root: Path, runs: Sequence[RunInfo], jobs: Sequence[NotebookJo
     lines += ["## Figures", ""]
     for job in jobs:
         status = "" if job.status == "ok" else f" -- **{job.status}**: {job.error}"
-        lines.append(f"- [{job.name}.ipynb]({job.name}.ipynb) ({job.why}; {job.seconds:.1f} s){status}")
-        for path in job.outputs:
-            lines.append(f"  - [{path.name}]({path.name})")
+        lines.append(f"- [{job.name}.ipynb]({link(out_dir / f'{job.name}.ipynb')}) ({job.why}; "
+                     f"{job.seconds:.1f} s){status}")
+        for output in job.outputs:
+            lines.append(f"  - [{output.name}]({link(output)})")
     if not jobs:
         lines.append("No notebook applies to these tables.")
     lines.append("")
     for job in jobs:
-        for path in job.outputs:
-            if path.suffix.lower() in (".png", ".gif"):
-                lines += [f"![{path.stem}]({path.name})", ""]
+        for output in job.outputs:
+            if output.suffix.lower() in (".png", ".gif"):
+                lines += [f"![{output.stem}]({link(output)})", ""]
     for run in runs:
         if not run.is_training and run.manifest is None:
             continue
@@ -748,7 +850,6 @@ def write_summary(root: Path, runs: Sequence[RunInfo], jobs: Sequence[NotebookJo
             lines += eval_section(run)
     if (out_dir / "table1.md").is_file():
         lines += ["## Table I beside the paper", "", (out_dir / "table1.md").read_text().strip(), ""]
-    path = out_dir / "summary.md"
     path.write_text("\n".join(lines).rstrip() + "\n")
     return path
 
@@ -772,8 +873,8 @@ def _one_line(error: BaseException) -> str:
 
 
 def make_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | None = None,
-                timeout: int = CELL_TIMEOUT_S, only: Iterable[str] | None = None, quiet: bool = False
-                ) -> tuple[Path, list[NotebookJob]]:
+                timeout: int = CELL_TIMEOUT_S, only: Iterable[str] | None = None, quiet: bool = False,
+                markdown: str | os.PathLike[str] | None = None) -> tuple[Path, list[NotebookJob]]:
     """Run the applicable notebooks on ``run_dir`` and write ``summary.md``; returns its path and the jobs."""
     root = Path(run_dir)
     runs = find_runs(root)
@@ -799,14 +900,40 @@ def make_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | N
         job.outputs = _outputs_of(job.name, out_dir, before)
         say(f"{job.name}: {job.status} in {job.seconds:.1f} s ({len(job.outputs)} files)"
             + (f": {job.error}" if job.error else ""))
-    summary = write_summary(root, runs, jobs, out_dir)
+    summary = write_summary(root, runs, jobs, out_dir, None if markdown is None else Path(markdown))
     say(f"wrote {summary}")
     return summary, jobs
 
 
+def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str]) -> list[Path]:
+    """Copy the ``eval`` rows under ``source`` (an eval run directory, or a directory of them) into
+    ``out_root/<suite>/eval/``: one Parquet file per setting (the compact form ``make results`` reads and the
+    repository keeps, e.g. ``docs/results/table1/``). A suite already there is replaced."""
+    runs = [r for r in find_runs(source) if "eval" in r.tables]
+    frame = read_runs(runs, "eval")
+    if not len(frame):
+        raise ReportError(f"--pack: no eval rows under {str(source)!r}; expected eval run directories")
+    written = []
+    for suite, rows in frame.groupby("suite", sort=True):
+        target = Path(out_root) / slug(str(suite))
+        if (target / "eval").is_dir():
+            shutil.rmtree(target / "eval")
+        columns = [c for c in results.EVAL.column_names if c in rows.columns and c != "run_id"]
+        records = [{k: (None if pd.isna(v) else v) for k, v in row.items()}
+                   for row in rows[columns].astype(object).to_dict("records")]
+        with results.ResultWriter(target, slug(str(suite)), "packed", flush_rows=10**9) as writer:
+            writer.append("eval", records)
+        written.append(target)
+    return written
+
+
 def main_report(args: Any) -> int:
     """The ``report`` command; 0 when every notebook ran, 1 when one failed (its error is in summary.md)."""
-    _, jobs = make_report(args.run_dir, getattr(args, "out", None))
+    if getattr(args, "pack", None):
+        for target in pack_eval(args.run_dir, args.pack):
+            print(f"packed {target}")
+        return 0
+    _, jobs = make_report(args.run_dir, getattr(args, "out", None), markdown=getattr(args, "markdown", None))
     failed = [j for j in jobs if j.status != "ok"]
     for job in failed:
         print(f"error: notebook {job.name} failed: {job.error}", file=sys.stderr)

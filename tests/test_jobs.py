@@ -156,3 +156,37 @@ def test_ablations_and_baseline_are_stage1_otherwise(name: str, expected: dict[s
         allowed |= {"population.size", "population.num_rollout_workers"}
         assert config.population.num_rollout_workers >= 2
     assert differences(config, stage1) <= allowed, differences(config, stage1) - allowed
+
+
+@pytest.mark.parametrize(
+    ("name", "stage1_name", "expected"),
+    [
+        ("ablation_no_traj_stage2", "ablation_no_traj", {"curriculum.0.world.goal_range": 15}),
+        ("ablation_no_guid_stage2", "ablation_no_guid", {"curriculum.0.world.goal_range": 15}),
+        ("primal_star_stage2", "primal_star", {"curriculum.0.world.num_agents": 4, "a2c.lr": 5e-5}),
+    ],
+)
+def test_stage2_of_the_ablations_and_baseline_is_the_papers(name: str, stage1_name: str,
+                                                             expected: dict[str, Any]) -> None:
+    """The paper's stage 2: 32x32, 30 dynamic obstacles; the ablations limit goals to 15 cells, PRIMAL* keeps
+    the stage-1 agent count and learning rate. Otherwise the variant's stage 1 on the stage-2 map (the layout
+    the stage-1 weights expect, for --init-from)."""
+    config, stage1, stage2 = load(name), load(stage1_name), load("stage2")
+    values = flat(config.model_dump())
+    for key, value in expected.items():
+        assert values[key] == value, key
+    world = config.stage_env(0).world
+    assert (world.map, world.num_dynamic) == ("32_32", 30)
+    assert len(config.curriculum) == 1
+    if name != "primal_star_stage2":
+        assert world.num_agents == 20 and world.goal_range == 15
+        assert_paper_training_parameters(config)
+    else:
+        assert world.goal_range is None and config.run.algorithm == "a3c"
+    # The network's inputs match the stage-1 run the weights come from.
+    assert config.env.observation == stage1.env.observation
+    assert config.env.guidance == stage1.env.guidance
+    assert config.model == stage1.model
+    outside = {key for key in differences(config, stage2) if not key.startswith("curriculum.0.world.")}
+    assert outside <= {"env.observation.trajectory", "env.guidance.enabled", "a2c.lr", "run.algorithm",
+                       "population.size", "population.num_rollout_workers"}, outside

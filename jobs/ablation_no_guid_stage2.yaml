@@ -1,0 +1,16 @@
+# Ablation "MAPPER w/o guid", stage 2 ("Training Details"): the stage-2 map and crowd with goals limited to
+# 15 cells, as the paper did for this variant ("can hardly converge if we sample goals from the whole map, so
+# we limit the goal sample range to 15 grids"). Continue from the ablation's own stage-1 run:
+#   mapper-pbt train jobs/ablation_no_guid_stage2.yaml --init-from results/<ablation_no_guid stage-1 run>
+
+env:
+  guidance:
+    enabled: false          # the ablation, as jobs/ablation_no_guid.yaml (the stage-1 weights expect it)
+
+curriculum:
+  - name: stage2
+    world:
+      map: "32_32"          # paper stage 2
+      num_agents: 20        # paper stage 2
+      num_dynamic: 30       # paper stage 2
+      goal_range: 15        # paper: the ablations' stage 2 samples goals within 15 cells
