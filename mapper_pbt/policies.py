@@ -293,13 +293,14 @@ class TrainedPolicy:
         return {agent: int(action) for agent, action in zip(agents, actions, strict=True)}
 
     def parallel_env(self, seed: int = 0, render_mode: str | None = None, **world: Any):
-        """A :func:`~mapper_pbt.env.parallel_env` with ``world`` fields (map, num_agents, ...) and this
-        policy's training observation, guidance and reward settings."""
+        """A :func:`~mapper_pbt.env.parallel_env` with ``world`` fields (map, num_agents, ...; the defaults
+        otherwise, not the training stage's) and this policy's training observation, guidance and reward
+        settings, so an ablation's policy sees what it was trained to see."""
         from .config import WorldConfig
         from .env import parallel_env
 
         trained = self.env_config
-        world_config = validate(WorldConfig, {**trained.world.model_dump(), **world}, "parallel_env world options")
+        world_config = validate(WorldConfig, dict(world), "parallel_env world options")
         config = trained.model_copy(update={"world": world_config})
         return parallel_env(seed=seed, render_mode=render_mode, config=config)
 

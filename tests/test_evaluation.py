@@ -243,3 +243,33 @@ def test_an_episode_that_raises_is_recorded_as_failed_and_the_suite_goes_on(tmp_
     assert "RuntimeError: the planner fell over" in failed["error"] and np.isnan(failed["success_rate"])
     assert failed["seed"] == doomed and failed["setting"] == "small" and failed["episode"] == 1
     assert "1 episode(s) failed" in out
+
+
+# ---------------------------------------------------------------------- evaluation seeds vs training seeds
+def test_evaluation_episodes_share_no_seed_with_training_episodes():
+    """Every world seed a training run can use (the in-process worker of each member and the remote rollout
+    workers, from the real constructors) lies below EVAL_SEED_DOMAIN; every episode seed of every suite in
+    jobs/eval lies at or above it, so no evaluation episode is a training episode."""
+    from mapper_pbt.member import member_seed, member_seeds
+    from mapper_pbt.remote import rollout_worker_seed
+    from mapper_pbt.rollout import RolloutWorker
+
+    config = load_config(ROOT / "jobs" / "smoke.yaml", ["population.worlds_per_worker=4"])
+    training: set[int] = set()
+    for run_seed in (0, 1, 12345, 2**62 + 7):
+        for member_id in range(3):
+            seed = member_seed(run_seed, member_id)
+            worker_seeds = [member_seeds(seed)[1]] + [rollout_worker_seed(seed, i) for i in range(2)]
+            for worker_seed in worker_seeds:
+                worker = RolloutWorker(config.stage_env(0), config.population.worlds_per_worker, worker_seed,
+                                       config.model, config.a2c)
+                training.update(int(s) for s in worker.world.seeds)
+    assert len(training) == 4 * 3 * 3 * 4
+    assert max(training) < evaluation.EVAL_SEED_DOMAIN
+    suites = sorted((ROOT / "jobs" / "eval").glob("*.yaml"))
+    assert {p.stem for p in suites} >= {"table1", "table1_small", "goal_range"}
+    for path in suites:
+        suite = load_suite(path)
+        seeds = {episode_seed(suite.seed, s.name, e) for s in suite.settings for e in range(s.episodes)}
+        assert min(seeds) >= evaluation.EVAL_SEED_DOMAIN and max(seeds) < 2**47, path.name  # the world keeps 48
+        assert not seeds & training, path.name
