@@ -1,5 +1,6 @@
 # The paper's second curriculum stage alone: 20 agents and 30 dynamic obstacles on the 32x32 map, goals
-# anywhere ("Training Details"). Trained from scratch here; jobs/curriculum.yaml runs it after stage 1, as the
+# anywhere ("Training Details"). From scratch, or from a stage-1 run: --init-from results/<stage-1 run>
+# (jobs/README.md); jobs/curriculum.yaml runs both stages in one run, as the
 # paper does. Training parameters are the defaults (the paper's numbers).
 #   mapper-pbt train jobs/stage2.yaml
 

@@ -61,8 +61,10 @@ def sets(overrides: list[str]) -> list[str]:
 
 def manifest_of(run_dir: Path) -> dict:
     row = results.read(run_dir, "run").iloc[0]
-    return {"status": row["status"], "init_from": json.loads(row["init_from_json"]) if row["init_from_json"] else None,
-            "budget": json.loads(row["budget_json"]) if row["budget_json"] else None}
+    def parsed(value):
+        return json.loads(value) if isinstance(value, str) else None
+
+    return {"status": row["status"], "init_from": parsed(row["init_from_json"]), "budget": parsed(row["budget_json"])}
 
 
 @pytest.fixture(scope="module")
@@ -175,7 +177,7 @@ def test_eval_by_name_samples_by_default_and_greedy_rows_join_them(policies_env,
     assert sorted(mapper["acting"].unique()) == ["greedy", "sampled"]
     assert frame.loc[frame["method"] == "lra_star", "acting"].isna().all()
     assert set(mapper["checkpoint"]) == {str(policies_env[2] / "mapper" / "weights.pt")}
-    by = frame.set_index(["method", "acting", "setting", "episode"])["seed"]
+    by = frame.set_index(["method", "acting", "setting", "episode"])["seed"].sort_index()
     lra = frame[frame["method"] == "lra_star"].set_index(["setting", "episode"])["seed"]
     for acting in ("sampled", "greedy"):  # every method meets the same episodes
         assert by.loc[("mapper", acting)].sort_index().equals(lra.sort_index())
