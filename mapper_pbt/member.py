@@ -169,9 +169,9 @@ class Member:
         self._stop = threading.Event()
         self._submitted = False  # asynchronous mode: every worker has a rollout in flight
         self._generation: dict[str, Any] | None = None  # shared: the generation in progress
-        # shared: what a rollback before the first checkpoint returns to
-        self._initial_state = self.checkpoint_state() if self.shared_interaction else None
         self._restore()
+        # shared: what a rollback before the first checkpoint returns to (after --init-from's weights)
+        self._initial_state = self.checkpoint_state() if self.shared_interaction else None
 
     # ------------------------------------------------------------------ checkpoints
     def _restore(self) -> None:
