@@ -5,9 +5,13 @@ Layout under ``<run_dir>/checkpoints/``::
     generation=<g>/member_<id>.pt     {learner: A2CLearner.state_dict(), rng: bit_generator.state,
                                        counters: {episodes, updates, env_steps}, ...}
     generation=<g>/coordinator.pt     whatever the coordinator needs (selection RNG, stage, ...)
+    generation=<g>/member_<id>.trained.pt   the member's state right after it trained generation g, before
+                                       selection: a member restarted between training and its checkpoint
+                                       reloads it, so it rejoins exactly where it was
     latest.json                       {"generation": g, "member_ids": [...]}: the newest complete one
 
-Files are written with ``torch.save`` to a temporary name and renamed (``os.replace``), and loaded with
+Files are written with ``torch.save`` to a temporary name, synced and renamed (``os.replace``; a failed write
+raises :class:`~mapper_pbt.files.WriteError` and leaves the target as it was), and loaded with
 ``torch.load(weights_only=True)`` only, so a checkpoint can never run code. Values that the
 weights-only unpickler refuses are encoded on save and decoded on load: numpy arrays (an MT19937 key,
 for instance) and numpy scalars. Big Python ints (PCG64's 128-bit state) pass as they are.
@@ -17,13 +21,16 @@ Call sequence of the coordinator at the end of generation g::
     for member in members: save_member(run_dir, g, member_id, state)    # in the member processes
     save_coordinator(run_dir, g, coordinator_state)
     mark_complete(run_dir, g, member_ids)      # raises unless every file is there; then latest.json
-    prune(run_dir, keep=2)
+    prune(run_dir, keep=2)                     # never a member's newest checkpoint
 
-and on resume: ``g = latest_complete(run_dir)``; ``load_member(run_dir, g, i)`` for each member.
+and on resume: ``g, fallbacks = check_resumable(run_dir, member_ids)`` (every file of g loads; raises a
+named :class:`CheckpointError` before anything is deleted), ``remove_after(run_dir, g)``, then
+``load_member(run_dir, g, i)`` in each member.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
@@ -96,14 +103,27 @@ def member_path(run_dir: str | os.PathLike[str], generation: int, member_id: int
     return generation_dir(run_dir, generation) / f"member_{member_id}.pt"
 
 
+def trained_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Path:
+    """The member's state after training ``generation``, before selection (module doc)."""
+    return member_path(run_dir, generation, member_id).with_suffix(".trained.pt")
+
+
+def replaced_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Path:
+    """The record that the member took another member's state in the selection of ``generation``."""
+    return member_path(run_dir, generation, member_id).with_suffix(".replaced.json")
+
+
 def coordinator_path(run_dir: str | os.PathLike[str], generation: int) -> Path:
     return generation_dir(run_dir, generation) / "coordinator.pt"
 
 
 def save_state(path: str | os.PathLike[str], state: Mapping[str, Any]) -> Path:
     """``torch.save`` ``state`` (encoded, see module doc) atomically to ``path``."""
-    encoded = _encode(dict(state))
-    return atomic_write(Path(path), lambda handle: torch.save(encoded, handle))
+    # Serialised in memory first: torch's zip writer turns a failed write (a full disk) into a RuntimeError
+    # without its cause, while a plain write of the bytes raises the OSError that names it.
+    buffer = io.BytesIO()
+    torch.save(_encode(dict(state)), buffer)
+    return atomic_write(Path(path), lambda handle: handle.write(buffer.getbuffer()))
 
 
 def load_state(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -169,13 +189,83 @@ def latest_complete(run_dir: str | os.PathLike[str]) -> int | None:
     path = checkpoint_dir(run_dir) / "latest.json"
     if not path.is_file():
         return None
+    return int(_read_latest(path)["generation"])
+
+
+def _read_latest(path: Path) -> dict[str, Any]:
     try:
-        generation = json.loads(path.read_text())["generation"]
-    except (json.JSONDecodeError, KeyError, TypeError) as error:
-        raise CheckpointError(f"{str(path)!r}: unreadable ({error})") from None
+        content = json.loads(path.read_bytes().decode("utf-8"))
+        generation = content["generation"]
+    except OSError as error:
+        raise CheckpointError(f"{str(path)!r}: cannot read ({error.strerror})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as error:
+        reason = f"{type(error).__name__}: {' '.join(str(error).split())}"[:200]
+        raise CheckpointError(f"{str(path)!r}: unreadable ({reason}); expected the JSON of mark_complete") from None
     if not isinstance(generation, int) or generation < 0:
         raise CheckpointError(f"{str(path)!r}: generation = {generation!r}: expected an integer >= 0")
-    return generation
+    member_ids = content.get("member_ids", [])
+    if not isinstance(member_ids, list) or not all(isinstance(m, int) and m >= 0 for m in member_ids):
+        raise CheckpointError(f"{str(path)!r}: member_ids = {member_ids!r}: expected a list of integers >= 0")
+    return content
+
+
+def complete_members(run_dir: str | os.PathLike[str]) -> list[int]:
+    """The members whose files the latest complete checkpoint holds ([] when there is none)."""
+    path = checkpoint_dir(run_dir) / "latest.json"
+    return sorted(_read_latest(path)["member_ids"]) if path.is_file() else []
+
+
+def newest_member_generations(run_dir: str | os.PathLike[str], at_most: int | None = None) -> dict[int, int]:
+    """``{member_id: newest generation <= at_most holding its member_<id>.pt}`` over every generation dir."""
+    newest: dict[int, int] = {}
+    pattern = re.compile(r"member_(\d+)\.pt")
+    for generation in checkpoint_generations(run_dir):
+        if at_most is not None and generation > at_most:
+            continue
+        for path in generation_dir(run_dir, generation).iterdir():
+            if (m := pattern.fullmatch(path.name)) is not None:
+                newest[int(m.group(1))] = max(generation, newest.get(int(m.group(1)), -1))
+    return newest
+
+
+def check_resumable(run_dir: str | os.PathLike[str], member_ids: Iterable[int]) -> tuple[int | None, dict[int, int]]:
+    """Validate what a resume will read, before anything is deleted: ``latest.json``, the coordinator's
+    file and every member file of the latest complete generation g must load; raises a
+    :class:`CheckpointError` naming the first bad file otherwise. Returns ``(g, fallbacks)``: g is None
+    for a run without a complete checkpoint; ``fallbacks`` maps each member of ``member_ids`` that g does
+    not hold to the older generation it will restart from (-1: none, it starts fresh)."""
+    latest = latest_complete(run_dir)
+    if latest is None:
+        return None, {}
+    load_coordinator(run_dir, latest)
+    held = set(complete_members(run_dir))
+    for member_id in sorted(held):
+        load_member(run_dir, latest, member_id)
+    fallbacks: dict[int, int] = {}
+    newest = newest_member_generations(run_dir, latest - 1)
+    for member_id in sorted(set(member_ids) - held):
+        generation = newest.get(member_id, -1)
+        if generation >= 0:
+            load_member(run_dir, generation, member_id)
+        fallbacks[member_id] = generation
+    return latest, fallbacks
+
+
+def remove_after(run_dir: str | os.PathLike[str], generation: int | None) -> list[int]:
+    """Delete the checkpoint directories of generations after ``generation`` (None: all): what a run that
+    died left of the generation it was checkpointing. A resume calls it, so that a restarted member never
+    takes such a file for its own progress. Returns the removed generations."""
+    doomed = [g for g in checkpoint_generations(run_dir) if generation is None or g > generation]
+    for g in doomed:
+        _remove_generation_dir(run_dir, g)
+    return doomed
+
+
+def _remove_generation_dir(run_dir: str | os.PathLike[str], generation: int) -> None:
+    directory = generation_dir(run_dir, generation)
+    hidden = directory.with_name(f".removed-{directory.name}-{uuid.uuid4().hex}")
+    os.replace(directory, hidden)
+    shutil.rmtree(hidden)
 
 
 def checkpoint_generations(run_dir: str | os.PathLike[str]) -> list[int]:
@@ -189,18 +279,17 @@ def checkpoint_generations(run_dir: str | os.PathLike[str]) -> list[int]:
 
 def prune(run_dir: str | os.PathLike[str], keep: int = 2) -> list[int]:
     """Delete old generation directories, keeping the ``keep`` newest at or below the latest complete
-    one and every newer one (possibly in progress). Nothing is deleted before a generation is complete.
-    Returns the deleted generations."""
+    one, every newer one (possibly in progress), and every directory holding a member's newest checkpoint
+    (a member left out of the last generations restarts from it). Nothing is deleted before a generation
+    is complete. Returns the deleted generations."""
     if keep < 1:
         raise CheckpointError(f"keep = {keep}: expected >= 1 (the latest complete checkpoint is always kept)")
     latest = latest_complete(run_dir)
     if latest is None:
         return []
     settled = [g for g in checkpoint_generations(run_dir) if g <= latest]
-    doomed = settled[:-keep]
+    needed = set(newest_member_generations(run_dir, latest).values())
+    doomed = [g for g in settled[:-keep] if g not in needed]
     for generation in doomed:
-        directory = generation_dir(run_dir, generation)
-        hidden = directory.with_name(f".removed-{directory.name}-{uuid.uuid4().hex}")
-        os.replace(directory, hidden)
-        shutil.rmtree(hidden)
+        _remove_generation_dir(run_dir, generation)
     return doomed

@@ -15,13 +15,37 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from .errors import ConfigError
 
+#: Every integer field must fit the kernels' int32 (world state, counters, step limits), seeds excepted: a
+#: field whose name ends in ``seed`` is 64-bit (numpy seeds and ``SeedSequence`` entropy).
+INT_RANGE = (-(2**31), 2**31 - 1)
+SEED_RANGE = (-(2**63), 2**63 - 1)
+
+
+def _check_int_range(value: Any, name: str) -> Any:
+    if isinstance(value, tuple | list):
+        for item in value:
+            _check_int_range(item, name)
+    elif isinstance(value, int) and not isinstance(value, bool):
+        low, high = SEED_RANGE if name.endswith("seed") else INT_RANGE
+        if not low <= value <= high:
+            kind = "a 64-bit seed" if name.endswith("seed") else "int32, the kernels' integer type"
+            raise ValueError(f"expected an integer in {low}..{high} ({kind})")
+    return value
+
 
 class _Section(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True)
+    # allow_inf_nan=False: NaN and infinities are refused by every float field (no field means "unbounded"
+    # by inf; None does that where it is allowed), so a NaN reward cannot surface generations later.
+    model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _integers_fit(cls, value: Any, info: ValidationInfo) -> Any:
+        return _check_int_range(value, info.field_name or "")
 
 
 class WorldConfig(_Section):
@@ -47,7 +71,8 @@ class WorldConfig(_Section):
                                                      "visible and blocking (paper, code), or leaves the map.")
     time_limit: int | None = Field(None, ge=1, description="Episode length in steps; None = time_limit_factor "
                                    "x the longest initial A* path (the code's rule).")
-    time_limit_factor: float = Field(4.0, gt=0.0, description="Multiplier of the longest initial A* path length.")
+    time_limit_factor: float = Field(4.0, gt=0.0, le=1000.0, description="Multiplier of the longest initial A* "
+                                     "path length (at most 1000, so the step limit fits an integer).")
     done_fraction: float = Field(1.0, gt=0.0, le=1.0, description="The episode ends once at least this share of "
                                  "agents is done (paper: all; the code: more than 0.99).")
     heuristic: Literal["octile", "euclidean"] = Field("octile", description="A* heuristic; both are admissible "
@@ -367,15 +392,21 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
     if path is not None:
         source = str(path)
         try:
-            text = Path(path).read_text()
+            text = Path(path).read_bytes().decode("utf-8")
         except OSError as error:
             raise ConfigError(f"config file {str(path)!r}: cannot read ({error.strerror})") from None
+        except UnicodeDecodeError as error:
+            raise ConfigError(f"config file {str(path)!r}: not UTF-8 text (byte {error.start}: "
+                              f"{error.reason}); expected a YAML file") from None
         try:
             loaded = yaml.safe_load(text)
         except yaml.YAMLError as error:
-            raise ConfigError(f"config file {str(path)!r}: not valid YAML ({error})") from None
+            raise ConfigError(f"config file {str(path)!r}: not valid YAML "
+                              f"({' '.join(str(error).split())})") from None
         if loaded is None:
-            loaded = {}
+            # An empty file would silently start the full default (paper) run; `{}` says so on purpose.
+            raise ConfigError(f"config file {str(path)!r}: empty (no YAML mapping); expected a mapping of "
+                              "overrides, or '{}' to run the defaults (the full paper curriculum)")
         if not isinstance(loaded, dict):
             raise ConfigError(f"config file {str(path)!r}: expected a mapping at the top, got "
                               f"{type(loaded).__name__}")

@@ -9,7 +9,8 @@ so the winner's state travels member to member and never through the coordinator
     [mixed] for each member i: i.set_opponent_weights(some other member's get_weights())
     futures = {i: member_i.run_generation.remote(g, stage, wall_time)}
     wait until all are done or population.member_timeout_s passes; a member that raised, died or is late
-        is left out of this generation's selection, and the run goes on
+        is left out of this generation's selection, and the run goes on; a member's failed write
+        (files.WriteError: disk full, read-only) stops the run with that error
     selection = select({i: R_i of the members that reported}, eta, rng)     (mapper_pbt.selection)
     state = member_j.get_state.remote()                                     (j: the best member)
     for each replaced member i: member_i.set_state.remote(state)            (object store to object store)
@@ -45,6 +46,7 @@ import numpy as np
 from . import checkpoint
 from .config import Config
 from .errors import MapperError
+from .files import WriteError
 from .results import ResultWriter
 from .selection import select
 
@@ -57,6 +59,14 @@ class CoordinatorError(MapperError, RuntimeError):
 CONTROL_METHODS = frozenset({"request_stop"})
 #: Generations in a row without a single member report after which the run fails.
 MAX_EMPTY_GENERATIONS = 3
+
+
+def _write_error(error: BaseException) -> WriteError | None:
+    """The WriteError behind ``error`` (itself, or the ``cause`` of a Ray task error), else None."""
+    for candidate in (getattr(error, "cause", None), error):
+        if isinstance(candidate, WriteError):
+            return WriteError(str(candidate))
+    return None
 
 
 # ---------------------------------------------------------------------- in-process handles
@@ -213,6 +223,9 @@ class Coordinator:
             try:
                 results[member_id] = self.runtime.get(future)
             except Exception as error:
+                fatal = _write_error(error)
+                if fatal is not None:  # a full disk or a read-only output: the run cannot go on
+                    raise fatal from None
                 failures[member_id] = self.runtime.describe(error)
         return results, failures
 

@@ -31,11 +31,23 @@ Rows are written with the member's own :class:`~mapper_pbt.results.ResultWriter`
 ``member-<id>``) and flushed when a generation ends, before :meth:`run_generation` returns. A generation
 that is run again (the same actor retried after a restart) first removes this member's own files of that
 generation, so a row is never written twice.
+
+Restarts at any moment. A member knows which generation its state belongs to (``generation_state``). After
+training generation g it writes ``checkpoint.trained_path(g)`` (before returning); :meth:`set_state`
+records whose state it took (``checkpoint.replaced_path(g)``); :meth:`save_checkpoint` (g) turns the
+trained file into the checkpoint. A restarted actor reloads the newest of its own files (a checkpoint or
+trained state of a generation after the latest complete one is its progress in this run; a resume deletes
+those first) and re-applies a recorded replacement from the winner's file, so it rejoins in the state the
+uninterrupted run would have. It refuses, with a :class:`MemberError` that the coordinator reports as
+"left out", to run a generation its state does not lead to (its rows there would be written twice), and to
+save a generation its state is not that of.
 """
 
 from __future__ import annotations
 
 import copy
+import json
+import os
 import threading
 import time
 from collections.abc import Mapping
@@ -48,6 +60,7 @@ import torch
 from . import checkpoint
 from .config import Config
 from .errors import MapperError
+from .files import atomic_write, write_error
 from .learner import A2CLearner, RolloutBatch
 from .results import ResultWriter
 from .rollout import LocalRollouts, RolloutWorker
@@ -102,6 +115,27 @@ def member_seeds(seed: int) -> tuple[int, int]:
     return int(learner_seed), int(rollout_seed)
 
 
+def find_state(run_dir: str | Path, member_id: int) -> tuple[int, str, Path] | None:
+    """``(generation, phase, path)`` of the newest state file of this member, or None.
+
+    A checkpoint (phase 'saved') or trained state ('trained') of a generation after the latest complete one is
+    this member's progress in the live run (a resume deletes those directories first, see
+    ``checkpoint.remove_after``); a checkpoint beats the trained state of the same generation. Else the
+    newest checkpoint at or before the latest complete one (:func:`find_checkpoint`)."""
+    latest = checkpoint.latest_complete(run_dir)
+    for generation in sorted(checkpoint.checkpoint_generations(run_dir), reverse=True):
+        if latest is not None and generation <= latest:
+            break
+        for phase, path in (("saved", checkpoint.member_path(run_dir, generation, member_id)),
+                            ("trained", checkpoint.trained_path(run_dir, generation, member_id))):
+            if path.is_file():
+                return generation, phase, path
+    generation = find_checkpoint(run_dir, member_id)
+    if generation is None:
+        return None
+    return generation, "saved", checkpoint.member_path(run_dir, generation, member_id)
+
+
 def find_checkpoint(run_dir: str | Path, member_id: int) -> int | None:
     """The newest generation, at or before the latest complete one, holding this member's file.
 
@@ -148,16 +182,43 @@ class Member:
         self.updates = 0  # A2C updates over the run
         self.env_steps = 0  # own agent-steps over the run
         self.restored_generation: int | None = None
+        # (g, phase): the generation the state belongs to; phase 'trained' (after run_generation), 'selected'
+        # (took a winner's state), 'saved' (checkpointed), 'incomplete' (a replacement could not be re-applied).
+        self.generation_state: tuple[int, str] | None = None
         self._stop = threading.Event()
         self._submitted = False  # asynchronous mode: every worker has a rollout in flight
         self._restore()
 
     # ------------------------------------------------------------------ checkpoints
     def _restore(self) -> None:
-        generation = find_checkpoint(self.run_dir, self.member_id)
-        if generation is None:
+        found = find_state(self.run_dir, self.member_id)
+        if found is None:
             return
-        state = checkpoint.load_member(self.run_dir, generation, self.member_id)
+        generation, phase, path = found
+        state = checkpoint.load_state(path)
+        self._load_checkpoint_state(state)
+        self.restored_generation = generation
+        self.generation_state = (generation, phase)
+        replaced = checkpoint.replaced_path(self.run_dir, generation, self.member_id)
+        if phase == "trained" and replaced.is_file():
+            self._replay_replacement(generation, replaced)
+
+    def _replay_replacement(self, generation: int, marker: Path) -> None:
+        # The lost process took the winner's state after training `generation`: the winner was not replaced,
+        # so its own file of that generation holds that state.
+        try:
+            record = json.loads(marker.read_bytes())
+            source = int(record["source_member_id"])
+            for path in (checkpoint.trained_path(self.run_dir, generation, source),
+                         checkpoint.member_path(self.run_dir, generation, source)):
+                if path.is_file():
+                    self.set_state(checkpoint.load_state(path), bool(record["reset_optimizer"]))
+                    return
+        except (OSError, ValueError, KeyError, TypeError, MapperError):
+            pass
+        self.generation_state = (generation, "incomplete")
+
+    def _load_checkpoint_state(self, state: Mapping[str, Any]) -> None:
         self.learner.load_state_dict(state["learner"])
         counters = state.get("counters", {})
         self.episodes = int(counters.get("episodes", 0))
@@ -172,7 +233,6 @@ class Member:
             except MapperError:
                 pass  # a different number of rollout workers now: they start from their own seeds
         self._push_weights()
-        self.restored_generation = generation
 
     def checkpoint_state(self) -> dict[str, Any]:
         """Everything a restarted member needs: learner (weights + Adam), counters, stage, rollout RNGs."""
@@ -181,8 +241,26 @@ class Member:
                 "stage_index": self.stage_index, "rollouts": self.rollouts.state()}
 
     def save_checkpoint(self, generation: int) -> str:
-        """Write this member's checkpoint of ``generation``; returns its path."""
-        return str(checkpoint.save_member(self.run_dir, generation, self.member_id, self.checkpoint_state()))
+        """Write this member's checkpoint of ``generation``; returns its path. Refuses (MemberError) unless
+        the state is that of ``generation`` (module doc: a restarted member left out of this checkpoint)."""
+        done, phase = self.generation_state or (-1, "none")
+        if done != generation or phase == "incomplete":
+            what = "its state after selection was lost" if phase == "incomplete" else \
+                f"its state is that of generation {done}"
+            raise MemberError(f"member {self.member_id}: cannot save the checkpoint of generation {generation}: "
+                              f"{what} (restarted); left out of that checkpoint")
+        target = checkpoint.member_path(self.run_dir, generation, self.member_id)
+        trained = checkpoint.trained_path(self.run_dir, generation, self.member_id)
+        if phase == "trained" and trained.is_file():
+            try:  # the state is the trained one, already written and synced: a rename completes it
+                os.replace(trained, target)
+            except OSError as error:
+                raise write_error(target, error) from None
+        elif phase != "saved" or not target.is_file():
+            checkpoint.save_member(self.run_dir, generation, self.member_id, self.checkpoint_state())
+            trained.unlink(missing_ok=True)  # superseded; only a winner's trained state is read by others
+        self.generation_state = (generation, "saved")
+        return str(target)
 
     # ------------------------------------------------------------------ state for selection
     def get_weights(self) -> dict[str, np.ndarray]:
@@ -205,6 +283,13 @@ class Member:
         if reset:
             self.learner.reset_optimizer()
         self._push_weights()
+        if self.generation_state is not None and self.generation_state[1] in ("trained", "incomplete") \
+                and "member_id" in state:
+            generation = self.generation_state[0]
+            text = json.dumps({"source_member_id": int(state["member_id"]), "reset_optimizer": bool(reset)})
+            atomic_write(checkpoint.replaced_path(self.run_dir, generation, self.member_id),
+                         lambda handle: handle.write(text.encode()))
+            self.generation_state = (generation, "selected")
 
     def set_opponent_weights(self, weights: Mapping[str, np.ndarray]) -> None:
         """The snapshot that drives the other agents of this member's worlds (``interaction: mixed``)."""
@@ -229,6 +314,22 @@ class Member:
         self.rollouts.set_env(self.config.stage_env(stage_index))
         self.stage_index = stage_index
 
+    def _check_can_run(self, generation: int) -> None:
+        done = -1 if self.generation_state is None else self.generation_state[0]
+        if done >= generation:
+            raise MemberError(f"member {self.member_id}: asked to run generation {generation}, but its state is "
+                              f"already that of generation {done}; left out of it so that no row is written twice")
+        if done < generation - 1:
+            # Generations it missed are fine (it was left out); rows of its own there are not: the process
+            # that wrote them is gone with its state, and its counters would repeat their ids.
+            stale = sorted({g for g in range(done + 1, generation) for table in ("episodes", "updates")
+                            if any((self.run_dir / table / f"generation={g}").glob(
+                                f"part-{self.writer.writer_id}-*.parquet"))})
+            if stale:
+                raise MemberError(f"member {self.member_id}: restarted with the state of generation {done}, but "
+                                  f"its rows of generation(s) {stale} come from the lost process; left out of "
+                                  f"generation {generation} so that no row is written twice")
+
     def _remove_own_rows(self, generation: int) -> None:
         # Files of this writer in this generation's partitions: left by an attempt that died or was stopped.
         for table in ("episodes", "updates"):
@@ -247,6 +348,7 @@ class Member:
         ``env_steps`` (agent-steps this generation), ``wall_s``, ``stopped`` (a stop request cut it
         short), ``restored_generation`` (the checkpoint loaded at construction, None for a fresh actor),
         ``timings``."""
+        self._check_can_run(generation)
         if stage_index != self.stage_index:
             self._set_stage(stage_index)
         self._remove_own_rows(generation)
@@ -297,6 +399,10 @@ class Member:
             timing["write"] += time.perf_counter() - t2
         t0 = time.perf_counter()
         self.writer.flush()
+        if not self._stop.is_set():  # a stopped generation is run again after a resume, never saved
+            checkpoint.save_state(checkpoint.trained_path(self.run_dir, generation, self.member_id),
+                                  self.checkpoint_state())
+            self.generation_state = (generation, "trained")
         timing["write"] += time.perf_counter() - t0
         returns = [r for r, _ in counted]
         return {

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 import ray
-from ray.exceptions import RayActorError
+from ray.exceptions import RayActorError, RayTaskError
 
 from .config import Config, EnvConfig
 from .coordinator import Coordinator
@@ -44,6 +44,10 @@ _CONTROL = {"control": 1}
 
 class ClusterError(MapperError, RuntimeError):
     """Ray cannot be reached or cannot host the population."""
+
+
+class ActorDied(ClusterError):
+    """An actor the run cannot do without (the coordinator) died; the message says which and why."""
 
 
 def required_cpus(config: Config) -> float:
@@ -295,10 +299,24 @@ class RayJob:
         while True:
             ready, _ = ray.wait([ref], timeout=poll_s)
             if ready:
-                return ray.get(ref)
+                return self._result(ref)
             if not asked and should_stop():
                 self.coordinator.request_stop.remote()
                 asked = True
+
+    @staticmethod
+    def _result(ref: Any) -> dict[str, Any]:
+        # One line instead of Ray's 30-100: the project's own error as it was raised, or what died.
+        try:
+            return ray.get(ref)
+        except RayTaskError as error:
+            if isinstance(error.cause, MapperError):
+                raise error.cause from None
+            raise
+        except RayActorError as error:
+            lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+            reason = next((line for line in lines if "died" in line or "killed" in line), lines[0] if lines else "")
+            raise ActorDied(f"the coordinator actor died ({type(error).__name__}: {reason[:300]})") from None
 
     def request_stop(self) -> None:
         ray.get(self.coordinator.request_stop.remote())

@@ -19,7 +19,10 @@ generation are flushed; :func:`completed_generations` relies on it.
 
 Analysis code reads through :func:`read`, which gives every column its schema dtype (partition
 columns int64 or str, never categorical; nullable integers as ``Int64``) and an empty frame with the
-schema's columns for a table with no rows yet.
+schema's columns for a table with no rows yet. A file that is not readable Parquet (a disk error, a stray
+file) is refused, not skipped: :func:`read` raises a :class:`ResultsError` naming its path, so ``eval``,
+``report`` and ``train --resume`` (:func:`check_files`) stop with one line instead of computing over part of
+the rows; moving the file away reads the rest.
 """
 
 from __future__ import annotations
@@ -45,7 +48,7 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
 from .errors import MapperError
-from .files import atomic_write
+from .files import atomic_write, make_dirs
 
 
 class ResultsError(MapperError, ValueError):
@@ -371,7 +374,7 @@ class ResultWriter:
         directory = self.run_dir / table
         if spec.partition is not None:
             directory = directory / _partition_dir(spec, partition)
-        directory.mkdir(parents=True, exist_ok=True)
+        make_dirs(directory)
         sequence = self._sequence(directory)
         path = directory / f"part-{self.writer_id}-{sequence:06d}.parquet"
         _write_atomically(_arrow_table(spec.file_schema, rows), path)
@@ -403,8 +406,7 @@ class ResultWriter:
             "run_id": self.run_id, "config_json": config_json, "git_revision": git_revision,
             "package_versions_json": package_versions_json, "start_time": start_time, "end_time": end_time,
             "status": status}])
-        directory = self.run_dir / "run"
-        directory.mkdir(parents=True, exist_ok=True)
+        directory = make_dirs(self.run_dir / "run")
         path = directory / "manifest.parquet"
         _write_atomically(_arrow_table(RUN.file_schema, rows), path)
         return path
@@ -466,6 +468,64 @@ def truncate_after(run_dir: str | os.PathLike[str], generation: int) -> list[Pat
     return removed
 
 
+def remove_writer_rows(run_dir: str | os.PathLike[str], writer_id: str, generations: Iterable[int]) -> list[Path]:
+    """Delete one writer's files (``part-<writer_id>-*``) of ``generations`` from every generation table:
+    a resume does it for a member that restarts from an older checkpoint, so its counters match its rows."""
+    removed = []
+    wanted = set(generations)
+    for table in GENERATION_TABLES:
+        for value, path in _partition_values(Path(run_dir), table).items():
+            if value in wanted:
+                for part in path.glob(f"part-{writer_id}-*.parquet"):
+                    part.unlink()
+                    removed.append(part)
+    return removed
+
+
+def _visible_files(directory: Path) -> list[Path]:
+    return sorted(path for path in directory.rglob("*.parquet")
+                  if not any(part.startswith((".", "_")) for part in path.relative_to(directory).parts))
+
+
+def _unreadable(path: Path) -> str | None:
+    try:
+        pq.read_metadata(path)
+    except (pa.ArrowException, OSError) as error:
+        return " ".join(str(error).split())[:200] or type(error).__name__
+    return None
+
+
+def _corrupt_file_error(files: Iterable[Path | str], error: BaseException, where: Path) -> ResultsError:
+    for path in files:
+        reason = _unreadable(Path(path))
+        if reason is not None:
+            return ResultsError(f"results file {str(path)!r}: not readable Parquet ({reason}); expected a file "
+                                "written by mapper-pbt: move it away to read the rest of the table")
+    reason = " ".join(str(error).split())[:300]
+    return ResultsError(f"results table {str(where)!r}: cannot read ({type(error).__name__}: {reason})")
+
+
+def check_files(run_dir: str | os.PathLike[str], up_to: int | None = None) -> int:
+    """Check the footer of every visible file of the run's tables (generation-partitioned ones only up to
+    generation ``up_to`` when given): raises a :class:`ResultsError` naming the first unreadable file.
+    ``train --resume`` calls it before it deletes anything. Returns the number of files checked."""
+    run_dir = Path(run_dir)
+    checked = 0
+    for table, spec in TABLES.items():
+        directory = run_dir / table
+        if not directory.is_dir():
+            continue
+        kept = [directory]
+        if spec.partition == "generation" and up_to is not None:
+            kept = [path for value, path in sorted(_partition_values(run_dir, table).items()) if value <= up_to]
+        for path in (file for d in kept for file in _visible_files(d)):
+            reason = _unreadable(path)
+            if reason is not None:
+                raise _corrupt_file_error([path], RuntimeError(reason), directory)
+            checked += 1
+    return checked
+
+
 def _has_data(directory: Path) -> bool:
     # The files a Parquet reader would see: none of the path's parts hidden (temporary or removed).
     return any(not any(part.startswith((".", "_")) for part in path.relative_to(directory).parts)
@@ -516,8 +576,12 @@ def read(run_dir: str | os.PathLike[str], table: str) -> pd.DataFrame:
     if spec.partition is not None:
         field = spec.schema.field(spec.partition)
         partitioning = ds.partitioning(pa.schema([field]), flavor="hive")
-    dataset = ds.dataset(str(directory), format="parquet", partitioning=partitioning, schema=spec.schema)
-    frame = _to_pandas(spec, dataset.to_table())
+    try:
+        dataset = ds.dataset(str(directory), format="parquet", partitioning=partitioning, schema=spec.schema)
+        arrow = dataset.to_table()
+    except (pa.ArrowException, OSError) as error:
+        raise _corrupt_file_error(_visible_files(directory), error, directory) from None
+    frame = _to_pandas(spec, arrow)
     if spec.sort_keys:
         frame = frame.sort_values(list(spec.sort_keys), kind="stable")
     return frame.reset_index(drop=True)

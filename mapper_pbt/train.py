@@ -2,12 +2,21 @@
 
     config  = load_config(CONFIG, --set ...)
     run_id  = --resume | --run-id | $RAY_JOB_SUBMISSION_ID (under `ray job submit`) | a timestamp
-    run_dir = (--output | run.output) / run_id
-    --resume: results.truncate_after(latest complete generation), so no row is written twice
+    run_dir = (--output | run.output) / run_id; checked writable (a probe file) before Ray starts
+    the run directory's lease (mapper_pbt.lock): a second train or --resume of a live run is refused, a dead
+        run's lease is taken over
+    --resume: validate first (latest.json, the coordinator's and every member's checkpoint file load, every
+        kept Parquet file is readable: a named error, nothing deleted); then results.truncate_after(latest
+        complete generation) and checkpoint.remove_after(it), so no row is written twice; a member that the
+        latest checkpoint does not hold restarts from its older one, its rows after it removed (a note says so)
     write the `run` manifest (status running); connect to Ray (--address | RAY_ADDRESS | embedded local)
     launch the members and the coordinator (mapper_pbt.remote); one coordinator step per generation,
         a progress line after each
     the manifest again, with the end time and the status: completed, stopped or failed
+
+Failures are one line ``error: ...`` (exit 2): a write that fails (disk full, read-only: the path and the
+cause) or a dead coordinator stop the run, and the line ends with the exact ``--resume`` command. A member
+left out of a generation or of a checkpoint prints a ``warning:`` line saying why.
 
 Ctrl-C or SIGTERM (``ray job stop`` sends it): the running generation's members stop after their current
 update and flush their rows, the coordinator flushes, the manifest says 'stopped', and the command exits
@@ -26,6 +35,7 @@ import datetime as dt
 import json
 import os
 import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -39,6 +49,8 @@ import numpy as np
 from . import checkpoint, results
 from .config import Config, load_config
 from .errors import ConfigError, MapperError
+from .files import WriteError, check_writable
+from .lock import RunLock
 
 _RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:+-]*")
 
@@ -102,18 +114,51 @@ def warm_kernels(config: Config) -> None:
     world.step(np.zeros(world.num_agents, dtype=np.int64))
 
 
-def _prepare_run_dir(run_dir: Path, run_id: str, resume: bool) -> dt.datetime | None:
-    """Check the run directory; on resume truncate it and return the original start time."""
+def resume_command(args: argparse.Namespace, run_id: str) -> str:
+    """The exact command line that continues this run."""
+    parts = ["mapper-pbt", "train", str(args.config), "--resume", run_id]
+    for flag in ("output", "address"):
+        if getattr(args, flag, None):
+            parts += [f"--{flag}", str(getattr(args, flag))]
+    for override in args.overrides:
+        parts += ["--set", override]
+    return shlex.join(parts)
+
+
+def _check_new_run_dir(run_dir: Path, run_id: str, resume: bool, command: str) -> None:
     if not resume:
-        if run_dir.exists() and any(run_dir.iterdir()):
+        try:
+            taken = run_dir.is_dir() and any(run_dir.iterdir())
+        except OSError:
+            taken = False  # unreadable: check_writable names the path and the cause
+        if taken:
             raise TrainError(f"run directory {str(run_dir)!r} exists; expected a new run id (--run-id), or "
-                             f"--resume {run_id} to continue it")
-        return None
-    if not run_dir.is_dir():
+                             f"continue it with: {command}")
+    elif not run_dir.is_dir():
         raise TrainError(f"--resume {run_id!r}: no run directory {str(run_dir)!r}")
-    latest = checkpoint.latest_complete(run_dir)
-    results.truncate_after(run_dir, -1 if latest is None else latest)
+
+
+def _prepare_run_dir(run_dir: Path, run_id: str, resume: bool, config: Config | None = None,
+                     say: Any = print) -> dt.datetime | None:
+    """On resume: validate what the run will read, then truncate it; return the original start time."""
+    if not resume:
+        return None
+    members = range(config.population.size) if config is not None else ()
+    latest, fallbacks = checkpoint.check_resumable(run_dir, members)
+    results.check_files(run_dir, up_to=latest)
     manifest = results.read(run_dir, "run")
+    # Everything read is valid: now remove what the resumed run writes again.
+    for member_id, generation in sorted(fallbacks.items()):
+        later = range(generation + 1, (latest or 0) + 1)
+        removed = results.remove_writer_rows(run_dir, f"member-{member_id}", later)
+        if generation < 0 and not removed:
+            continue
+        start = f"its checkpoint of generation {generation}" if generation >= 0 else "scratch"
+        say(f"note: member {member_id} is not in the checkpoint of generation {latest}; it restarts from {start}"
+            + (f", and its {len(removed)} result files of generations {list(later)} were removed to match"
+               if removed else ""))
+    results.truncate_after(run_dir, -1 if latest is None else latest)
+    checkpoint.remove_after(run_dir, latest)
     if len(manifest):
         return manifest["start_time"].iloc[0].to_pydatetime()
     return None
@@ -154,7 +199,34 @@ def main_train(args: argparse.Namespace) -> int:
     output = Path(args.output or config.run.output)
     run_dir = output / run_id
     resume = args.resume is not None
-    start_time = _prepare_run_dir(run_dir, run_id, resume) or dt.datetime.now(dt.UTC)
+    command = resume_command(args, run_id)
+    _check_new_run_dir(run_dir, run_id, resume, command)
+    check_writable(run_dir)
+    lock = RunLock(run_dir)
+    note = lock.acquire()
+    try:
+        if note is not None:
+            print(f"note: {note}", file=sys.stderr, flush=True)
+        return _run(args, config, run_id, run_dir, resume, command)
+    finally:
+        lock.release()
+
+
+def _warn(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr, flush=True)
+
+
+def _warn_left_out(summary: Mapping[str, Any]) -> None:
+    generation = summary.get("generation")
+    for member_id, reason in sorted(summary.get("failures", {}).items()):
+        _warn(f"generation {generation}: member {member_id} left out ({reason})")
+    for member_id, reason in sorted(summary.get("checkpoint_failures", {}).items()):
+        _warn(f"generation {generation}: member {member_id} left out of the checkpoint ({reason})")
+
+
+def _run(args: argparse.Namespace, config: Config, run_id: str, run_dir: Path, resume: bool, command: str) -> int:
+    note = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
+    start_time = _prepare_run_dir(run_dir, run_id, resume, config, note) or dt.datetime.now(dt.UTC)
     writer = results.ResultWriter(run_dir, run_id, "driver")
     manifest = dict(config_json=config.model_dump_json(), start_time=start_time, git_revision=git_revision())
     writer.write_manifest(status="running", **manifest)
@@ -177,6 +249,7 @@ def main_train(args: argparse.Namespace) -> int:
             while True:
                 summary = job.step(lambda: signals.received is not None)
                 say(summary["progress"])
+                _warn_left_out(summary)
                 if summary.get("stopped") or signals.received is not None:
                     status = "stopped"
                     code = 130 if signals.received == signal.SIGINT else 143
@@ -188,13 +261,18 @@ def main_train(args: argparse.Namespace) -> int:
                     break
     except KeyboardInterrupt:
         status, code = "stopped", 130
+    except MapperError as error:  # a failed write, a dead coordinator: one line with the way back
+        raise TrainError(f"{error}; the run stopped (status failed); continue with: {command}") from None
     finally:
         if job is not None:
             job.close()
-        writer.write_manifest(status=status, end_time=dt.datetime.now(dt.UTC), **manifest)
+        try:
+            writer.write_manifest(status=status, end_time=dt.datetime.now(dt.UTC), **manifest)
+        except WriteError:
+            if status != "failed":
+                raise
         if embedded:
             remote.disconnect()
     if status == "stopped":
-        say(f"run {run_id} stopped; continue with: mapper-pbt train {args.config} --resume {run_id}"
-            + (f" --output {args.output}" if args.output else ""))
+        say(f"run {run_id} stopped; continue with: {command}")
     return code

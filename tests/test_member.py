@@ -46,10 +46,69 @@ def test_run_generation_completes_k_episodes_and_writes_rows(tmp_path):
 def test_running_a_generation_again_writes_its_rows_once(tmp_path):
     member = Member(0, tiny_config(), tmp_path, "run", seed=1)
     member.run_generation(0, 0)
-    first = len(results.read(tmp_path, "episodes"))
-    member.run_generation(0, 0)  # as a retried call after a restart would
+    first = results.read(tmp_path, "episodes")
+    # The same state asked for the same generation again: refused, nothing written.
+    with pytest.raises(MemberError, match="already that of generation 0"):
+        member.run_generation(0, 0)
+    assert results.read(tmp_path, "episodes").equals(first)
+    # A process that died before its generation ended (no trained state) runs it again on a fresh actor.
+    checkpoint.trained_path(tmp_path, 0, 0).unlink()
+    retried = Member(0, tiny_config(), tmp_path, "run", seed=1)
+    assert retried.generation_state is None
+    retried.run_generation(0, 0)  # as a retried call after a restart would
     episodes = results.read(tmp_path, "episodes")
-    assert len(episodes) == first and len(results.read(tmp_path, "updates")) == member.updates // 2
+    assert len(episodes) == len(first) and episodes.episode.tolist() == list(range(len(first)))
+    assert len(results.read(tmp_path, "updates")) == retried.updates
+
+
+def test_a_member_restarted_after_training_rejoins_in_the_same_state(tmp_path):
+    """Killed while idle (trained, before selection): the restarted actor reloads the trained state and a
+    replacement it had taken, so its checkpoint and next generation are those of the uninterrupted run."""
+    config = tiny_config()
+    winner, loser = Member(0, config, tmp_path, "run", seed=1), Member(1, config, tmp_path, "run", seed=2)
+    winner.run_generation(0, 0)
+    loser.run_generation(0, 0)
+    loser.set_state(winner.get_state())
+    restarted_winner, restarted_loser = (Member(i, config, tmp_path, "run", seed=i + 1) for i in (0, 1))
+    assert restarted_winner.generation_state == (0, "trained")
+    assert restarted_loser.generation_state == (0, "selected")
+    assert weights_equal(restarted_loser.get_weights(), winner.get_weights())
+    assert (restarted_loser.episodes, restarted_loser.updates) == (loser.episodes, loser.updates)
+    restarted_winner.save_checkpoint(0)
+    restarted_loser.save_checkpoint(0)
+    assert not checkpoint.trained_path(tmp_path, 0, 0).exists()  # renamed into the checkpoint
+    saved = Member(1, config, tmp_path, "run", seed=2)
+    assert saved.generation_state == (0, "saved") and saved.episodes == loser.episodes
+    assert weights_equal(saved.get_weights(), winner.get_weights())
+    loser.run_generation(1, 0)
+    restarted_loser.writer.writer_id = "member-1-again"  # rows side by side, to compare the two runs
+    restarted_loser.run_generation(1, 0)
+    episodes = results.read(tmp_path, "episodes")
+    gen1 = episodes[(episodes.generation == 1) & (episodes.member_id == 1)]
+    uninterrupted, rejoined = (gen1[gen1.episode.duplicated(keep=keep)] for keep in ("last", "first"))
+    assert len(uninterrupted) >= 2 and len(uninterrupted) == len(gen1) // 2
+    assert uninterrupted["return"].tolist() == rejoined["return"].tolist()
+
+
+def test_a_member_whose_state_is_behind_its_rows_is_left_out_and_says_why(tmp_path):
+    config = tiny_config()
+    member = Member(0, config, tmp_path, "run", seed=1)
+    member.run_generation(0, 0)
+    member.save_checkpoint(0)
+    checkpoint.save_coordinator(tmp_path, 0, {})
+    checkpoint.mark_complete(tmp_path, 0, [0])
+    member.run_generation(1, 0)
+    checkpoint.trained_path(tmp_path, 1, 0).unlink()  # its state after generation 1 is lost
+    restarted = Member(0, config, tmp_path, "run", seed=1)
+    assert restarted.generation_state == (0, "saved")
+    with pytest.raises(MemberError, match=r"cannot save the checkpoint of generation 1: its state is that of "
+                                          r"generation 0"):
+        restarted.save_checkpoint(1)
+    before = results.read(tmp_path, "episodes")
+    with pytest.raises(MemberError, match=r"rows of generation\(s\) \[1\] come from the lost process"):
+        restarted.run_generation(2, 0)
+    after = results.read(tmp_path, "episodes")
+    assert after.equals(before) and not after.duplicated(["member_id", "episode"]).any()
 
 
 def test_state_copy_makes_weights_equal_and_does_not_alias(tmp_path):
@@ -95,6 +154,10 @@ def test_constructor_reloads_the_last_complete_checkpoint(tmp_path):
     saved = member.get_weights()
     member.run_generation(1, 1)  # trains on and moves to stage 1, but generation 1 is never marked complete
     member.save_checkpoint(1)
+    # In the live run, generation 1's checkpoint is the member's progress: a restart continues from it.
+    assert Member(0, config, tmp_path, "run", seed=1).generation_state == (1, "saved")
+    # A resume removes what is newer than the latest complete checkpoint first.
+    checkpoint.remove_after(tmp_path, 0)
     restarted = Member(0, config, tmp_path, "run", seed=1)
     assert restarted.restored_generation == 0
     assert weights_equal(saved, restarted.get_weights())
