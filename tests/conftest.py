@@ -12,3 +12,12 @@ def _torch_on_one_thread():
 
     torch.set_num_threads(1)
     yield
+
+
+@pytest.fixture
+def small_tmpfs():
+    """A real 256 KiB tmpfs (tests/faults.py): a full disk."""
+    from faults import tmpfs
+
+    with tmpfs("256k") as mount_point:
+        yield mount_point

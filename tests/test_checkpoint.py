@@ -158,3 +158,56 @@ def test_code_in_a_checkpoint_is_refused(tmp_path):
     torch.save({"danger": np.random.default_rng(0)}, path)  # pickles a numpy Generator (a class)
     with pytest.raises(CheckpointError, match="cannot load"):
         load_member(tmp_path, 0, 0)
+
+
+def test_prune_never_removes_a_members_newest_checkpoint(tmp_path):
+    """Member 1 is left out of generations 2..4: its checkpoint of generation 1 survives every prune."""
+    for generation in range(5):
+        members = [0, 1] if generation < 2 else [0]
+        for member in members:
+            save_member(tmp_path, generation, member, {"g": generation})
+        save_coordinator(tmp_path, generation, {})
+        mark_complete(tmp_path, generation, members)
+        prune(tmp_path, keep=2)
+    assert checkpoint_generations(tmp_path) == [1, 3, 4]
+    assert load_member(tmp_path, 1, 1) == {"g": 1}
+
+
+def test_binary_latest_json_is_a_named_error(tmp_path):
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "latest.json").write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")
+    with pytest.raises(CheckpointError, match=r"latest\.json.*unreadable \(UnicodeDecodeError"):
+        latest_complete(tmp_path)
+
+
+def test_check_resumable_names_the_bad_file_and_lists_fallbacks(tmp_path):
+    from mapper_pbt.checkpoint import check_resumable
+
+    for generation in (0, 1):
+        members = [0, 1, 2] if generation == 0 else [0, 1]  # member 2 was left out of generation 1
+        for member in members:
+            save_member(tmp_path, generation, member, {"g": generation})
+        save_coordinator(tmp_path, generation, {})
+        mark_complete(tmp_path, generation, members)
+    assert check_resumable(tmp_path, range(4)) == (1, {2: 0, 3: -1})
+    path = member_path(tmp_path, 1, 1)
+    path.write_bytes(path.read_bytes()[:100])  # truncated
+    with pytest.raises(CheckpointError, match=r"member_1\.pt.*cannot load"):
+        check_resumable(tmp_path, range(3))
+    path.unlink()
+    with pytest.raises(CheckpointError, match=r"member_1\.pt.*no such file"):
+        check_resumable(tmp_path, range(3))
+    coordinator_path(tmp_path, 1).write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match=r"coordinator\.pt.*cannot load"):
+        check_resumable(tmp_path, range(3))
+
+
+def test_a_full_disk_is_a_named_write_error_and_the_old_checkpoint_stays(small_tmpfs):
+    """A real 256 KiB tmpfs: the second, bigger checkpoint does not fit."""
+    from mapper_pbt.files import WriteError
+
+    save_member(small_tmpfs, 0, 0, {"counters": {"episodes": 1}})
+    with pytest.raises(WriteError, match=r"cannot write '.*member_0\.pt': No space left on device"):
+        save_member(small_tmpfs, 0, 0, {"blob": np.zeros(1_000_000)})
+    assert load_member(small_tmpfs, 0, 0)["counters"]["episodes"] == 1
+    assert [p.name for p in member_path(small_tmpfs, 0, 0).parent.iterdir()] == ["member_0.pt"]

@@ -92,3 +92,43 @@ def test_overrides_index_curriculum_stages(tmp_path):
     assert cfg.curriculum[1].world["map"] == "32_32"  # the rest of the default stage stays
     with pytest.raises(ConfigError, match="index 0..1"):
         load_config(None, ["curriculum.7.generations=5"])
+
+
+@pytest.mark.parametrize("override, words", [
+    ("env.reward.goal=.nan", ["env.reward.goal", "nan", "finite"]),
+    ("env.reward.move=.nan", ["env.reward.move", "nan", "finite"]),
+    ("env.world.time_limit_factor=.inf", ["time_limit_factor", "inf", "finite"]),
+    ("a2c.lr=-.inf", ["a2c.lr", "-inf"]),
+    ("env.observation.agent_trail=[.nan, 0.1, 0.2]", ["agent_trail", "finite"]),
+    ("env.world.time_limit=1.0e+20", ["env.world.time_limit", "1e+20"]),
+    ("env.world.time_limit=3000000000", ["env.world.time_limit", "3000000000", "-2147483648..2147483647"]),
+    ("evolution.interval_episodes=99999999999", ["interval_episodes", "2147483647"]),
+    ("env.world.time_limit_factor=1e300", ["time_limit_factor", "less than or equal to 1000"]),
+    ("run.seed=99999999999999999999", ["run.seed", "64-bit seed"]),
+])
+def test_non_finite_and_out_of_range_numbers_are_refused_at_load(override, words):
+    with pytest.raises(ConfigError) as info:
+        load_config(None, [override])
+    for word in words:
+        assert word in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_wide_seeds_and_int32_values_still_load():
+    cfg = load_config(None, ["run.seed=9223372036854775807", "env.world.time_limit=2147483647"])
+    assert cfg.run.seed == 2**63 - 1 and cfg.env.world.time_limit == 2**31 - 1
+
+
+def test_binary_and_empty_config_files_are_one_line_errors(tmp_path):
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(ConfigError, match="not UTF-8 text"):
+        load_config(binary)
+    for text in ("", "# only a comment\n"):
+        empty = tmp_path / "empty.yaml"
+        empty.write_text(text)
+        with pytest.raises(ConfigError, match=r"empty .*'\{\}' to run the defaults"):
+            load_config(empty)
+    explicit = tmp_path / "defaults.yaml"
+    explicit.write_text("{}\n")
+    assert load_config(explicit) == load_config(None)

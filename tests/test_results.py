@@ -262,3 +262,20 @@ def test_buffers_flush_on_their_own_when_full(tmp_path):
     assert len(read(tmp_path, "episodes")) == 4
     writer.flush()
     assert len(read(tmp_path, "episodes")) == 5
+
+
+def test_a_corrupt_part_file_is_named_by_read_and_check_files(tmp_path):
+    from mapper_pbt.results import check_files
+
+    with ResultWriter(tmp_path, "run", "member-0") as writer:
+        writer.append("episodes", [episode(generation=g, number=g) for g in (0, 1)])
+    bad = tmp_path / "episodes" / "generation=1" / "part-member-9-000000.parquet"
+    bad.write_bytes(b"PAR1 this is not parquet at all")
+    with pytest.raises(ResultsError, match=r"results file '.*generation=1/part-member-9-000000\.parquet': not "
+                                           r"readable Parquet"):
+        read(tmp_path, "episodes")
+    with pytest.raises(ResultsError, match="part-member-9"):
+        check_files(tmp_path)
+    assert check_files(tmp_path, up_to=0) == 1  # generation 1 is not kept by a resume from 0
+    bad.unlink()
+    assert len(read(tmp_path, "episodes")) == 2
