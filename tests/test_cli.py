@@ -44,3 +44,50 @@ def test_bad_input_is_one_clear_line_and_exit_status_2(tmp_path):
 def test_maps_lists_the_bundled_maps():
     out = cli("maps")
     assert "120_130" in out.stdout and "60_65_hard" in out.stdout
+
+
+SMOKE = "jobs/smoke.yaml"
+
+
+def assert_one_line_error(out: subprocess.CompletedProcess, *words: str) -> None:
+    assert out.returncode == 2, out.stdout + out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), out.stderr
+    assert "Traceback" not in out.stderr
+    for word in words:
+        assert word in lines[0], (word, lines[0])
+
+
+def test_bad_train_config_files_and_values_are_one_line_errors(tmp_path):
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(bytes(range(256)))
+    assert_one_line_error(cli("train", str(binary), check=False), "binary.yaml", "not UTF-8")
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    assert_one_line_error(cli("train", str(empty), check=False), "empty.yaml", "empty")
+    # Every field's case is in test_config.py; here, that the command turns them into one line.
+    for override, field in [("env.world.time_limit=1.0e+20", "time_limit"), ("env.reward.move=.nan", "move")]:
+        out = cli("train", SMOKE, "--set", override, "--output", str(tmp_path / "out"), check=False)
+        assert_one_line_error(out, field)
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_unwritable_output_is_one_line_error_before_ray_starts(tmp_path):
+    regular = tmp_path / "a-file"
+    regular.write_text("x")
+    cases = [(str(regular), "Not a directory"), ("/proc/mapper-pbt", "")]
+    from faults import tmpfs
+
+    with tmpfs("1m", read_only=True) as read_only:
+        cases.append((str(read_only), "Read-only file system"))
+        immutable = tmp_path / "immutable"
+        immutable.mkdir()
+        subprocess.run(["chattr", "+i", str(immutable)], check=True)
+        try:
+            cases.append((str(immutable), "Operation not permitted"))
+            for output, cause in cases:
+                out = cli("train", SMOKE, "--output", output, "--run-id", "r", check=False)
+                assert_one_line_error(out, f"cannot write '{output}", cause)
+                assert "ray" not in out.stdout.lower()  # nothing started
+        finally:
+            subprocess.run(["chattr", "-i", str(immutable)], check=True)
