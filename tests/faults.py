@@ -23,3 +23,54 @@ def tmpfs(size: str, read_only: bool = False):
     finally:
         subprocess.run(["umount", "-l", str(mount_point)], check=False)
         mount_point.rmdir()
+
+
+def children(pid: int) -> list[int]:
+    """Every live descendant of ``pid`` (from /proc)."""
+    parents: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            parents.setdefault(ppid, []).append(int(entry.name))
+    found, stack = [], [pid]
+    while stack:
+        for child in parents.get(stack.pop(), []):
+            found.append(child)
+            stack.append(child)
+    return found
+
+
+def title(pid: int) -> str:
+    """The process title (Ray names its workers ``ray::<Actor>...``)."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+    except OSError:
+        return ""
+
+
+def find_process(root: int, prefix: str) -> int:
+    """The one descendant of ``root`` whose title starts with ``prefix``."""
+    matches = [pid for pid in children(root) if title(pid).startswith(prefix)]
+    assert len(matches) == 1, f"processes titled {prefix!r} under {root}: {[(p, title(p)) for p in matches]}"
+    return matches[0]
+
+
+class KillWhenTrained:
+    """A coordinator ``after_dispatch`` hook: in ``generation``, once ``member_id`` has finished training
+    (its run_generation returned; other members may still be training), SIGKILL its process."""
+
+    def __init__(self, generation: int, member_id: int) -> None:
+        self.generation, self.member_id = generation, member_id
+
+    def __call__(self, coordinator, generation, futures) -> None:
+        import os
+        import signal
+
+        if generation != self.generation:
+            return
+        coordinator.runtime.wait([futures[self.member_id]], None)
+        pid = coordinator.runtime.get(coordinator.members[self.member_id].pid.remote())
+        os.kill(pid, signal.SIGKILL)

@@ -1,0 +1,167 @@
+"""The run under real faults: a member SIGKILLed while idle, a full disk (a real tmpfs), a live run's directory
+taken twice, a SIGKILLed coordinator and driver. Smoke-sized runs (20_20, 2 agents, K = 2)."""
+
+from __future__ import annotations
+
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+from faults import KillWhenTrained, children, find_process, tmpfs
+from test_train_ray import SMOKE, TINY, assert_rows_once, ray_env, sets, train
+
+from mapper_pbt import checkpoint, results
+
+pytestmark = pytest.mark.ray
+
+TIMING = ["run_id", "wall_time_s", "samples_per_s", "update_s", "selection_s", "copy_s"]
+
+
+def rows(run_dir, table):
+    frame = results.read(run_dir, table)
+    return frame.drop(columns=[c for c in TIMING if c in frame.columns]).reset_index(drop=True)
+
+
+def run_job(run_dir, config, hooks=None):
+    from mapper_pbt import remote
+
+    job = remote.launch(config, run_dir, run_dir.name, hooks=hooks)
+    try:
+        summaries = []
+        while not summaries or not summaries[-1].get("done"):
+            summaries.append(job.step())
+        import ray
+
+        pids = {i: ray.get(handle.pid.remote()) for i, handle in job.members.items()}
+    finally:
+        job.close()
+    return summaries, pids
+
+
+def test_a_member_killed_while_idle_rejoins_with_the_rows_and_selection_of_the_uninterrupted_run(tmp_path):
+    """Member 1 is SIGKILLed in generation 1 after its run_generation returned, before selection and its
+    checkpoint: the restarted actor reloads its trained state, and every row and selection decision is the
+    uninterrupted run's (no row twice, no generation repeated)."""
+    import ray
+
+    from mapper_pbt import remote
+    from mapper_pbt.config import load_config
+
+    os.environ.pop("RAY_ADDRESS", None)
+    config = load_config(SMOKE, [*TINY, "population.size=3", "run.max_generations=3"])
+    remote.connect(None, num_cpus=2)
+    try:
+        ray.cloudpickle.register_pickle_by_value(sys.modules[KillWhenTrained.__module__])
+        plain, plain_pids = run_job(tmp_path / "plain", config)
+        killed, killed_pids = run_job(tmp_path / "killed", config, hooks={"after_dispatch": KillWhenTrained(1, 1)})
+    finally:
+        remote.disconnect()
+    assert all(not s["failures"] and not s.get("checkpoint_failures") for s in plain + killed), killed
+    assert killed[2]["reports"][1]["restored_generation"] == 1  # a new process, from its trained state
+    assert killed[2]["reports"][0]["restored_generation"] is None and killed_pids[1] != plain_pids[1]
+    for table in ("episodes", "updates", "selection"):
+        pd.testing.assert_frame_equal(rows(tmp_path / "killed", table), rows(tmp_path / "plain", table))
+    assert_rows_once(tmp_path / "killed", range(3), members=(0, 1, 2))
+    assert checkpoint.latest_complete(tmp_path / "killed") == 2
+
+
+def assert_one_error_line(done, *words):
+    assert done.returncode == 2, done.stdout + done.stderr
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and errors[0] == done.stderr.strip().splitlines()[-1], done.stderr
+    assert "Traceback" not in done.stderr, done.stderr
+    for word in words:
+        assert word in errors[0], (word, errors[0])
+    return errors[0]
+
+
+def test_a_full_disk_stops_the_run_with_the_path_and_the_cause():
+    """A real 8 MiB tmpfs: generation 0's checkpoint fits (2 members x weights and Adam state, about 1.4 MB
+    each, written twice: trained state and checkpoint), a later one does not: exit 2, one line naming the
+    file and ENOSPC, and the latest checkpoint is whole (every file of it loads)."""
+    with tmpfs("8m") as output:
+        done = train("--output", str(output), "--run-id", "full", *sets(TINY), "--set", "run.max_generations=6")
+        line = assert_one_error_line(done, f"cannot write '{output}/full/", "No space left on device",
+                                     "--resume full")
+        run_dir = output / "full"
+        latest, fallbacks = checkpoint.check_resumable(run_dir, (0, 1))  # every file of latest loads
+        assert latest is not None and fallbacks == {}, line
+        assert results.read(run_dir, "run").status.tolist() in (["failed"], ["running"])
+
+
+def wait_for_line(process, prefix, lines):
+    for line in process.stdout:
+        lines.append(line)
+        if line.startswith(prefix):
+            return line
+    raise AssertionError(f"{prefix!r} never printed: {''.join(lines)}")
+
+
+def start(*args, stderr):
+    command = [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), *args]
+    return subprocess.Popen(command, env=ray_env(), stdout=subprocess.PIPE, stderr=stderr, text=True)
+
+
+def kill_tree(pid):
+    """SIGKILL ``pid`` and wait until its descendants (its embedded Ray) are gone too."""
+    tree = children(pid)
+    os.kill(pid, signal.SIGKILL)
+    deadline = time.monotonic() + 60
+    while any(os.path.exists(f"/proc/{p}") and "zombie" not in open(f"/proc/{p}/status").read().lower()
+              for p in tree) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    for p in tree:  # a Ray process that outlived its driver by a minute: it must not write into the resume
+        try:
+            os.kill(p, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def test_one_run_per_directory_and_dead_coordinators_and_drivers_say_how_to_resume(tmp_path):
+    args = ["--output", str(tmp_path), "--run-id", "live", *sets(TINY), "--set", "run.max_generations=6"]
+    with open(tmp_path / "first.err", "w+") as err:
+        first = start(*args, stderr=err)
+        lines: list[str] = []
+        try:
+            wait_for_line(first, "gen    0", lines)
+            # A second train or resume of the live run is refused, and touches nothing.
+            before = sorted(p.relative_to(tmp_path) for p in (tmp_path / "live").rglob("*.parquet"))
+            again = train("--output", str(tmp_path), "--resume", "live", *sets(TINY))
+            assert_one_error_line(again, f"in use by pid {first.pid}")
+            taken = train(*args)
+            assert_one_error_line(taken, "exists", "--resume live")
+            assert before == sorted(p.relative_to(tmp_path) for p in (tmp_path / "live").glob("*/*/*.parquet")) \
+                or set(before) <= set(p.relative_to(tmp_path) for p in (tmp_path / "live").rglob("*.parquet"))
+            # kill -9 of the coordinator actor's process: the driver says what died and how to go on.
+            os.kill(find_process(first.pid, "ray::CoordinatorActor"), signal.SIGKILL)
+            first.wait(timeout=120)
+        finally:
+            if first.poll() is None:
+                kill_tree(first.pid)
+        err.seek(0)
+        stderr = err.read()
+    done = subprocess.CompletedProcess(first.args, first.returncode, "".join(lines), stderr)
+    line = assert_one_error_line(done, "the coordinator actor died", "continue with: mapper-pbt train")
+    command = shlex.split(line.split("continue with: ", 1)[1])
+    assert command[:5] == ["mapper-pbt", "train", str(SMOKE), "--resume", "live"]
+    # The driver of the resumed run is SIGKILLed: its lease stays behind, and the next resume takes it over.
+    with open(tmp_path / "second.err", "w+") as err:
+        second = start(*command[2:], stderr=err)
+        wait_for_line(second, "gen ", [])
+        kill_tree(second.pid)
+        second.wait()
+    assert (tmp_path / "live" / "lock.json").exists()
+    third = subprocess.run([sys.executable, "-m", "mapper_pbt.cli", *command[1:]], env=ray_env(),
+                           capture_output=True, text=True, timeout=300)
+    assert third.returncode == 0, third.stdout + third.stderr
+    assert f"took over the lease of a run that is gone (pid {second.pid}" in third.stderr
+    run_dir = tmp_path / "live"
+    assert_rows_once(run_dir, range(6))
+    assert len(results.read(run_dir, "selection")) == 6 * 2
+    assert results.read(run_dir, "run").status.tolist() == ["completed"]
+    assert not (run_dir / "lock.json").exists()
