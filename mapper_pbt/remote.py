@@ -74,10 +74,22 @@ def connect(address: str | None = None, *, num_cpus: float | None = None) -> boo
         cpus = max(os.cpu_count() or 1, math.ceil(num_cpus or 0))
         # address="local": always a new instance; a bare ray.init() would join any `ray start` cluster
         # already running on this machine (another user's, say).
-        ray.init(address="local", num_cpus=cpus, include_dashboard=False, _node_ip_address="127.0.0.1",
-                 logging_level="warning")
+        for attempt in (1, 2):  # Ray waits 30 s for its raylet; on an overloaded machine, once more
+            try:
+                ray.init(address="local", num_cpus=cpus, include_dashboard=False, _node_ip_address="127.0.0.1",
+                         logging_level="warning")
+                break
+            except Exception as error:
+                if attempt == 2 or "timed out during startup" not in str(error):
+                    raise
+                ray.shutdown()
     except ConnectionError as error:
         raise ClusterError(f"address = {address!r}: cannot connect to Ray ({error})") from None
+    except Exception as error:  # the embedded instance did not come up (an overloaded machine): one line
+        if address is not None or ray.is_initialized():
+            raise
+        reason = " ".join(str(error).split())[:300]
+        raise ClusterError(f"cannot start an embedded local Ray ({type(error).__name__}: {reason})") from None
     return True
 
 

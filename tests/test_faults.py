@@ -103,7 +103,8 @@ def wait_for_line(process, prefix, lines):
 
 
 def start(*args, stderr):
-    command = [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), *args]
+    """``mapper-pbt ARGS`` in the background."""
+    command = [sys.executable, "-m", "mapper_pbt.cli", *args]
     return subprocess.Popen(command, env=ray_env(), stdout=subprocess.PIPE, stderr=stderr, text=True)
 
 
@@ -123,22 +124,24 @@ def kill_tree(pid):
 
 
 def test_one_run_per_directory_and_dead_coordinators_and_drivers_say_how_to_resume(tmp_path):
-    args = ["--output", str(tmp_path), "--run-id", "live", *sets(TINY), "--set", "run.max_generations=6"]
+    args = ["--output", str(tmp_path), "--run-id", "live", *sets(TINY), "--set", "run.max_generations=4"]
     with open(tmp_path / "first.err", "w+") as err:
-        first = start(*args, stderr=err)
+        first = start("train", str(SMOKE), *args, stderr=err)
         lines: list[str] = []
         try:
             wait_for_line(first, "gen    0", lines)
-            # A second train or resume of the live run is refused, and touches nothing.
+            # The driver is paused (SIGSTOP: alive, but asking for no further generation), so the run is live
+            # for as long as the checks take. A second train or resume of it is refused, and touches nothing.
+            os.kill(first.pid, signal.SIGSTOP)
             before = sorted(p.relative_to(tmp_path) for p in (tmp_path / "live").rglob("*.parquet"))
             again = train("--output", str(tmp_path), "--resume", "live", *sets(TINY))
             assert_one_error_line(again, f"in use by pid {first.pid}")
             taken = train(*args)
             assert_one_error_line(taken, "exists", "--resume live")
-            assert before == sorted(p.relative_to(tmp_path) for p in (tmp_path / "live").glob("*/*/*.parquet")) \
-                or set(before) <= set(p.relative_to(tmp_path) for p in (tmp_path / "live").rglob("*.parquet"))
+            assert set(before) <= {p.relative_to(tmp_path) for p in (tmp_path / "live").rglob("*.parquet")}
             # kill -9 of the coordinator actor's process: the driver says what died and how to go on.
             os.kill(find_process(first.pid, "ray::CoordinatorActor"), signal.SIGKILL)
+            os.kill(first.pid, signal.SIGCONT)
             first.wait(timeout=120)
         finally:
             if first.poll() is None:
@@ -151,7 +154,7 @@ def test_one_run_per_directory_and_dead_coordinators_and_drivers_say_how_to_resu
     assert command[:5] == ["mapper-pbt", "train", str(SMOKE), "--resume", "live"]
     # The driver of the resumed run is SIGKILLed: its lease stays behind, and the next resume takes it over.
     with open(tmp_path / "second.err", "w+") as err:
-        second = start(*command[2:], stderr=err)
+        second = start(*command[1:], stderr=err)
         wait_for_line(second, "gen ", [])
         kill_tree(second.pid)
         second.wait()
@@ -161,7 +164,7 @@ def test_one_run_per_directory_and_dead_coordinators_and_drivers_say_how_to_resu
     assert third.returncode == 0, third.stdout + third.stderr
     assert f"took over the lease of a run that is gone (pid {second.pid}" in third.stderr
     run_dir = tmp_path / "live"
-    assert_rows_once(run_dir, range(6))
-    assert len(results.read(run_dir, "selection")) == 6 * 2
+    assert_rows_once(run_dir, range(4))
+    assert len(results.read(run_dir, "selection")) == 4 * 2
     assert results.read(run_dir, "run").status.tolist() == ["completed"]
     assert not (run_dir / "lock.json").exists()

@@ -226,3 +226,46 @@ def test_smoke_job_submitted_to_a_real_head(tmp_path):
     run_dir = tmp_path / submission_id  # the submission id is the run id
     assert_rows_once(run_dir, (0, 1))
     assert results.read(run_dir, "run").run_id.tolist() == [submission_id]
+
+
+def listing(run_dir):
+    return sorted(str(p.relative_to(run_dir)) for p in run_dir.rglob("*") if p.is_file() and p.name != "lock.json")
+
+
+@pytest.mark.parametrize("damage, named", [
+    ("truncate checkpoints/generation=1/member_1.pt", "member_1.pt' : cannot load"),
+    ("delete checkpoints/generation=1/member_1.pt", "member_1.pt': no such file"),
+    ("garbage checkpoints/generation=1/coordinator.pt", "coordinator.pt': cannot load"),
+    ("binary checkpoints/latest.json", "latest.json': unreadable (UnicodeDecodeError"),
+    ("garbage episodes/generation=0/part-member-0-000000.parquet", "part-member-0-000000.parquet': not readable"),
+])
+def test_resume_validates_what_it_reads_before_it_deletes_anything(cli_run, tmp_path, damage, named):
+    source, _, _ = cli_run
+    run_dir = tmp_path / "cli"
+    shutil.copytree(source, run_dir)
+    action, relative = damage.split(" ", 1)
+    path = run_dir / relative
+    if action == "truncate":
+        path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    elif action == "delete":
+        path.unlink()
+    elif action == "garbage":
+        path.write_bytes(b"\x00garbage" * 64)
+    else:
+        path.write_bytes(bytes(range(128, 256)))
+    before = listing(run_dir)
+    done = train("--output", str(tmp_path), "--resume", "cli", *sets(TINY), "--set", "run.max_generations=3")
+    assert done.returncode == 2, done.stdout + done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in done.stderr, done.stderr
+    assert named.replace("' :", "':") in lines[0], lines[0]
+    assert listing(run_dir) == before  # nothing deleted, nothing written
+
+
+def test_eval_and_report_read_path_names_a_corrupt_part(cli_run, tmp_path):
+    source, _, _ = cli_run
+    run_dir = tmp_path / "cli"
+    shutil.copytree(source, run_dir)
+    (run_dir / "selection" / "generation=1" / "part-stray-000000.parquet").write_bytes(b"not parquet")
+    with pytest.raises(results.ResultsError, match=r"part-stray-000000\.parquet': not readable Parquet"):
+        results.read(run_dir, "selection")
