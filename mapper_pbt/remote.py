@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 import ray
-from ray.exceptions import RayActorError
+from ray.exceptions import RayActorError, RayTaskError
 
 from .config import Config, EnvConfig
 from .coordinator import Coordinator
@@ -44,6 +44,10 @@ _CONTROL = {"control": 1}
 
 class ClusterError(MapperError, RuntimeError):
     """Ray cannot be reached or cannot host the population."""
+
+
+class ActorDied(ClusterError):
+    """An actor the run cannot do without (the coordinator) died; the message says which and why."""
 
 
 def required_cpus(config: Config) -> float:
@@ -70,10 +74,22 @@ def connect(address: str | None = None, *, num_cpus: float | None = None) -> boo
         cpus = max(os.cpu_count() or 1, math.ceil(num_cpus or 0))
         # address="local": always a new instance; a bare ray.init() would join any `ray start` cluster
         # already running on this machine (another user's, say).
-        ray.init(address="local", num_cpus=cpus, include_dashboard=False, _node_ip_address="127.0.0.1",
-                 logging_level="warning")
+        for attempt in (1, 2):  # Ray waits 30 s for its raylet; on an overloaded machine, once more
+            try:
+                ray.init(address="local", num_cpus=cpus, include_dashboard=False, _node_ip_address="127.0.0.1",
+                         logging_level="warning")
+                break
+            except Exception as error:
+                if attempt == 2 or "timed out during startup" not in str(error):
+                    raise
+                ray.shutdown()
     except ConnectionError as error:
         raise ClusterError(f"address = {address!r}: cannot connect to Ray ({error})") from None
+    except Exception as error:  # the embedded instance did not come up (an overloaded machine): one line
+        if address is not None or ray.is_initialized():
+            raise
+        reason = " ".join(str(error).split())[:300]
+        raise ClusterError(f"cannot start an embedded local Ray ({type(error).__name__}: {reason})") from None
     return True
 
 
@@ -295,10 +311,24 @@ class RayJob:
         while True:
             ready, _ = ray.wait([ref], timeout=poll_s)
             if ready:
-                return ray.get(ref)
+                return self._result(ref)
             if not asked and should_stop():
                 self.coordinator.request_stop.remote()
                 asked = True
+
+    @staticmethod
+    def _result(ref: Any) -> dict[str, Any]:
+        # One line instead of Ray's 30-100: the project's own error as it was raised, or what died.
+        try:
+            return ray.get(ref)
+        except RayTaskError as error:
+            if isinstance(error.cause, MapperError):
+                raise error.cause from None
+            raise
+        except RayActorError as error:
+            lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+            reason = next((line for line in lines if "died" in line or "killed" in line), lines[0] if lines else "")
+            raise ActorDied(f"the coordinator actor died ({type(error).__name__}: {reason[:300]})") from None
 
     def request_stop(self) -> None:
         ray.get(self.coordinator.request_stop.remote())
