@@ -394,10 +394,14 @@ class Config(_Section):
 def _describe(error: ValidationError) -> str:
     parts = []
     for item in error.errors():
-        where = ".".join(str(p) for p in item["loc"]) or "(root)"
+        where = ".".join(str(p) for p in item["loc"])
+        message = str(item["msg"]).removeprefix("Value error, ")
+        if not where and isinstance(item.get("input"), dict):
+            parts.append(message)  # a cross-field rule: its message names the fields and values itself
+            continue
         value = item.get("input")
         shown = repr(value) if not isinstance(value, dict) else "{...}"
-        parts.append(f"field {where!r} = {shown}: {item['msg']}")
+        parts.append(f"field {where or '(root)'!r} = {shown}: {message}")
     return "; ".join(parts)
 
 
