@@ -16,3 +16,7 @@ curriculum:                 # as jobs/stage1.yaml
 
 run:
   max_wall_time_s: 1800     # 30 minutes, as jobs/stage1.yaml, so the two compare at equal wall time
+
+population:
+  interaction: shared     # the paper's population: every world holds agents of every member, each learning
+                          # from its own; it learns (docs/experiments/recipe.md), so the paper presets use it

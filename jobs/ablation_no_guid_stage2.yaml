@@ -14,3 +14,7 @@ curriculum:
       num_agents: 20        # paper stage 2
       num_dynamic: 30       # paper stage 2
       goal_range: 15        # paper: the ablations' stage 2 samples goals within 15 cells
+
+population:
+  interaction: shared     # the paper's population: every world holds agents of every member, each learning
+                          # from its own; it learns (docs/experiments/recipe.md), so the paper presets use it

@@ -21,3 +21,7 @@ curriculum:
       num_dynamic: 30         # paper stage 2
       goal_range: null        # paper stage 2: goals anywhere
     generations: 400          # the last stage: twice stage 1's budget, the harder task learns slower
+
+population:
+  interaction: shared     # the paper's population: every world holds agents of every member, each learning
+                          # from its own; it learns (docs/experiments/recipe.md), so the paper presets use it

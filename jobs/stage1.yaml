@@ -14,3 +14,7 @@ curriculum:
 
 run:
   max_wall_time_s: 1800   # 30 minutes: long enough to see the success rate climb on a laptop
+
+population:
+  interaction: shared     # the paper's population: every world holds agents of every member, each learning
+                          # from its own; it learns (docs/experiments/recipe.md), so the paper presets use it

@@ -11,3 +11,7 @@ curriculum:
       num_agents: 20      # paper stage 2
       num_dynamic: 30     # paper stage 2
       goal_range: null    # paper: "without goal-sample limitation"
+
+population:
+  interaction: shared     # the paper's population: every world holds agents of every member, each learning
+                          # from its own; it learns (docs/experiments/recipe.md), so the paper presets use it

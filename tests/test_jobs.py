@@ -107,6 +107,7 @@ def test_stage1_is_the_papers_first_stage() -> None:
     assert config.run.algorithm == "mapper"
     assert config.env.observation.trajectory and config.env.guidance.enabled
     assert config.run.max_wall_time_s == 1800
+    assert config.population.interaction == "shared"  # the paper's population
 
 
 def test_stage2_is_the_papers_second_stage() -> None:
@@ -115,6 +116,7 @@ def test_stage2_is_the_papers_second_stage() -> None:
     world = config.stage_env(0).world
     assert (world.map, world.num_agents, world.num_dynamic, world.goal_range) == ("32_32", 20, 30, None)
     assert_paper_training_parameters(config)
+    assert config.population.interaction == "shared"
 
 
 def test_curriculum_runs_stage1_then_stage2_and_moves_on() -> None:
@@ -127,6 +129,7 @@ def test_curriculum_runs_stage1_then_stage2_and_moves_on() -> None:
     assert stage.generations is not None or stage.success_threshold is not None
     assert config.population.size == 4
     assert_paper_training_parameters(config)
+    assert config.population.interaction == "shared"
 
 
 def test_cluster_is_the_curriculum_with_a_larger_population() -> None:
@@ -134,8 +137,11 @@ def test_cluster_is_the_curriculum_with_a_larger_population() -> None:
     assert cluster.population.size == 64
     assert cluster.population.num_rollout_workers > curriculum.population.num_rollout_workers
     assert {key.split(".")[0] for key in differences(cluster, curriculum)} == {"population"}
+    # 64 members cannot share worlds of 4 or 20 agents: the cluster population plays in its own worlds.
+    assert cluster.population.interaction == "self"
     assert differences(cluster, curriculum) <= {"population.size", "population.num_rollout_workers",
-                                                "population.worlds_per_worker", "population.worker_cpus"}
+                                                "population.worlds_per_worker", "population.worker_cpus",
+                                                "population.interaction"}
 
 
 @pytest.mark.parametrize(
@@ -153,7 +159,7 @@ def test_ablations_and_baseline_are_stage1_otherwise(name: str, expected: dict[s
         assert values[key] == value, key
     allowed = set(expected)
     if name == "primal_star":  # one shared network with asynchronous workers instead of a population
-        allowed |= {"population.size", "population.num_rollout_workers"}
+        allowed |= {"population.size", "population.num_rollout_workers", "population.interaction"}
         assert config.population.num_rollout_workers >= 2
     assert differences(config, stage1) <= allowed, differences(config, stage1) - allowed
 
@@ -189,4 +195,4 @@ def test_stage2_of_the_ablations_and_baseline_is_the_papers(name: str, stage1_na
     assert config.model == stage1.model
     outside = {key for key in differences(config, stage2) if not key.startswith("curriculum.0.world.")}
     assert outside <= {"env.observation.trajectory", "env.guidance.enabled", "a2c.lr", "run.algorithm",
-                       "population.size", "population.num_rollout_workers"}, outside
+                       "population.size", "population.num_rollout_workers", "population.interaction"}, outside
