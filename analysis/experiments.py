@@ -62,13 +62,16 @@ def summary_table(frame: pd.DataFrame) -> pd.DataFrame:
         g = g.sort_values("generation")
         hit = g[g.success.rolling(3, min_periods=3).mean() >= TARGET]
         tail = g.tail(5)
+        smooth = g.success.rolling(3, min_periods=1).mean()
+        at = {f"success_at_{m}M": (float(smooth[g.agent_steps >= m * 1e6].iloc[0])
+                                   if (g.agent_steps >= m * 1e6).any() else None) for m in (0.5, 1.0, 1.5)}
         rows.append({"variant": g.variant.iloc[0], "seed": int(g.seed.iloc[0]), "status": g.status.iloc[-1],
                      "generations": int(g.generation.max()) + 1, "agent_steps": int(g.agent_steps.iloc[-1]),
                      "wall_min": g.wall_time_s.iloc[-1] / 60,
                      "agent_steps_to_0.9": int(hit.agent_steps.iloc[0]) if len(hit) else None,
                      "minutes_to_0.9": hit.wall_time_s.iloc[0] / 60 if len(hit) else None,
                      "final_success": tail.success.mean(), "final_collision_rate": tail.collision_rate.mean(),
-                     "final_return": tail.ret.mean()})
+                     "final_return": tail.ret.mean(), **at})
     return pd.DataFrame(rows).sort_values(["variant", "seed"])
 
 
