@@ -327,7 +327,7 @@ class Coordinator:
         summary: dict[str, Any] = {
             "generation": generation, "stage_index": stage_index, "stage": stage.name,
             "reports": reports, "failures": failures, "stopped": stopped, "done": False, "replaced": {},
-            "selection_s": 0.0, "copy_s": 0.0, "shared_attempts": getattr(self, "shared_attempts", None)}
+            "selection_s": 0.0, "copy_s": 0.0, "shared_attempts": self.shared_attempts}
         if stopped:
             summary["wall_s"] = time.perf_counter() - start
             self.history.append(summary)
