@@ -1,7 +1,12 @@
 """Compact results and figures of the recipe experiment (jobs/experiments/recipe.sh).
 
     python analysis/experiments.py RUNS_DIR            # compact RUNS_DIR/* into docs/experiments/recipe.parquet
-    python analysis/experiments.py --redraw            # figures + docs/experiments/recipe_summary.md from it
+    python analysis/experiments.py --redraw            # every figure + its <figure>_summary.md from it
+    python analysis/experiments.py --redraw --figure fig3   # one figure
+
+Two figures share the compact table (they share MAPPER's stage-1 runs, `shared-evo`): `recipe`
+(jobs/experiments/recipe.sh: the population scheme, evolution on/off, the paper's plain A2C) and `fig3`
+(jobs/experiments/fig3.sh: the paper's Fig. 3, MAPPER against both ablations and PRIMAL*).
 
 The compact table has one row per (run, generation): the population's mean success, return and collision
 rate over the generation's episodes, and the run's cumulative agent-steps and wall time at its end. Runs are
@@ -24,6 +29,13 @@ OUT = ROOT / "docs" / "experiments"
 COMPACT = OUT / "recipe.parquet"
 _RUN = re.compile(r"(?P<variant>.+)-s(?P<seed>\d+)")
 TARGET = 0.9
+#: figure -> {variant: label}: which runs each figure draws, in legend order
+FIGURES: dict[str, dict[str, str]] = {
+    "recipe": {"shared-evo": "shared-evo", "self-evo": "self-evo", "shared-noevo": "shared-noevo",
+               "self-noevo": "self-noevo", "shared-paper": "shared-paper"},
+    "fig3": {"shared-evo": "MAPPER", "no-traj": "MAPPER w/o traj", "no-guid": "MAPPER w/o guid",
+             "primal-star": "PRIMAL*"},
+}
 
 
 def compact(runs_dir: Path) -> pd.DataFrame:
@@ -86,34 +98,41 @@ def markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def redraw(frame: pd.DataFrame) -> None:
+def redraw(frame: pd.DataFrame, figure: str = "recipe") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    labels = FIGURES[figure]
+    frame = frame[frame.variant.isin(labels)]
+    if frame.empty:
+        print(f"{figure}: no runs of {', '.join(labels)} in the compact table yet")
+        return
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     for ax, x, label in ((axes[0], "agent_steps", "agent-steps (population total)"),
                          (axes[1], "wall_time_s", "wall time (s)")):
-        for variant, v in frame.groupby("variant"):
+        for variant in (v for v in labels if v in set(frame.variant)):
+            v = frame[frame.variant == variant]
             grid = np.linspace(0, v.groupby("run")[x].max().min(), 60)
             curves = []
             for _, g in v.groupby("run"):
                 g = g.sort_values(x)
                 curves.append(np.interp(grid, g[x], g.success.rolling(3, min_periods=1).mean()))
             curves = np.array(curves)
-            line, = ax.plot(grid, curves.mean(axis=0), label=f"{variant} ({len(curves)} seeds)")
+            line, = ax.plot(grid, curves.mean(axis=0), label=f"{labels[variant]} ({len(curves)} seeds)")
             ax.fill_between(grid, curves.min(axis=0), curves.max(axis=0), color=line.get_color(), alpha=0.2)
         ax.axhline(TARGET, color="grey", lw=0.8, ls="--")
         ax.set_xlabel(label)
         ax.set_ylabel("mean success (3-generation average)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle("Stage 1, population 4: mean over seeds, band = min-max")
+    fig.suptitle(f"{figure}: stage 1, equal agent-step budgets; mean over seeds, band = min-max")
     fig.tight_layout()
-    fig.savefig(OUT / "recipe_success.png", dpi=110)
+    fig.savefig(OUT / f"{figure}_success.png", dpi=110)
     table = summary_table(frame)
-    (OUT / "recipe_summary.md").write_text(markdown(table))
+    (OUT / f"{figure}_summary.md").write_text(markdown(table))
+    print(f"{figure}:")
     print(table.to_string(index=False))
 
 
@@ -121,9 +140,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs_dir", nargs="?", type=Path)
     parser.add_argument("--redraw", action="store_true")
+    parser.add_argument("--figure", choices=sorted(FIGURES), action="append",
+                        help="draw only this figure (repeatable; default: every figure)")
     args = parser.parse_args()
     frame = compact(args.runs_dir) if args.runs_dir else pd.read_parquet(COMPACT)
-    redraw(frame)
+    for figure in args.figure or FIGURES:
+        redraw(frame, figure)
 
 
 if __name__ == "__main__":
