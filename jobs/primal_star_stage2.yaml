@@ -9,6 +9,8 @@ env:
 
 a2c:
   lr: 5.0e-5                # paper: PRIMAL*'s stage-1 learning rate, kept
+  value_coef: 0.001         # as jobs/stage2.yaml: from stage-1 weights, 0.5 collapsed MAPPER's stage 2
+                            # (docs/experiments/stage2.md)
 
 population:
   size: 1                   # A3C: one shared network, as jobs/primal_star.yaml

@@ -117,6 +117,8 @@ def test_stage2_is_the_papers_second_stage() -> None:
     assert (world.map, world.num_agents, world.num_dynamic, world.goal_range) == ("32_32", 20, 30, None)
     assert_paper_training_parameters(config)
     assert config.population.interaction == "shared"
+    # --init-from a stage-1 policy: the authors' code's value weight (0.5 collapsed it, docs/experiments/stage2.md)
+    assert config.a2c.value_coef == 0.001
 
 
 def test_curriculum_runs_stage1_then_stage2_and_moves_on() -> None:
@@ -196,3 +198,4 @@ def test_stage2_of_the_ablations_and_baseline_is_the_papers(name: str, stage1_na
     outside = {key for key in differences(config, stage2) if not key.startswith("curriculum.0.world.")}
     assert outside <= {"env.observation.trajectory", "env.guidance.enabled", "a2c.lr", "run.algorithm",
                        "population.size", "population.num_rollout_workers", "population.interaction"}, outside
+    assert config.a2c.value_coef == stage2.a2c.value_coef == 0.001
