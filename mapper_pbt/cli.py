@@ -116,8 +116,24 @@ def build_parser() -> argparse.ArgumentParser:
                    "docs/results.md)")
     r.add_argument("--pack", metavar="DIR", help="instead: copy run_dir's eval rows into DIR/<suite>/ as one "
                    "Parquet file per setting (the compact form kept in docs/results/)")
-    sub.add_parser("maps", help="list the bundled maps")
+    _add_maps(sub)
     return parser
+
+
+def _add_maps(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("maps", help="the bundled maps (list), procedural maps (generate)")
+    msub = p.add_subparsers(dest="maps_command")  # no subcommand: list, as before
+    msub.add_parser("list", help="the bundled maps, their sizes and obstacle shares")
+    g = msub.add_parser("generate", help="write a procedural map (warehouse, random, rooms) as a .map file")
+    g.add_argument("kind", help="warehouse, random or rooms")
+    g.add_argument("--seed", type=int, default=0, help="the map's seed (the same seed gives the same map)")
+    g.add_argument("--param", dest="params", action="append", default=[], metavar="NAME=VALUE",
+                   help="a generator parameter, a number or a LOW,HIGH range, e.g. --param height=41 "
+                        "--param shelf_length=4,8 (repeatable; see `maps generate KIND --list-params`)")
+    g.add_argument("--agents", type=int, default=0, help="check that a task of this many agents can be placed")
+    g.add_argument("--dynamic", type=int, default=0, help="... and this many dynamic obstacles")
+    g.add_argument("--output", help="the .map file to write (default: print the map)")
+    g.add_argument("--list-params", action="store_true", help="print the kind's parameters and defaults")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -149,12 +165,9 @@ def main(argv: list[str] | None = None) -> int:
 
             return main_report(args)
         if args.command == "maps":
-            from .maps import bundled_names, load_map
+            from .generators import main_maps
 
-            for name in bundled_names():
-                m = load_map(name)
-                print(f"{name:12s} {m.height:4d} x {m.width:<4d} obstacles {100 * m.obstacles.mean():5.1f}%")
-            return 0
+            return main_maps(args)
     except MapperError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
