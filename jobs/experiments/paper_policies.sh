@@ -1,0 +1,75 @@
+#!/usr/bin/env bash
+# The shipped policies (policies/<name>/) and the paper's tables, as they were made: stage 1, stage 2 from it
+# (--init-from), export, then Table I and Fig. 4 on the same seeded episodes (docs/results.md).
+#   bash jobs/experiments/paper_policies.sh [RUNS_DIR] [STEP ...]
+# Steps: mapper, no-traj, no-guid, primal-star (train + export), table1, goal-range (evaluate what is
+# exported), pack (compact eval rows into docs/results/ and redraw docs/results.md). Without steps: all.
+# Every training step resumes an interrupted run (--resume) and skips a completed one, so the script can be
+# started again after a stop, here or on another machine with RUNS_DIR copied over.
+# Budgets: STAGE1_STEPS agent-steps for stage 1 (the Fig. 3 / recipe budget), STAGE2_S seconds of stage 2.
+set -uo pipefail
+cd "$(dirname "$0")/../.."
+OUT=${1:-/work/runs/paper}; shift || true
+STEPS=${*:-"mapper no-traj no-guid primal-star table1 goal-range pack"}
+BIN=${MAPPER_PBT:-.venv/bin/mapper-pbt}
+PY=${PYTHON:-.venv/bin/python}
+STAGE1_STEPS=${STAGE1_STEPS:-1500000}
+STAGE2_S=${STAGE2_S:-7200}
+EPISODES=${EPISODES:-}          # empty: the suites' 100 episodes per setting
+export OMP_NUM_THREADS=1 RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 RAY_worker_niceness=0
+mkdir -p "$OUT"
+
+status() {  # completed | running | failed | none
+  $PY -c "from mapper_pbt import results
+m = results.read('$OUT/$1', 'run'); print(m.status.iloc[0] if len(m) else 'none')" 2>/dev/null || echo none
+}
+
+train() {  # run_id preset [overrides...]
+  local run=$1 preset=$2; shift 2
+  local state; state=$(status "$run")
+  if [[ $state == completed ]]; then echo "skip $run (completed)"; return 0; fi
+  local mode=(--run-id "$run"); [[ -d $OUT/$run ]] && mode=(--resume "$run")
+  echo "$(date -u +%FT%TZ) train $run ($state)"
+  $BIN train "$preset" --output "$OUT" "${mode[@]}" --quiet "$@" > "$OUT/$run.log" 2>&1
+  echo "$(date -u +%FT%TZ) end $run rc=$?"
+}
+
+two_stages() {  # name stage1_preset stage2_preset
+  local name=$1 s1=$2 s2=$3
+  train "$name-s1" "$s1" --set run.seed=0 --set run.max_agent_steps="$STAGE1_STEPS" --set run.max_wall_time_s=null
+  if [[ -d $OUT/$name-s2 ]]; then
+    train "$name-s2" "$s2" --set run.seed=0 --set run.max_wall_time_s="$STAGE2_S"
+  else
+    train "$name-s2" "$s2" --init-from "$OUT/$name-s1" --set run.seed=0 --set run.max_wall_time_s="$STAGE2_S"
+  fi
+  $BIN policy export "$OUT/$name-s2" --name "$name" --force
+}
+
+episodes=(); [[ -n $EPISODES ]] && episodes=(--episodes "$EPISODES")
+learned() { for n in mapper mapper-no-traj mapper-no-guid primal-star; do
+  [[ -f policies/$n/weights.pt ]] && printf -- "--method %s " "$n"; done; }
+
+for step in $STEPS; do
+  case $step in
+    mapper) two_stages mapper jobs/stage1.yaml jobs/stage2.yaml ;;
+    no-traj) two_stages mapper-no-traj jobs/ablation_no_traj.yaml jobs/ablation_no_traj_stage2.yaml ;;
+    no-guid) two_stages mapper-no-guid jobs/ablation_no_guid.yaml jobs/ablation_no_guid_stage2.yaml ;;
+    primal-star) two_stages primal-star jobs/primal_star.yaml jobs/primal_star_stage2.yaml ;;
+    table1|goal-range)
+      suite=jobs/eval/table1.yaml; [[ $step == goal-range ]] && suite=jobs/eval/goal_range.yaml
+      # shellcheck disable=SC2046
+      $BIN eval --suite "$suite" --method lra_star $(learned) --output "$OUT" --run-id "$step-sampled" \
+        "${episodes[@]}" > "$OUT/$step-sampled.log" 2>&1
+      if [[ -n $(learned) ]]; then
+        # shellcheck disable=SC2046
+        $BIN eval --suite "$suite" $(learned) --greedy --output "$OUT" --run-id "$step-greedy" \
+          "${episodes[@]}" > "$OUT/$step-greedy.log" 2>&1
+      fi ;;
+    pack)
+      for run in table1-sampled table1-greedy goal-range-sampled goal-range-greedy; do
+        [[ -d $OUT/$run ]] && $BIN report "$OUT/$run" --pack docs/results
+      done
+      make results ;;
+    *) echo "unknown step $step"; exit 2 ;;
+  esac
+done
