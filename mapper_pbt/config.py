@@ -55,7 +55,8 @@ class WorldConfig(_Section):
     """The grid world: map, population of the world, rules of motion and episode length."""
 
     map: str = Field("20_20", description="Bundled map name (20_20, 32_32, 60_65_easy, 60_65_hard, 120_130, "
-                     "costco, ...), a path to a MovingAI .map file, or 'random'.")
+                     "costco, ...), a path to a MovingAI .map file, 'random', or a generated map "
+                     "'generate:KIND?NAME=VALUE&...' (mapper_pbt.generators; KIND warehouse, random, rooms).")
     random_height: int = Field(32, ge=2, le=1024, description="Rows of a map='random' map.")
     random_width: int = Field(32, ge=2, le=1024, description="Columns of a map='random' map (may differ).")
     random_density: float = Field(0.15, ge=0.0, lt=1.0, description="Obstacle share of a random map.")
@@ -103,6 +104,14 @@ class WorldConfig(_Section):
     def _check(self) -> WorldConfig:
         if self.map == "random" and self.random_height * self.random_width < 2:
             raise ValueError("random map needs at least 2 cells")
+        if self.map.startswith("generate:"):  # a generated map's spec: checked now, not when a world starts
+            from .errors import MapError
+            from .generators import parse_spec
+
+            try:
+                parse_spec(self.map)
+            except MapError as error:
+                raise ValueError(str(error)) from None
         return self
 
 

@@ -14,7 +14,13 @@ rest); the warehouse generator places pallets only where they keep the floor con
 Parameters that are ranges (``(lo, hi)``, both inclusive) are drawn per map from the seed, so one spec
 describes a family of layouts (``shelf_length: (4, 10)``); a number is a range of one value.
 
-    mapper-pbt maps generate warehouse --seed 3 --height 41 --width 57 --output site.map
+    mapper-pbt maps generate warehouse --seed 3 --param height=41 --param width=57 --output site.map
+
+Anywhere a map name is accepted (``world.map``, eval suites, ``render --map``), ``generate:KIND?NAME=VALUE&...``
+names a generated map: ``generate:warehouse?height=41&width=57&shelf_length=4..8``. With ``seed=N`` in it the
+map is fixed; without, the map's seed is the world's seed (``world.random_map_seed`` when set), so every
+world of a run, and every episode of an evaluation setting, gets its own layout of the family. The worlds of
+one batched world share one size: give fixed ``height`` and ``width`` for training.
 """
 
 from __future__ import annotations
@@ -27,7 +33,9 @@ import numpy as np
 
 from .errors import MapError
 from .maps import GridMap
-from .planners.connectivity import components
+
+#: the prefix of a generated map's spec wherever a map name is accepted
+SPEC_PREFIX = "generate:"
 
 Range = tuple[float, float]
 
@@ -134,9 +142,48 @@ def _digest(params: Mapping[str, Any]) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:8]
 
 
+def parse_spec(spec: str) -> tuple[str, dict[str, Any], int | None]:
+    """``generate:KIND?NAME=VALUE&...`` -> (kind, parameters, seed or None); VALUE is a number or LOW..HIGH.
+    Checks the kind, the names and the ranges (MapError naming the part)."""
+    if not spec.startswith(SPEC_PREFIX):
+        raise MapError(f"map {spec!r}: a generated map's spec starts with {SPEC_PREFIX!r}")
+    kind, _, query = spec[len(SPEC_PREFIX):].partition("?")
+    params: dict[str, Any] = {}
+    seed: int | None = None
+    for part in filter(None, query.split("&")):
+        name, sep, value = part.partition("=")
+        if not sep or not name:
+            raise MapError(f"map {spec!r}: {part!r} is not NAME=VALUE")
+        try:
+            numbers = [float(v) for v in value.split("..")]
+        except ValueError:
+            raise MapError(f"map {spec!r}: {name} = {value!r}; expected a number or LOW..HIGH") from None
+        numbers = [int(v) if v.is_integer() else v for v in numbers]
+        if len(numbers) > 2:
+            raise MapError(f"map {spec!r}: {name} = {value!r}; expected a number or LOW..HIGH")
+        if name == "seed":
+            if len(numbers) != 1 or not isinstance(numbers[0], int) or numbers[0] < 0:
+                raise MapError(f"map {spec!r}: seed = {value!r}; expected an integer >= 0")
+            seed = int(numbers[0])
+            continue
+        params[name] = numbers[0] if len(numbers) == 1 else tuple(numbers)
+    try:
+        resolve(kind, params, 0 if seed is None else seed)  # checks the kind, the names and the ranges
+    except MapError as error:
+        raise MapError(f"map {spec!r}: {str(error).removeprefix('map generator: ')}") from None
+    return kind, params, seed
+
+
+def from_spec(spec: str, seed: int = 0) -> GridMap:
+    """The map a ``generate:`` spec names; ``seed`` is used when the spec gives none."""
+    kind, params, fixed = parse_spec(spec)
+    return generate(kind, fixed if fixed is not None else abs(int(seed)), params)
+
+
 def check_map(grid: GridMap, *, num_agents: int = 0, num_dynamic: int = 0, seed: int = 0) -> None:
     """MapError unless the free space is one region under the strict motion rule and, when ``num_agents`` is
     given, a task of that size (distinct goals, starts and dynamic obstacles) can be placed."""
+    from .planners.connectivity import components
     from .tasks import sample_task
 
     labels = components(grid.obstacles, corner_cutting=False)
@@ -158,6 +205,8 @@ def write_movingai(grid: GridMap) -> str:
 
 # ---------------------------------------------------------------------- builders
 def _keep_largest_region(grid: np.ndarray) -> np.ndarray:
+    from .planners.connectivity import components
+
     labels = components(grid, corner_cutting=False)
     free = ~grid
     if not free.any():
@@ -188,6 +237,8 @@ def _warehouse(p: Mapping[str, float], rng: np.random.Generator) -> np.ndarray:
         for j in range(n_cols):
             r, c = top + i * (depth + aisle), left + j * (length + cross)
             grid[r:r + depth, c:c + length] = True
+    from .planners.connectivity import components
+
     # Pallets: single cells in the aisles, each kept only if the floor stays one region.
     free_cells = np.flatnonzero(~grid.reshape(-1))
     count = int(round(p["pallets"] * len(free_cells)))

@@ -131,9 +131,14 @@ def random_map(height: int, width: int, density: float, seed: int) -> GridMap:
 
 def load_map(spec: str, *, random_height: int = 32, random_width: int = 32, random_density: float = 0.15,
              seed: int = 0) -> GridMap:
-    """A map by bundled name, ``.map`` path, or ``'random'`` (then the random_* arguments and seed apply)."""
+    """A map by bundled name, ``.map`` path, ``'random'`` (then the random_* arguments and seed apply) or a
+    generated map's spec ``generate:KIND?...`` (:mod:`mapper_pbt.generators`; seed applies unless it gives one)."""
     if spec == "random":
         return random_map(random_height, random_width, random_density, seed)
+    if spec.startswith("generate:"):
+        from .generators import from_spec
+
+        return from_spec(spec, seed)
     names = bundled_names()
     if spec in names:
         text = (resources.files("mapper_pbt") / "data" / "maps" / f"{spec}.map").read_text()
@@ -145,4 +150,5 @@ def load_map(spec: str, *, random_height: int = 32, random_width: int = 32, rand
         except OSError as error:
             raise MapError(f"map {spec!r}: cannot read ({error.strerror})") from None
         return parse_movingai(text, path.stem)
-    raise MapError(f"map {spec!r}: not a bundled map, a .map file, or 'random'; bundled maps: {', '.join(names)}")
+    raise MapError(f"map {spec!r}: not a bundled map, a .map file, 'random' or 'generate:KIND?...'; bundled maps: "
+                   f"{', '.join(names)}")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from collections import deque
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,3 +157,65 @@ def test_maps_without_a_subcommand_still_lists_the_bundled_maps():
     done = subprocess.run([sys.executable, "-m", "mapper_pbt.cli", "maps"], capture_output=True, text=True,
                           check=True)
     assert "60_65_hard" in done.stdout and "32_32" in done.stdout
+
+
+# ---------------------------------------------------------------------- generated maps wherever a map is named
+def _world_config(map_spec: str, **fields):
+    from mapper_pbt.config import WorldConfig, load_config, validate
+
+    env = load_config(None, []).stage_env(0)
+    world = validate(WorldConfig, {**env.world.model_dump(), "map": map_spec, **fields}, "test")
+    return env.model_copy(update={"world": world})
+
+
+def test_a_spec_names_a_generated_map_in_the_world_seeded_by_each_world():
+    from mapper_pbt.world import BatchedWorld
+
+    env = _world_config("generate:warehouse?height=21&width=30&shelf_length=4..6", num_agents=8, num_dynamic=4)
+    world = BatchedWorld(env, num_worlds=3, seed=[11, 12, 11])
+    world.reset()
+    expected = [generators.generate("warehouse", s, {"height": 21, "width": 30, "shelf_length": (4, 6)})
+                for s in (11, 12)]
+    assert np.array_equal(world.maps[0].obstacles, expected[0].obstacles)
+    assert np.array_equal(world.maps[1].obstacles, expected[1].obstacles)
+    assert np.array_equal(world.maps[2].obstacles, expected[0].obstacles)
+    fixed = BatchedWorld(_world_config("generate:rooms?height=19&width=19&seed=4", num_agents=4, num_dynamic=2),
+                         num_worlds=2, seed=[1, 2])
+    assert fixed.maps[0].name == fixed.maps[1].name == generators.generate("rooms", 4, {"height": 19,
+                                                                                        "width": 19}).name
+
+
+@pytest.mark.parametrize(("spec", "words"), [
+    ("generate:mazes", "map generator 'mazes': unknown"),
+    ("generate:warehouse?height=2", "warehouse.height = 2; expected 8 <= low <= high <= 1024"),
+    ("generate:rooms?door=wide", "door = 'wide'; expected a number or LOW..HIGH"),
+    ("generate:random?seed=1..2", "seed = '1..2'; expected an integer >= 0"),
+])
+def test_a_bad_spec_is_refused_by_the_config_naming_the_part(spec, words):
+    from mapper_pbt.errors import ConfigError
+
+    with pytest.raises(ConfigError) as error:
+        _world_config(spec)
+    assert words in str(error.value) and spec in str(error.value)
+
+
+def test_the_generated_suite_plays_every_episode_on_its_own_unseen_layout():
+    """Each setting's map seed is its episode's seed (>= EVAL_SEED_DOMAIN, which no training world's seed
+    reaches: tests/test_evaluation.py checks the training side from the real constructors)."""
+    from mapper_pbt import evaluation
+
+    root = Path(__file__).resolve().parents[1]
+    suite = evaluation.load_suite(root / "jobs" / "eval" / "generated.yaml")
+    kinds = set()
+    for setting in suite.settings:
+        world = setting.world_config()
+        assert world.map.startswith("generate:") and world.random_map_seed is None, setting.name
+        kind, _, fixed = generators.parse_spec(world.map)
+        assert fixed is None, setting.name
+        kinds.add(kind)
+        env = evaluation.method_env(evaluation.parse_method("lra_star"), setting, suite)
+        seeds = [evaluation.episode_seed(suite.seed, setting.name, e) for e in range(setting.episodes)]
+        assert min(seeds) >= evaluation.EVAL_SEED_DOMAIN
+        name = evaluation.make_world(env, seeds[0]).maps[0].name
+        assert name.startswith(f"{kind}_") and f"_s{seeds[0]}_" in name, (setting.name, name)
+    assert kinds == set(generators.KINDS)
