@@ -34,10 +34,7 @@ import io
 import json
 import os
 import re
-import shutil
-import uuid
 from collections.abc import Iterable, Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -45,6 +42,7 @@ import torch
 
 from .errors import MapperError
 from .files import atomic_write
+from .storage import Location, RemotePath, location, reader, remove_tree
 
 
 class CheckpointError(MapperError, ValueError):
@@ -87,52 +85,52 @@ def _decode(value: Any) -> Any:
     return value
 
 
-def checkpoint_dir(run_dir: str | os.PathLike[str]) -> Path:
-    return Path(run_dir) / "checkpoints"
+def checkpoint_dir(run_dir: str | os.PathLike[str] | RemotePath) -> Location:
+    return location(run_dir) / "checkpoints"
 
 
-def generation_dir(run_dir: str | os.PathLike[str], generation: int) -> Path:
+def generation_dir(run_dir: str | os.PathLike[str], generation: int) -> Location:
     if generation < 0:
         raise CheckpointError(f"generation = {generation}: expected >= 0")
     return checkpoint_dir(run_dir) / f"generation={generation}"
 
 
-def member_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Path:
+def member_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Location:
     if member_id < 0:
         raise CheckpointError(f"member_id = {member_id}: expected >= 0")
     return generation_dir(run_dir, generation) / f"member_{member_id}.pt"
 
 
-def trained_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Path:
+def trained_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Location:
     """The member's state after training ``generation``, before selection (module doc)."""
     return member_path(run_dir, generation, member_id).with_suffix(".trained.pt")
 
 
-def replaced_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Path:
+def replaced_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Location:
     """The record that the member took another member's state in the selection of ``generation``."""
     return member_path(run_dir, generation, member_id).with_suffix(".replaced.json")
 
 
-def coordinator_path(run_dir: str | os.PathLike[str], generation: int) -> Path:
+def coordinator_path(run_dir: str | os.PathLike[str], generation: int) -> Location:
     return generation_dir(run_dir, generation) / "coordinator.pt"
 
 
-def save_state(path: str | os.PathLike[str], state: Mapping[str, Any]) -> Path:
+def save_state(path: str | os.PathLike[str], state: Mapping[str, Any]) -> Location:
     """``torch.save`` ``state`` (encoded, see module doc) atomically to ``path``."""
     # Serialised in memory first: torch's zip writer turns a failed write (a full disk) into a RuntimeError
     # without its cause, while a plain write of the bytes raises the OSError that names it.
     buffer = io.BytesIO()
     torch.save(_encode(dict(state)), buffer)
-    return atomic_write(Path(path), lambda handle: handle.write(buffer.getbuffer()))
+    return atomic_write(location(path), lambda handle: handle.write(buffer.getbuffer()))
 
 
 def load_state(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Load a file of :func:`save_state` with ``torch.load(weights_only=True)`` onto the CPU."""
-    path = Path(path)
+    path = location(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {str(path)!r}: no such file")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        state = torch.load(reader(path), map_location="cpu", weights_only=True)
     except Exception as error:  # the unpickler raises several types; all mean the same to a caller
         raise CheckpointError(f"checkpoint {str(path)!r}: cannot load ({type(error).__name__}: "
                               f"{str(error).splitlines()[0] if str(error) else ''})") from None
@@ -140,7 +138,7 @@ def load_state(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def save_member(run_dir: str | os.PathLike[str], generation: int, member_id: int,
-                state: Mapping[str, Any]) -> Path:
+                state: Mapping[str, Any]) -> Location:
     """Save one member's state (learner state_dict, ``rng.bit_generator.state``, counters, ...)."""
     return save_state(member_path(run_dir, generation, member_id), state)
 
@@ -149,7 +147,7 @@ def load_member(run_dir: str | os.PathLike[str], generation: int, member_id: int
     return load_state(member_path(run_dir, generation, member_id))
 
 
-def save_coordinator(run_dir: str | os.PathLike[str], generation: int, state: Mapping[str, Any]) -> Path:
+def save_coordinator(run_dir: str | os.PathLike[str], generation: int, state: Mapping[str, Any]) -> Location:
     return save_state(coordinator_path(run_dir, generation), state)
 
 
@@ -168,7 +166,7 @@ def rng_from_state(state: Mapping[str, Any]) -> np.random.Generator:
 
 
 def mark_complete(run_dir: str | os.PathLike[str], generation: int, member_ids: Iterable[int],
-                  coordinator: bool = True) -> Path:
+                  coordinator: bool = True) -> Location:
     """Point ``latest.json`` at ``generation``, after checking that the file of every member in
     ``member_ids`` (and the coordinator's, unless ``coordinator`` is False) exists. Raises
     :class:`CheckpointError` listing the missing files otherwise, leaving ``latest.json`` as it was."""
@@ -192,12 +190,12 @@ def latest_complete(run_dir: str | os.PathLike[str]) -> int | None:
     return int(_read_latest(path)["generation"])
 
 
-def _read_latest(path: Path) -> dict[str, Any]:
+def _read_latest(path: Location) -> dict[str, Any]:
     try:
         content = json.loads(path.read_bytes().decode("utf-8"))
         generation = content["generation"]
     except OSError as error:
-        raise CheckpointError(f"{str(path)!r}: cannot read ({error.strerror})") from None
+        raise CheckpointError(f"{str(path)!r}: cannot read ({error.strerror or error})") from None
     except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as error:
         reason = f"{type(error).__name__}: {' '.join(str(error).split())}"[:200]
         raise CheckpointError(f"{str(path)!r}: unreadable ({reason}); expected the JSON of mark_complete") from None
@@ -262,10 +260,7 @@ def remove_after(run_dir: str | os.PathLike[str], generation: int | None) -> lis
 
 
 def _remove_generation_dir(run_dir: str | os.PathLike[str], generation: int) -> None:
-    directory = generation_dir(run_dir, generation)
-    hidden = directory.with_name(f".removed-{directory.name}-{uuid.uuid4().hex}")
-    os.replace(directory, hidden)
-    shutil.rmtree(hidden)
+    remove_tree(generation_dir(run_dir, generation))
 
 
 def checkpoint_generations(run_dir: str | os.PathLike[str]) -> list[int]:

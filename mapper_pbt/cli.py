@@ -1,4 +1,4 @@
-"""The ``mapper-pbt`` command: train, eval, bench, render, policy, report, maps.
+"""The ``mapper-pbt`` command: train, check, eval, bench, render, policy, report, maps (``--version``).
 
 Every error a user can cause ends as one line ``error: ...`` naming the field, the value and what was expected,
 with exit status 2; no traceback from inside the library.
@@ -19,7 +19,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, e.g. --set population.size=8 (repeatable)")
     p.add_argument("--run-id", help="run id (default: a timestamp; under `ray job submit`, the submission id)")
-    p.add_argument("--output", help="results directory (default: the config's run.output)")
+    p.add_argument("--output", help="results directory or object-store URI, e.g. s3://bucket/prefix (default: "
+                   "the config's run.output)")
     p.add_argument("--address", help="Ray cluster address (default: RAY_ADDRESS, else an embedded local Ray)")
     p.add_argument("--resume", metavar="RUN_ID", help="continue RUN_ID from its last complete generation "
                    "(also a run directory copied from another machine into --output)")
@@ -35,7 +36,7 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", action="append", required=True,
                    help="'lra_star', 'random', a shipped policy (mapper, mapper-no-traj, mapper-no-guid, "
                         "primal-star), a checkpoint file or run directory, or NAME=SPEC (repeatable)")
-    p.add_argument("--output", default="results", help="results directory")
+    p.add_argument("--output", default="results", help="results directory or object-store URI (s3://...)")
     p.add_argument("--run-id", help="run id of this evaluation")
     p.add_argument("--address", help="Ray cluster address (default: RAY_ADDRESS, else an embedded local Ray)")
     p.add_argument("--episodes", type=int, help="override the episodes per setting")
@@ -101,10 +102,22 @@ def _add_policy(sub: argparse._SubParsersAction) -> None:
     lst.add_argument("--json", action="store_true")
 
 
+def _add_check(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("check", help="check a config before anything starts: every field, every stage's map and "
+                       "task placement; print each stage's effective configuration")
+    p.add_argument("config", help="YAML config file (see jobs/)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field, as for train (repeatable)")
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     parser = argparse.ArgumentParser(prog="mapper-pbt", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"mapper-pbt {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_train(sub)
+    _add_check(sub)
     _add_eval(sub)
     _add_bench(sub)
     _add_render(sub)
@@ -144,6 +157,10 @@ def main(argv: list[str] | None = None) -> int:
             from .train import main_train
 
             return main_train(args)
+        if args.command == "check":
+            from .preflight import main_check
+
+            return main_check(args)
         if args.command == "eval":
             from .evaluation import main_eval
 

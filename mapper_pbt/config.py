@@ -316,6 +316,16 @@ class PopulationConfig(_Section):
                                        "acts with its member's latest weights (updates.policy_lag = 0); R > 1 "
                                        "moves R times less weight data between nodes (a population of 64 moves "
                                        "63 x 0.5 MB into each node per refresh) at up to R - 1 updates of lag.")
+    member_gpus: float = Field(0.0, ge=0.0, le=64.0, description="GPUs reserved per member actor; fractional "
+                               "shares one GPU (0.25: four members per GPU). > 0 puts the member's learner on "
+                               "the GPU (bf16 autocast there with a2c.bf16); 0 (default): CPU.")
+    rollout_device: Literal["cpu", "learner"] = Field("cpu", description="Where rollout inference runs: 'cpu', "
+                                                      "or 'learner' (the learner's device: the GPU with "
+                                                      "member_gpus > 0) for in-process rollouts.")
+    placement_timeout_s: float | None = Field(600.0, gt=0.0, description="How long train waits for the cluster "
+                                              "to hold the whole population (a placement group reserving every "
+                                              "member's resources) before generation 0; None waits for ever "
+                                              "(an autoscaling cluster grows meanwhile).")
     max_restarts: int = Field(3, ge=0, description="Ray restarts of a dead member actor.")
     member_timeout_s: float = Field(600.0, gt=0.0, description="How long the coordinator waits for a member's "
                                     "generation before going on without it.")
@@ -343,7 +353,8 @@ class RunConfig(_Section):
     """The run as a whole."""
 
     seed: int = Field(0, description="Root seed; every member, world and selection draw derives from it.")
-    output: str = Field("results", description="Directory under which <run_id>/ is written.")
+    output: str = Field("results", description="Directory under which <run_id>/ is written: a path or an "
+                        "object-store URI (s3://bucket/prefix, gs://...; credentials from the environment).")
     max_generations: int | None = Field(None, ge=1, description="Stop after this many generations in total.")
     max_wall_time_s: float | None = Field(None, gt=0.0, description="Stop after this much wall time.")
     max_agent_steps: int | None = Field(None, ge=1, description="Stop after the generation in which the "
@@ -351,6 +362,9 @@ class RunConfig(_Section):
     alert_window: int = Field(10, ge=2, description="Generations over which a member whose return rises while "
                           "its success falls is flagged as reward hacking (the `alerts` table).")
     checkpoint_every: int = Field(1, ge=1, description="Checkpoint every N generations.")
+    compact_results: bool = Field(True, description="Merge each complete generation's result files into one "
+                                  "file per table (results.compact): about 3 files per generation instead of 2 "
+                                  "per member, which object storage and big populations need.")
     torch_threads: int = Field(1, ge=1, description="torch threads per process (1 on shared cores).")
     algorithm: Literal["mapper", "a3c"] = Field("mapper", description="'mapper': evolutionary A2C population; "
                                                 "'a3c': PRIMAL*-style one shared network, asynchronous workers.")
@@ -391,6 +405,10 @@ class Config(_Section):
             if pop.num_rollout_workers != 0:
                 raise ValueError(f"population.num_rollout_workers = {pop.num_rollout_workers}: interaction "
                                  "'shared' steps each member's worlds in the member's own process; expected 0")
+        if pop.rollout_device == "learner" and pop.num_rollout_workers != 0:
+            raise ValueError(f"population.rollout_device = 'learner': rollout-worker actors "
+                             f"(num_rollout_workers = {pop.num_rollout_workers}) run on their own CPUs; expected "
+                             "num_rollout_workers 0 (in-process rollouts) or rollout_device 'cpu'")
         return self
 
     def stage_env(self, index: int) -> EnvConfig:
@@ -490,10 +508,45 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
             raise ConfigError(f"config file {str(path)!r}: expected a mapping at the top, got "
                               f"{type(loaded).__name__}")
         tree = loaded
-    if any(o.split("=", 1)[0].strip().startswith("curriculum.") for o in overrides) and "curriculum" not in tree:
+    keys = [o.split("=", 1)[0].strip() for o in overrides]
+    world_sets = [key.split(".", 2)[2] for key in keys if key.startswith("env.world.") and key.count(".") == 2]
+    file_world = (tree.get("env") or {}).get("world") if isinstance(tree.get("env"), dict) else None
+    file_world = dict(file_world) if isinstance(file_world, dict) else {}
+    if (world_sets or any(k.startswith("curriculum.") for k in keys)) and "curriculum" not in tree:
         tree["curriculum"] = [stage.model_dump() for stage in DEFAULT_STAGES]  # so its stages can be indexed
     tree = apply_overrides(tree, overrides)
-    return validate(Config, tree, source)
+    _apply_world_overrides(tree, world_sets, keys)
+    config = validate(Config, tree, source)
+    _check_shadowing(config, {k: v for k, v in file_world.items() if k not in world_sets}, source)
+    return config
+
+
+def _apply_world_overrides(tree: dict[str, Any], fields: list[str], keys: list[str]) -> None:
+    """``--set env.world.X=v`` applies to every curriculum stage: a stage that sets X gets v too, unless the
+    same command names that stage's field (``--set curriculum.N.world.X=...``), which wins for stage N."""
+    stages = tree.get("curriculum")
+    if not fields or not isinstance(stages, list):
+        return
+    value = tree["env"]["world"]
+    for index, stage in enumerate(stages):
+        world = stage.get("world") if isinstance(stage, dict) else None
+        if not isinstance(world, dict):
+            continue
+        for field in fields:
+            if field in world and f"curriculum.{index}.world.{field}" not in keys:
+                world[field] = value[field]
+
+
+def _check_shadowing(config: Config, file_world: dict[str, Any], source: str) -> None:
+    """A config file's ``env.world.X`` that a curriculum stage also sets would never be used: an error
+    naming the stage field (``--set env.world.X`` instead applies to every stage)."""
+    for field, value in file_world.items():
+        for index, stage in enumerate(config.curriculum):
+            if field in stage.world:
+                raise ConfigError(f"{source}: env.world.{field} = {value!r} is shadowed by curriculum[{index}] "
+                                  f"({stage.name}).world.{field} = {stage.world[field]!r}, which that stage uses "
+                                  f"instead; expected it in the stage (curriculum.{index}.world.{field}), or "
+                                  f"--set env.world.{field}=... to set it for every stage")
 
 
 def env_config_from_kwargs(**kwargs: Any) -> EnvConfig:

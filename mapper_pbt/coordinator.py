@@ -17,6 +17,7 @@ so the winner's state travels member to member and never through the coordinator
     write the generation's `selection` rows (selection_s, copy_s); flush
     member_i.save_checkpoint.remote(g) for every member that reported; save the coordinator's state
     (generation, stage, RNG states, wall time); checkpoint.mark_complete(g, members that saved)
+    run.compact_results: results.compact(g), one file per table for the generation
     curriculum: next stage after the stage's `generations`, or once the best member's mean success over the
         generation reaches `success_threshold`; after the last stage the run is done
     stop at run.max_generations or run.max_wall_time_s
@@ -48,8 +49,9 @@ from .alerts import reward_hacking
 from .config import Config
 from .errors import MapperError
 from .files import WriteError
-from .results import ResultWriter
+from .results import ResultWriter, compact
 from .selection import select
+from .storage import location
 
 
 class CoordinatorError(MapperError, RuntimeError):
@@ -159,7 +161,7 @@ class Coordinator:
                  members: Mapping[int, Any] | None = None, runtime: Any = None,
                  hooks: Mapping[str, Callable[..., Any]] | None = None) -> None:
         self.config = config
-        self.run_dir = Path(run_dir)
+        self.run_dir = location(run_dir)
         self.run_id = run_id
         self.members: dict[int, Any] = dict(members or {})
         self.runtime = runtime if runtime is not None else LocalRuntime()
@@ -399,6 +401,8 @@ class Coordinator:
             checkpoint.save_coordinator(self.run_dir, generation, self.state())
             checkpoint.mark_complete(self.run_dir, generation, sorted(saved))
             checkpoint.prune(self.run_dir, keep=2)
+            if self.config.run.compact_results:  # complete: nobody adds rows to it any more
+                compact(self.run_dir, generation)
         summary.update(
             wall_s=wall_s, best_success=best_success, mean_success=mean_success,
             mean_return=float(np.mean([reports[i]["mean_return"] for i in returns])),

@@ -56,7 +56,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from .config import EnvConfig, ObservationConfig, WorldConfig, validate
 from .errors import ConfigError, MapperError
+from .files import check_writable
+from .preflight import check_world
 from .results import ResultWriter
+from .storage import is_uri, location
 
 BUILTIN_METHODS = ("lra_star", "random")
 #: Bit 46 of every evaluation world seed: training world seeds stay below 2**33 (a 32-bit SeedSequence draw
@@ -207,6 +210,13 @@ def parse_method(text: str) -> Method:
 
     if text in BUILTIN_METHODS:
         return Method(text, text)
+    name, _, uri = ("", "", text) if is_uri(text) else text.partition("=")
+    if is_uri(uri):  # a run or checkpoint on object storage (NAME=URI names its column)
+        found = location(uri)
+        if not found.exists():
+            raise ConfigError(f"--method {text!r}: {uri!r} does not exist; expected a run directory or checkpoint "
+                              "file there")
+        return Method(name or (found.stem if found.is_file() else found.name), uri)
     if not Path(text).exists() and is_name(text):
         return Method(text, text)
     if not Path(text).exists() and "=" in text:
@@ -471,7 +481,7 @@ def _run_ray(tasks: Sequence[EvalTask], address: str | None, workers: int | None
             remote.disconnect()
 
 
-def _check_fresh(run_dir: Path, suite: str, methods: Sequence[Method], greedy: bool = False) -> None:
+def _check_fresh(run_dir: Any, suite: str, methods: Sequence[Method], greedy: bool = False) -> None:
     """Refuse methods whose rows of ``suite`` with the same acting are there already (learned policies'
     sampled and greedy rows may share a run directory; a planner's rows appear once)."""
     from .results import read
@@ -566,10 +576,13 @@ def main_eval(args: Any) -> int:
                           "directory name), starting with a letter or digit")
     if args.workers is not None and args.workers < 0:
         raise ConfigError(f"--workers {args.workers}: expected >= 0 (0 = in this process, no Ray)")
-    run_dir = Path(args.output) / run_id
+    run_dir = location(args.output) / run_id
     if args.greedy and args.sample:
         raise ConfigError("--greedy and --sample: expected one (learned policies sample by default)")
+    for setting in suite.settings:  # the checks train makes, before Ray: maps load, tasks can be placed
+        check_world(setting.world_config(), f"suite {suite.name!r}, setting {setting.name!r}")
     _check_fresh(run_dir, suite.name, methods, greedy=args.greedy)
+    check_writable(run_dir)
     the_plan = plan(suite, methods, run_id, greedy=args.greedy)
     where = "in this process" if args.workers == 0 else "on Ray"
     print(f"eval {run_id}: suite {suite.name!r}, {len(suite.settings)} settings x {len(methods)} methods "

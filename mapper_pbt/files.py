@@ -1,11 +1,15 @@
 """Atomic file writes: every result, checkpoint and picture is written to a hidden temporary name beside its
 target, synced, and renamed over it (then the directory is synced), so a reader (or a crash) never sees a
 half-written file. A write that fails (disk full, permission, read-only file system) raises
-:class:`WriteError` naming the path and the cause."""
+:class:`WriteError` naming the path and the cause.
+
+On object storage (a :class:`~mapper_pbt.storage.RemotePath`) the content is built in memory and uploaded
+in one request: the object appears whole when the upload completes, which is the same guarantee."""
 
 from __future__ import annotations
 
 import errno
+import io
 import os
 import uuid
 from collections.abc import Callable
@@ -13,6 +17,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from .errors import MapperError
+from .storage import Location, RemotePath, location
 
 
 class WriteError(MapperError, OSError):
@@ -22,7 +27,8 @@ class WriteError(MapperError, OSError):
 def _cause(error: OSError) -> str:
     if error.errno is not None:
         return os.strerror(error.errno)
-    return error.strerror or str(error) or type(error).__name__
+    # pyarrow's object-store errors carry the store's answer in the message, over several lines
+    return " ".join((error.strerror or str(error)).split())[:300] or type(error).__name__
 
 
 def write_error(path: str | os.PathLike[str], error: OSError) -> WriteError:
@@ -33,9 +39,12 @@ def write_error(path: str | os.PathLike[str], error: OSError) -> WriteError:
     return WriteError(f"cannot write {str(where)!r}: {_cause(error)}")
 
 
-def make_dirs(path: str | os.PathLike[str]) -> Path:
-    """``mkdir -p`` that raises :class:`WriteError` (also when a part of the path is a regular file)."""
-    path = Path(path)
+def make_dirs(path: str | os.PathLike[str] | RemotePath) -> Location:
+    """``mkdir -p`` that raises :class:`WriteError` (also when a part of the path is a regular file); nothing
+    on object storage, which has no directories."""
+    path = location(path)
+    if isinstance(path, RemotePath):
+        return path
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
@@ -66,10 +75,19 @@ def _sync_directory(directory: Path) -> None:
         os.close(fd)
 
 
-def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], object]) -> Path:
+def atomic_write(path: str | os.PathLike[str] | RemotePath, write: Callable[[BinaryIO], object]) -> Location:
     """Call ``write(handle)`` on a temporary file beside ``path``, fsync it, rename it over ``path`` and
-    sync the directory. Any OSError on the way becomes a :class:`WriteError`; the target is then unchanged."""
-    path = Path(path)
+    sync the directory (object storage: into memory, then one upload). Any OSError on the way becomes a
+    :class:`WriteError`; the target is then unchanged."""
+    path = location(path)
+    if isinstance(path, RemotePath):
+        buffer = io.BytesIO()
+        write(buffer)
+        try:
+            path.write_bytes(buffer.getbuffer())
+        except OSError as error:
+            raise write_error(path, error) from None
+        return path
     make_dirs(path.parent)
     temporary = _temporary(path)
     try:
@@ -107,9 +125,10 @@ def atomic_write_path(path: str | os.PathLike[str], write: Callable[[str], objec
     return path
 
 
-def check_writable(directory: str | os.PathLike[str]) -> Path:
+def check_writable(directory: str | os.PathLike[str] | RemotePath) -> Location:
     """Create ``directory`` if needed and write, sync and remove a probe file in it; raises
-    :class:`WriteError` naming the path and the cause when that is impossible."""
+    :class:`WriteError` naming the path and the cause when that is impossible (on object storage: a
+    missing bucket, refused credentials, an endpoint that does not answer)."""
     directory = make_dirs(directory)
     probe = directory / f".write-probe-{uuid.uuid4().hex}"
     atomic_write(probe, lambda handle: handle.write(b"probe"))

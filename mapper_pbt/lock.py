@@ -11,6 +11,15 @@ shared between hosts. The holder is live when it runs on this host and its pid i
 process start time, so a reused pid does not count), or, for another host, when it renewed the lease within
 ``stale_after_s``. A stale lease is taken over by renaming it away (one taker wins the rename) and checking
 that the renamed file is the stale one, then creating a fresh one exclusively.
+
+On object storage (``--output s3://...``) there is no exclusive create and no rename, so the rule is weaker
+and says so: a taker reads the lease; when it is absent or stale it uploads its own record, waits
+``settle_s`` (2 s) and reads it back, and holds the lease only if the record read back is its own (a
+store with read-after-write consistency, as S3 has been since 2020, returns the last completed upload).
+Two takers that race both upload, and only the later one reads its own record back; the earlier one then
+sees a live lease and is refused. The rule fails only when a taker stalls for more than ``settle_s``
+between its read and its upload, and the lease renewals (every 30 s) detect that afterwards: a holder
+whose record has been replaced stops renewing, and the run that lost the lease is told at its end.
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ from typing import Any
 
 from .errors import MapperError
 from .files import atomic_write, make_dirs, write_error
+from .storage import RemotePath, location
 
 LOCK_NAME = "lock.json"
 
@@ -56,8 +66,10 @@ def _pid_alive(pid: int, start_time: str | None) -> bool:
 class RunLock:
     """The lease of one run directory (module doc)."""
 
-    def __init__(self, run_dir: str | os.PathLike[str], renew_s: float = 30.0, stale_after_s: float = 300.0) -> None:
-        self.run_dir = Path(run_dir)
+    def __init__(self, run_dir: str | os.PathLike[str] | RemotePath, renew_s: float = 30.0,
+                 stale_after_s: float = 300.0, settle_s: float = 2.0) -> None:
+        self.run_dir = location(run_dir)
+        self.settle_s = settle_s
         self.path = self.run_dir / LOCK_NAME
         self.renew_s = renew_s
         self.stale_after_s = stale_after_s
@@ -78,7 +90,7 @@ class RunLock:
     def _content(self) -> bytes:
         return json.dumps({**self._record, "renewed": time.time()}).encode()
 
-    def _read(self, path: Path) -> dict[str, Any] | None:
+    def _read(self, path: Any) -> dict[str, Any] | None:
         try:
             record = json.loads(path.read_bytes())
         except FileNotFoundError:
@@ -103,8 +115,38 @@ class RunLock:
         when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(since)) if isinstance(since, int | float) else "?"
         return f"pid {record.get('pid', '?')} on host {record.get('host', '?')} (since {when})"
 
+    def _start_renewing(self) -> None:
+        self.held = True
+        self._renewer = threading.Thread(target=self._renew, name="run-lock", daemon=True)
+        self._renewer.start()
+
+    def _refuse(self, record: dict[str, Any]) -> LockError:
+        return LockError(f"run directory {str(self.run_dir)!r} is in use by {self._describe(record)} "
+                         f"(lease {str(self.path)!r}); expected one run at a time: wait for it to end or "
+                         "stop it first")
+
+    def _acquire_object_store(self) -> str | None:
+        # Upload, settle, read back (module doc): the weaker rule of a store without exclusive create.
+        note = None
+        for _ in range(3):
+            record = self._read(self.path)
+            if record is not None and self._live(record):
+                raise self._refuse(record)
+            if record is not None:
+                note = f"took over the lease of a run that is gone ({self._describe(record)})"
+            atomic_write(self.path, lambda handle: handle.write(self._content()))
+            time.sleep(self.settle_s)
+            current = self._read(self.path)
+            if current and current.get("token") == self.token:
+                self._start_renewing()
+                return note
+        raise LockError(f"run directory {str(self.run_dir)!r}: lease {str(self.path)!r} keeps changing hands; "
+                        "expected one run at a time")
+
     def acquire(self) -> str | None:
         """Take the lease; returns a note when it took over a dead run's lease, else None."""
+        if isinstance(self.run_dir, RemotePath):
+            return self._acquire_object_store()
         make_dirs(self.run_dir)
         note = None
         for _ in range(3):
@@ -123,17 +165,13 @@ class RunLock:
                     self.path.unlink(missing_ok=True)
                     raise write_error(self.path, error) from None
                 os.close(fd)
-                self.held = True
-                self._renewer = threading.Thread(target=self._renew, name="run-lock", daemon=True)
-                self._renewer.start()
+                self._start_renewing()
                 return note
             record = self._read(self.path)
             if record is None:
                 continue  # released meanwhile
             if self._live(record):
-                raise LockError(f"run directory {str(self.run_dir)!r} is in use by {self._describe(record)} "
-                                f"(lease {str(self.path)!r}); expected one run at a time: wait for it to end or "
-                                "stop it first")
+                raise self._refuse(record)
             grave = self.path.with_name(f".{LOCK_NAME}.stale-{uuid.uuid4().hex}")
             try:
                 os.rename(self.path, grave)

@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
 import threading
 import time
 from collections.abc import Mapping
@@ -62,8 +61,9 @@ from .config import Config
 from .errors import MapperError
 from .files import atomic_write, write_error
 from .learner import A2CLearner, RolloutBatch
-from .results import ResultWriter
+from .results import ResultWriter, writer_has_rows
 from .rollout import LocalRollouts, RolloutWorker
+from .storage import Location, RemotePath, location, replace
 
 
 def _tensors_to_numpy(tree: Any) -> Any:
@@ -124,14 +124,14 @@ def member_seeds(seed: int) -> tuple[int, int]:
     return int(learner_seed), int(rollout_seed)
 
 
-def initial_weights_path(run_dir: str | Path) -> Path:
+def initial_weights_path(run_dir: str | Path | RemotePath) -> Location:
     """``<run>/init/weights.pt``: the weights ``train --init-from`` gives every member that has no checkpoint
     yet (a state dict of tensors, as ``policies/<name>/weights.pt``). It lives in the run directory, so a
     member restarted before the first checkpoint, and a copied run, start from it too."""
-    return Path(run_dir) / "init" / "weights.pt"
+    return location(run_dir) / "init" / "weights.pt"
 
 
-def find_state(run_dir: str | Path, member_id: int) -> tuple[int, str, Path] | None:
+def find_state(run_dir: str | Path | RemotePath, member_id: int) -> tuple[int, str, Location] | None:
     """``(generation, phase, path)`` of the newest state file of this member, or None.
 
     A checkpoint (phase 'saved') or trained state ('trained') of a generation after the latest complete one is
@@ -152,7 +152,7 @@ def find_state(run_dir: str | Path, member_id: int) -> tuple[int, str, Path] | N
     return generation, "saved", checkpoint.member_path(run_dir, generation, member_id)
 
 
-def find_checkpoint(run_dir: str | Path, member_id: int) -> int | None:
+def find_checkpoint(run_dir: str | Path | RemotePath, member_id: int) -> int | None:
     """The newest generation, at or before the latest complete one, holding this member's file.
 
     A member that missed the last checkpoint (dead or late then) falls back to its previous one."""
@@ -178,7 +178,7 @@ class Member:
         torch.set_num_threads(config.run.torch_threads)
         self.member_id = int(member_id)
         self.config = config
-        self.run_dir = Path(run_dir)
+        self.run_dir = location(run_dir)
         self.run_id = run_id
         self.seed = int(seed)
         self.asynchronous = config.run.algorithm == "a3c" if asynchronous is None else bool(asynchronous)
@@ -225,7 +225,7 @@ class Member:
         if phase == "trained" and replaced.is_file():
             self._replay_replacement(generation, replaced)
 
-    def _replay_replacement(self, generation: int, marker: Path) -> None:
+    def _replay_replacement(self, generation: int, marker: Location) -> None:
         # The lost process took the winner's state after training `generation`: the winner was not replaced,
         # so its own file of that generation holds that state.
         try:
@@ -282,7 +282,7 @@ class Member:
         trained = checkpoint.trained_path(self.run_dir, generation, self.member_id)
         if phase == "trained" and trained.is_file():
             try:  # the state is the trained one, already written and synced: a rename completes it
-                os.replace(trained, target)
+                replace(trained, target)
             except OSError as error:
                 raise write_error(target, error) from None
         elif phase != "saved" or not target.is_file():
@@ -352,8 +352,7 @@ class Member:
             # Generations it missed are fine (it was left out); rows of its own there are not: the process
             # that wrote them is gone with its state, and its counters would repeat their ids.
             stale = sorted({g for g in range(done + 1, generation) for table in ("episodes", "updates")
-                            if any((self.run_dir / table / f"generation={g}").glob(
-                                f"part-{self.writer.writer_id}-*.parquet"))})
+                            if writer_has_rows(self.run_dir, self.writer.writer_id, table, g)})
             if stale:
                 raise MemberError(f"member {self.member_id}: restarted with the state of generation {done}, but "
                                   f"its rows of generation(s) {stale} come from the lost process; left out of "
@@ -363,7 +362,7 @@ class Member:
         # Files of this writer in this generation's partitions: left by an attempt that died or was stopped.
         for table in ("episodes", "updates"):
             directory = self.run_dir / table / f"generation={generation}"
-            if directory.is_dir():
+            if directory.is_dir():  # (a running generation is never compacted: its own part files suffice)
                 for path in directory.glob(f"part-{self.writer.writer_id}-*.parquet"):
                     path.unlink(missing_ok=True)
 

@@ -34,6 +34,7 @@ import numpy as np
 from . import checkpoint, results
 from .config import Config, EnvConfig, validate
 from .errors import MapperError
+from .storage import Location, RemotePath, location
 
 
 class PolicyError(MapperError, ValueError):
@@ -80,9 +81,9 @@ def _run_dir_of(path: Path) -> tuple[Path | None, int | None, int | None]:
     return None, None, int(member.group(1)) if member else None
 
 
-def best_member(run_dir: str | Path, generation: int, member_ids: list[int]) -> int:
+def best_member(run_dir: str | Path | RemotePath, generation: int, member_ids: list[int]) -> int:
     """The member whose checkpoint of ``generation`` to evaluate (module doc)."""
-    run_dir = Path(run_dir)
+    run_dir = location(run_dir)
     selection = results.read(run_dir, "selection")
     rows = selection[selection["generation"] == generation]
     if len(rows):
@@ -97,9 +98,10 @@ def best_member(run_dir: str | Path, generation: int, member_ids: list[int]) -> 
     return min(member_ids)
 
 
-def resolve(spec: str | Path) -> tuple[Path, Path | None, int | None, int | None]:
-    """The member file a policy spec names, with its run dir, generation and member id (module doc)."""
-    path = Path(spec)
+def resolve(spec: str | Path) -> tuple[Location, Location | None, int | None, int | None]:
+    """The member file a policy spec names (a path or an object-store URI), with its run dir, generation and
+    member id (module doc)."""
+    path = location(spec)
     if path.is_file():
         return (path, *_run_dir_of(path))
     if not path.is_dir():
@@ -110,7 +112,7 @@ def resolve(spec: str | Path) -> tuple[Path, Path | None, int | None, int | None
         latest = path / "checkpoints" / "latest.json"
         raise PolicyError(f"policy {str(spec)!r}: no complete checkpoint ({latest} is missing); expected a "
                           "run directory with at least one finished generation")
-    latest = json.loads((checkpoint.checkpoint_dir(path) / "latest.json").read_text())
+    latest = json.loads((checkpoint.checkpoint_dir(path) / "latest.json").read_bytes().decode("utf-8"))
     members = [int(m) for m in latest.get("member_ids", [])
                if checkpoint.member_path(path, generation, int(m)).is_file()]
     if not members:

@@ -1,12 +1,18 @@
 """The one module that imports ray: it turns the plain Member, RolloutWorker and Coordinator into actors.
 
     connect(address)          None: an embedded local Ray on loopback; else (or RAY_ADDRESS) that cluster
+    check_cluster(config)     a GPU asked of an embedded Ray that has none: an error before anything starts
     job = launch(config, run_dir, run_id)
-        members:     population.size actors, num_cpus = population.member_cpus, restarted up to
+        placement:   one placement group, a bundle per member (member_cpus + num_rollout_workers x worker_cpus
+                     CPUs, member_gpus GPUs; strategy SPREAD), reserved before generation 0: while the cluster
+                     cannot hold it, a line every 15 s says what is missing, for at most
+                     population.placement_timeout_s (then ClusterError); so no generation runs without members
+                     that have not started
+        members:     population.size actors in their bundles, num_cpus = population.member_cpus, restarted up to
                      population.max_restarts times; a restarted member reloads its last complete checkpoint
                      in its constructor and the interrupted call is retried on it
         rollouts:    population.num_rollout_workers actors per member (owned by the member, so they die
-                     with it), num_cpus = population.worker_cpus
+                     with it, in its bundle), num_cpus = population.worker_cpus
         coordinator: num_cpus = 0, pinned to the head node (resource node:__internal_head__)
     summary = job.step(should_stop)    one generation; polls should_stop() and forwards a stop request
 
@@ -24,13 +30,16 @@ from __future__ import annotations
 import math
 import os
 import sys
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import ray
-from ray.exceptions import RayActorError, RayTaskError
+from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError
+from ray.util.placement_group import placement_group, remove_placement_group
+from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 
 from .config import Config, EnvConfig
 from .coordinator import Coordinator
@@ -56,14 +65,39 @@ def required_cpus(config: Config) -> float:
     return pop.size * (pop.member_cpus + pop.num_rollout_workers * pop.worker_cpus)
 
 
+def member_bundle(config: Config) -> dict[str, float]:
+    """The resources one member holds for the whole run: its own, its rollout workers', its GPU share."""
+    pop = config.population
+    bundle = {"CPU": pop.member_cpus + pop.num_rollout_workers * pop.worker_cpus}
+    if pop.member_gpus > 0:
+        bundle["GPU"] = pop.member_gpus
+    return bundle
+
+
+def check_cluster(config: Config) -> None:
+    """Refuse what this cluster can never give: GPUs asked (population.member_gpus > 0) of a Ray that has
+    none and cannot grow (the embedded local one). A cluster that may grow is waited for in :func:`launch`."""
+    pop = config.population
+    gpus = float(ray.cluster_resources().get("GPU", 0.0))
+    if pop.member_gpus > 0 and gpus == 0 and _embedded:
+        raise ClusterError(f"population.member_gpus = {pop.member_gpus:g}: this machine's Ray has no GPU "
+                           "(ray.cluster_resources() has GPU = 0); expected member_gpus 0 on a CPU machine, or "
+                           "--address of a cluster with GPUs")
+
+
+_embedded = False
+
+
 def connect(address: str | None = None, *, num_cpus: float | None = None) -> bool:
     """Connect to Ray; returns True when it started an embedded local instance (shut it down with
     :func:`disconnect`). ``address`` None and no ``RAY_ADDRESS``: ``ray.init`` on loopback with
     ``num_cpus`` logical CPUs (default: the machine's; they are scheduling tokens, so a population larger
     than the machine may oversubscribe it)."""
+    global _embedded
     if ray.is_initialized():
         return False
     address = address or os.environ.get("RAY_ADDRESS") or None
+    _embedded = address is None
     if address is not None and address.startswith(("http://", "https://")):
         raise ClusterError(f"address = {address!r}: that is a dashboard (job API) address; use it with "
                            "`ray job submit --address ...`, or give the cluster's GCS address host:port here")
@@ -239,14 +273,20 @@ def rollout_worker_seed(member_seed: int, index: int) -> int:
     return int(np.random.SeedSequence([member_seeds(member_seed)[1], index]).generate_state(1)[0])
 
 
-def make_rollout_workers(config: Config, member_seed: int, stage_index: int = 0) -> list[Any]:
+def make_rollout_workers(config: Config, member_seed: int, stage_index: int = 0,
+                         bundle_index: int | None = None) -> list[Any]:
     """``population.num_rollout_workers`` RolloutWorker actors for one member (created by the member,
-    which owns them). Their tasks are not retried by Ray: :class:`RemoteRollouts` resends the state a
-    restarted worker lacks and asks again."""
+    which owns them), in the member's bundle when it runs in the run's placement group. Their tasks are
+    not retried by Ray: :class:`RemoteRollouts` resends the state a restarted worker lacks and asks again."""
     pop = config.population
     mixed = pop.mixed_share if pop.interaction == "mixed" and config.run.algorithm != "a3c" else 0.0
+    options: dict[str, Any] = {}
+    group = ray.util.get_current_placement_group()
+    if group is not None and bundle_index is not None:
+        options["scheduling_strategy"] = PlacementGroupSchedulingStrategy(
+            group, placement_group_bundle_index=bundle_index)
     actor = ray.remote(RolloutWorker).options(num_cpus=pop.worker_cpus, max_restarts=pop.max_restarts,
-                                              max_task_retries=0)
+                                              max_task_retries=0, **options)
     return [actor.remote(config.stage_env(stage_index), pop.worlds_per_worker,
                          rollout_worker_seed(member_seed, index), config.model, config.a2c,
                          mixed_share=mixed, torch_threads=config.run.torch_threads)
@@ -260,7 +300,7 @@ class MemberActor(Member):
     def __init__(self, member_id: int, config: Config, run_dir: str, run_id: str, seed: int) -> None:
         rollouts = None
         if config.population.num_rollout_workers > 0:
-            rollouts = RemoteRollouts(make_rollout_workers(config, seed))
+            rollouts = RemoteRollouts(make_rollout_workers(config, seed, bundle_index=member_id))
         super().__init__(member_id, config, run_dir, run_id, seed, rollouts=rollouts)
 
     @ray.method(concurrency_group="control")
@@ -269,6 +309,9 @@ class MemberActor(Member):
 
     def pid(self) -> int:
         return os.getpid()
+
+    def node_id(self) -> str:
+        return ray.get_runtime_context().get_node_id()
 
 
 class CoordinatorActor(Coordinator):
@@ -290,19 +333,68 @@ _MemberRemote = ray.remote(concurrency_groups=_CONTROL)(MemberActor)
 _CoordinatorRemote = ray.remote(concurrency_groups=_CONTROL)(CoordinatorActor)
 
 
-def start_member(config: Config, run_dir: str | Path, run_id: str, member_id: int) -> Any:
+def start_member(config: Config, run_dir: str | Path, run_id: str, member_id: int, group: Any = None) -> Any:
     pop = config.population
+    options: dict[str, Any] = {}
+    if group is not None:
+        options["scheduling_strategy"] = PlacementGroupSchedulingStrategy(group, placement_group_bundle_index=member_id)
+    if pop.member_gpus > 0:
+        options["num_gpus"] = pop.member_gpus
     return _MemberRemote.options(num_cpus=pop.member_cpus, max_restarts=pop.max_restarts,
-                                 max_task_retries=pop.max_restarts).remote(
+                                 max_task_retries=pop.max_restarts, **options).remote(
         member_id, config, str(run_dir), run_id, member_seed(config.run.seed, member_id))
 
 
-class RayJob:
-    """The actors of one training run, as :func:`launch` made them."""
+def _missing(config: Config) -> str:
+    """What the cluster lacks for the population, from its total and available resources now."""
+    bundle, size = member_bundle(config), config.population.size
+    total, free = ray.cluster_resources(), ray.available_resources()
+    parts = []
+    for name, amount in bundle.items():
+        needed = amount * size
+        have = float(total.get(name, 0.0))
+        parts.append(f"{name} {needed:g} needed, {have:g} in the cluster ({float(free.get(name, 0.0)):g} free)")
+    largest = {name: max((float(n.get("Resources", {}).get(name, 0.0)) for n in ray.nodes() if n.get("Alive")),
+                         default=0.0) for name in bundle}
+    small = [f"{name} {amount:g} per member but the largest node has {largest[name]:g}"
+             for name, amount in bundle.items() if amount > largest[name] + 1e-9]
+    return "; ".join(parts + small)
 
-    def __init__(self, coordinator: Any, members: dict[int, Any]) -> None:
+
+def reserve(config: Config, timeout_s: float | None, poll_s: float = 15.0,
+            say: Callable[[str], None] | None = None) -> Any:
+    """A placement group holding every member's bundle (module doc), once the cluster can hold it; while it
+    cannot, ``say`` a line of what is missing every ``poll_s``; ClusterError after ``timeout_s``."""
+    say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+    size = config.population.size
+    group = placement_group([member_bundle(config)] * size, strategy="SPREAD", name="")
+    start = time.monotonic()
+    while True:
+        left = None if timeout_s is None else timeout_s - (time.monotonic() - start)
+        wait = poll_s if left is None else max(0.0, min(poll_s, left))
+        try:
+            ray.get(group.ready(), timeout=wait)
+            return group
+        except GetTimeoutError:
+            pass
+        waited = time.monotonic() - start
+        if left is not None and waited >= timeout_s:
+            missing = _missing(config)
+            remove_placement_group(group)
+            raise ClusterError(f"population.size = {size}: the cluster could not hold the population within "
+                               f"population.placement_timeout_s = {timeout_s:g} s ({missing}); expected a "
+                               "cluster that grows to it, a smaller population, or a longer timeout")
+        say(f"waiting for the cluster to hold population {size} x {member_bundle(config)} ({waited:.0f} s): "
+            f"{_missing(config)}")
+
+
+class RayJob:
+    """The actors of one training run, as :func:`launch` made them (and their placement group)."""
+
+    def __init__(self, coordinator: Any, members: dict[int, Any], group: Any = None) -> None:
         self.coordinator = coordinator
         self.members = members
+        self.group = group
 
     def step(self, should_stop: Callable[[], bool] = lambda: False, poll_s: float = 0.5) -> dict[str, Any]:
         """Run one generation on the coordinator; a True ``should_stop()`` is forwarded as a stop request."""
@@ -342,19 +434,24 @@ class RayJob:
                 ray.kill(handle)
             except Exception:  # already gone
                 pass
+        if self.group is not None:
+            try:
+                remove_placement_group(self.group)
+            except Exception:  # the cluster is gone
+                pass
 
 
 def launch(config: Config, run_dir: str | Path, run_id: str,
-           hooks: Mapping[str, Callable[..., Any]] | None = None) -> RayJob:
-    """Start the members and the coordinator of a run (module doc). A cluster with fewer CPUs than the
-    population reserves gets a warning, not an error: an autoscaling cluster grows when the actors wait."""
-    needed, available = required_cpus(config), cluster_cpus()
-    if needed > available + 1e-9:
-        print(f"warning: population.size = {config.population.size} x (member_cpus "
-              f"{config.population.member_cpus:g} + {config.population.num_rollout_workers} x worker_cpus "
-              f"{config.population.worker_cpus:g}) = {needed:g} CPUs, the cluster has {available:g} now; "
-              "members wait until it grows", file=sys.stderr, flush=True)
-    members = {i: start_member(config, run_dir, run_id, i) for i in range(config.population.size)}
-    coordinator = _CoordinatorRemote.options(num_cpus=0, resources={HEAD_RESOURCE: 0.001}, max_restarts=0).remote(
-        config, str(run_dir), run_id, config.run.seed, members, hooks)
-    return RayJob(coordinator, members)
+           hooks: Mapping[str, Callable[..., Any]] | None = None, say: Callable[[str], None] | None = None) -> RayJob:
+    """Reserve the population's placement group (waiting for the cluster to hold it, see the module doc),
+    then start the members in it and the coordinator on the head node."""
+    group = reserve(config, config.population.placement_timeout_s, say=say)
+    try:
+        members = {i: start_member(config, run_dir, run_id, i, group) for i in range(config.population.size)}
+        coordinator = _CoordinatorRemote.options(num_cpus=0, resources={HEAD_RESOURCE: 0.001},
+                                                 max_restarts=0).remote(
+            config, str(run_dir), run_id, config.run.seed, members, hooks)
+    except BaseException:
+        remove_placement_group(group)
+        raise
+    return RayJob(coordinator, members, group)

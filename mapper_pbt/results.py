@@ -17,6 +17,17 @@ so no row of a later generation is written twice. Contract for the coordinator: 
 ``selection`` rows are written (and flushed) last, after every member's episodes and updates of that
 generation are flushed; :func:`completed_generations` relies on it.
 
+Bounded file count (``run.compact_results``, on by default): once generation g is complete (its checkpoint
+marked), :func:`compact` merges each table's files of g into one ``part-compacted.parquet`` whose footer
+lists the files it holds (and their row counts), then deletes them. Writing that one file is the commit
+point: :func:`read` ignores a file the compacted file lists, so a crash between the write and the deletes
+reads every row once, and the next compaction or :func:`remove_writer_rows` deletes the leftovers. A run
+then keeps about one file per table and generation (``jobs/cluster.yaml``: ~1,800 instead of ~77,000).
+Raw readers (``pandas.read_parquet``) are exact except in that moment between the write and the deletes.
+
+Every location may be a local path or an object-store URI (``s3://bucket/prefix/run``, see
+:mod:`mapper_pbt.storage`): ``read("s3://bucket/runs/<run_id>", "episodes")``.
+
 Analysis code reads through :func:`read`, which gives every column its schema dtype (partition
 columns int64 or str, never categorical; nullable integers as ``Int64``) and an empty frame with the
 schema's columns for a table with no rows yet. A file that is not readable Parquet (a disk error, a stray
@@ -32,12 +43,9 @@ import json
 import math
 import os
 import re
-import shutil
-import uuid
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from importlib import metadata
-from pathlib import Path
 from typing import Any
 from urllib.parse import quote, unquote
 
@@ -49,6 +57,7 @@ import pyarrow.parquet as pq
 
 from .errors import MapperError
 from .files import atomic_write, make_dirs
+from .storage import Location, RemotePath, arrow_source, location, reader, remove_tree
 
 
 class ResultsError(MapperError, ValueError):
@@ -324,8 +333,38 @@ def _partition_dir(spec: TableSpec, value: Any) -> str:
     return f"{spec.partition}={quote(str(value), safe='')}"
 
 
-def _write_atomically(table: pa.Table, path: Path) -> None:
+def _write_atomically(table: pa.Table, path: Location) -> None:
     atomic_write(path, lambda handle: pq.write_table(table, handle))
+
+
+def _read_metadata(path: Location) -> pq.FileMetaData:
+    where, filesystem = arrow_source(path)
+    return pq.read_metadata(where, filesystem=filesystem)
+
+
+COMPACTED_NAME = "part-compacted.parquet"
+_SOURCES_KEY = b"mapper_pbt.compacted_sources"
+
+
+def _compacted_sources(path: Location) -> list[tuple[str, int]]:
+    """``[(file name, rows), ...]`` a compacted file holds, in its row order (module doc)."""
+    metadata = _read_metadata(path).metadata or {}
+    raw = metadata.get(_SOURCES_KEY)
+    if raw is None:
+        return []
+    return [(str(name), int(rows)) for name, rows in json.loads(raw)]
+
+
+def _children(directory: Location) -> list[Location]:
+    return list(directory.iterdir()) if directory.is_dir() else []
+
+
+def _taken_names(directory: Location) -> set[str]:
+    """Names of the visible part files in a partition plus those its compacted file holds."""
+    names = {p.name for p in _children(directory)}
+    if COMPACTED_NAME in names:
+        names |= {name for name, _ in _compacted_sources(directory / COMPACTED_NAME)}
+    return names
 
 
 def _arrow_table(schema: pa.Schema, rows: list[dict[str, Any]]) -> pa.Table:
@@ -350,12 +389,12 @@ class ResultWriter:
                                "starting with '.', '_' or '-'")
         if not run_id:
             raise ResultsError("run_id: expected a non-empty string")
-        self.run_dir = Path(run_dir)
+        self.run_dir = location(run_dir)
         self.run_id = run_id
         self.writer_id = writer_id
         self.flush_rows = flush_rows
         self._buffers: dict[tuple[str, Any], list[dict[str, Any]]] = {}
-        self._next_sequence: dict[Path, int] = {}
+        self._next_sequence: dict[Location, int] = {}
 
     def __enter__(self) -> ResultWriter:
         return self
@@ -384,11 +423,11 @@ class ResultWriter:
         """Drop every buffered row unwritten (a generation that is rolled back)."""
         self._buffers.clear()
 
-    def flush(self) -> list[Path]:
+    def flush(self) -> list[Location]:
         """Write every buffered partition; returns the files written."""
         return [path for key in list(self._buffers) if (path := self._flush_one(key)) is not None]
 
-    def _flush_one(self, key: tuple[str, Any]) -> Path | None:
+    def _flush_one(self, key: tuple[str, Any]) -> Location | None:
         rows = self._buffers.pop(key, [])
         if not rows:
             return None
@@ -403,10 +442,10 @@ class ResultWriter:
         _write_atomically(_arrow_table(spec.file_schema, rows), path)
         return path
 
-    def _sequence(self, directory: Path) -> int:
+    def _sequence(self, directory: Location) -> int:
         if directory not in self._next_sequence:
             pattern = re.compile(rf"part-{re.escape(self.writer_id)}-(\d+)\.parquet")
-            taken = [int(m.group(1)) for p in directory.iterdir() if (m := pattern.fullmatch(p.name))]
+            taken = [int(m.group(1)) for name in _taken_names(directory) if (m := pattern.fullmatch(name))]
             self._next_sequence[directory] = max(taken, default=-1) + 1
         sequence = self._next_sequence[directory]
         self._next_sequence[directory] = sequence + 1
@@ -417,7 +456,7 @@ class ResultWriter:
                        git_revision: str | None = None,
                        package_versions_json: str | Mapping[str, str] | None = None,
                        init_from_json: str | Mapping[str, Any] | None = None,
-                       budget_json: str | Mapping[str, Any] | None = None) -> Path:
+                       budget_json: str | Mapping[str, Any] | None = None) -> Location:
         """(Re)write the one-row ``run`` manifest atomically; call at the start and again at the end.
         Mappings are dumped as sorted JSON; ``package_versions_json`` defaults to
         :func:`package_versions`."""
@@ -439,7 +478,7 @@ class ResultWriter:
         _write_atomically(_arrow_table(RUN.file_schema, rows), path)
         return path
 
-    def truncate_after(self, generation: int) -> list[Path]:
+    def truncate_after(self, generation: int) -> list[Location]:
         """Drop buffered rows and written partitions of generations > ``generation`` (see module doc)."""
         for key in [k for k in self._buffers if k[0] in GENERATION_TABLES and k[1] > generation]:
             del self._buffers[key]
@@ -462,13 +501,13 @@ def package_versions(names: Iterable[str] = _RECORDED_PACKAGES) -> dict[str, str
     return versions
 
 
-def _partition_values(run_dir: Path, table: str) -> dict[Any, Path]:
+def _partition_values(run_dir: Location, table: str) -> dict[Any, Location]:
     spec = _spec(table)
-    directory = run_dir / table
+    directory = location(run_dir) / table
     if spec.partition is None or not directory.is_dir():
         return {}
     prefix = f"{spec.partition}="
-    found: dict[Any, Path] = {}
+    found: dict[Any, Location] = {}
     for path in directory.iterdir():
         if path.is_dir() and path.name.startswith(prefix):
             raw = path.name[len(prefix):]
@@ -480,52 +519,134 @@ def _partition_values(run_dir: Path, table: str) -> dict[Any, Path]:
     return found
 
 
-def truncate_after(run_dir: str | os.PathLike[str], generation: int) -> list[Path]:
+def truncate_after(run_dir: str | os.PathLike[str] | RemotePath, generation: int) -> list[Location]:
     """Remove the partitions of generations > ``generation`` from every generation-partitioned table,
-    so that a run resumed from the checkpoint of ``generation`` writes no row twice. Each partition is
-    renamed to a hidden name first (readers skip it at once), then deleted. Returns the removed paths."""
-    run_dir = Path(run_dir)
+    so that a run resumed from the checkpoint of ``generation`` writes no row twice. Locally each partition
+    is renamed to a hidden name first (readers skip it at once), then deleted. Returns the removed paths."""
+    run_dir = location(run_dir)
     removed = []
     for table in GENERATION_TABLES:
         for value, path in sorted(_partition_values(run_dir, table).items()):
             if value > generation:
-                hidden = path.with_name(f".removed-{path.name}-{uuid.uuid4().hex}")
-                os.replace(path, hidden)
-                shutil.rmtree(hidden)
+                remove_tree(path)
                 removed.append(path)
     return removed
 
 
-def remove_writer_rows(run_dir: str | os.PathLike[str], writer_id: str, generations: Iterable[int]) -> list[Path]:
-    """Delete one writer's files (``part-<writer_id>-*``) of ``generations`` from every generation table:
-    a resume does it for a member that restarts from an older checkpoint, so its counters match its rows."""
-    removed = []
+def _writer_pattern(writer_id: str) -> re.Pattern[str]:
+    return re.compile(rf"part-{re.escape(writer_id)}-\d+\.parquet")
+
+
+def remove_writer_rows(run_dir: str | os.PathLike[str] | RemotePath, writer_id: str,
+                       generations: Iterable[int]) -> list[Location]:
+    """Delete one writer's rows of ``generations`` from every generation table: its files
+    (``part-<writer_id>-*``), and its rows inside a compacted file (rewritten without them). A resume does
+    it for a member that restarts from an older checkpoint, so its counters match its rows. Returns the
+    files removed or rewritten."""
+    removed: list[Location] = []
     wanted = set(generations)
+    pattern = _writer_pattern(writer_id)
     for table in GENERATION_TABLES:
-        for value, path in _partition_values(Path(run_dir), table).items():
-            if value in wanted:
-                for part in path.glob(f"part-{writer_id}-*.parquet"):
+        for value, path in _partition_values(location(run_dir), table).items():
+            if value not in wanted:
+                continue
+            for part in path.iterdir():
+                if pattern.fullmatch(part.name):
                     part.unlink()
                     removed.append(part)
+            compacted = path / COMPACTED_NAME
+            if not compacted.is_file():
+                continue
+            sources = _compacted_sources(compacted)
+            if not any(pattern.fullmatch(name) and rows for name, rows in sources):
+                continue
+            arrow = pq.read_table(reader(compacted))
+            keep, kept_sources, offset = [], [], 0
+            for name, rows in sources:
+                if not pattern.fullmatch(name):
+                    keep.append(arrow.slice(offset, rows))
+                    kept_sources.append((name, rows))
+                offset += rows
+            _write_compacted(compacted, pa.concat_tables(keep) if keep else arrow.slice(0, 0), kept_sources)
+            removed.append(compacted)
     return removed
 
 
-def _visible_files(directory: Path) -> list[Path]:
+def writer_has_rows(run_dir: str | os.PathLike[str] | RemotePath, writer_id: str, table: str, generation: int) -> bool:
+    """Whether ``writer_id`` has rows of ``generation`` in ``table`` (its own files or a compacted file)."""
+    spec = _spec(table)
+    directory = location(run_dir) / table / _partition_dir(spec, generation)
+    pattern = _writer_pattern(writer_id)
+    names = [p.name for p in _children(directory)]
+    if any(pattern.fullmatch(name) for name in names):
+        return True
+    return COMPACTED_NAME in names and any(
+        pattern.fullmatch(name) and rows for name, rows in _compacted_sources(directory / COMPACTED_NAME))
+
+
+def _write_compacted(path: Location, table: pa.Table, sources: list[tuple[str, int]]) -> None:
+    metadata = dict(table.schema.metadata or {})
+    metadata[_SOURCES_KEY] = json.dumps(sources).encode()
+    _write_atomically(table.replace_schema_metadata(metadata), path)
+
+
+def compact(run_dir: str | os.PathLike[str] | RemotePath, generation: int) -> list[Location]:
+    """Merge every generation table's files of ``generation`` into one compacted file per table (module
+    doc); call only once the generation is complete (no writer adds rows to it any more). Returns the
+    compacted files written."""
+    run_dir = location(run_dir)
+    written = []
+    for table in GENERATION_TABLES:
+        spec = TABLES[table]
+        directory = run_dir / table / _partition_dir(spec, generation)
+        files = {p.name: p for p in _children(directory)
+                 if p.name.endswith(".parquet") and not p.name.startswith((".", "_"))}
+        compacted = directory / COMPACTED_NAME
+        held = _compacted_sources(compacted) if COMPACTED_NAME in files else []
+        held_names = {name for name, _ in held}
+        new = sorted(name for name in files if name != COMPACTED_NAME and name not in held_names)
+        if new:
+            parts = [pq.read_table(reader(compacted))] if held else []
+            sources = list(held)
+            for name in new:
+                part = pq.read_table(reader(files[name]), schema=spec.file_schema)
+                parts.append(part.replace_schema_metadata(None))
+                sources.append((name, part.num_rows))
+            merged = pa.concat_tables([p.replace_schema_metadata(None).cast(spec.file_schema) for p in parts])
+            _write_compacted(compacted, merged, sources)  # the commit point: read() ignores the sources now
+            written.append(compacted)
+        for name in sorted(files):
+            if name != COMPACTED_NAME and (name in held_names or name in new):
+                files[name].unlink(missing_ok=True)
+    return written
+
+
+def _visible_files(directory: Location) -> list[Location]:
     return sorted(path for path in directory.rglob("*.parquet")
                   if not any(part.startswith((".", "_")) for part in path.relative_to(directory).parts))
 
 
-def _unreadable(path: Path) -> str | None:
+def _readable_files(directory: Location) -> list[Location]:
+    """The visible files, less those a compacted file beside them already holds."""
+    files = _visible_files(directory)
+    compacted = [path for path in files if path.name == COMPACTED_NAME]
+    if not compacted:
+        return files
+    held = {path.parent / name for path in compacted for name, _ in _compacted_sources(path)}
+    return [path for path in files if path not in held]
+
+
+def _unreadable(path: Location) -> str | None:
     try:
-        pq.read_metadata(path)
+        _read_metadata(path)
     except (pa.ArrowException, OSError) as error:
         return " ".join(str(error).split())[:200] or type(error).__name__
     return None
 
 
-def _corrupt_file_error(files: Iterable[Path | str], error: BaseException, where: Path) -> ResultsError:
+def _corrupt_file_error(files: Iterable[Location | str], error: BaseException, where: Location) -> ResultsError:
     for path in files:
-        reason = _unreadable(Path(path))
+        reason = _unreadable(location(path))
         if reason is not None:
             return ResultsError(f"results file {str(path)!r}: not readable Parquet ({reason}); expected a file "
                                 "written by mapper-pbt: move it away to read the rest of the table")
@@ -533,11 +654,11 @@ def _corrupt_file_error(files: Iterable[Path | str], error: BaseException, where
     return ResultsError(f"results table {str(where)!r}: cannot read ({type(error).__name__}: {reason})")
 
 
-def check_files(run_dir: str | os.PathLike[str], up_to: int | None = None) -> int:
+def check_files(run_dir: str | os.PathLike[str] | RemotePath, up_to: int | None = None) -> int:
     """Check the footer of every visible file of the run's tables (generation-partitioned ones only up to
     generation ``up_to`` when given): raises a :class:`ResultsError` naming the first unreadable file.
     ``train --resume`` calls it before it deletes anything. Returns the number of files checked."""
-    run_dir = Path(run_dir)
+    run_dir = location(run_dir)
     checked = 0
     for table, spec in TABLES.items():
         directory = run_dir / table
@@ -554,21 +675,21 @@ def check_files(run_dir: str | os.PathLike[str], up_to: int | None = None) -> in
     return checked
 
 
-def _has_data(directory: Path) -> bool:
+def _has_data(directory: Location) -> bool:
     # The files a Parquet reader would see: none of the path's parts hidden (temporary or removed).
     return any(not any(part.startswith((".", "_")) for part in path.relative_to(directory).parts)
                for path in directory.rglob("*.parquet"))
 
 
-def generations(run_dir: str | os.PathLike[str], table: str) -> set[int]:
+def generations(run_dir: str | os.PathLike[str] | RemotePath, table: str) -> set[int]:
     """Generations that have at least one written file in ``table`` (a generation-partitioned table)."""
     if table not in GENERATION_TABLES:
         raise ResultsError(f"results table {table!r}: not partitioned by generation; expected one of "
                            f"{list(GENERATION_TABLES)}")
-    return {g for g, path in _partition_values(Path(run_dir), table).items() if _has_data(path)}
+    return {g for g, path in _partition_values(location(run_dir), table).items() if _has_data(path)}
 
 
-def completed_generations(run_dir: str | os.PathLike[str]) -> set[int]:
+def completed_generations(run_dir: str | os.PathLike[str] | RemotePath) -> set[int]:
     """Generations whose ``selection`` rows are written: by the coordinator's contract (module doc),
     every other row of those generations is written too."""
     return generations(run_dir, "selection")
@@ -593,22 +714,29 @@ def _to_pandas(spec: TableSpec, table: pa.Table) -> pd.DataFrame:
     return frame
 
 
-def read(run_dir: str | os.PathLike[str], table: str) -> pd.DataFrame:
-    """All rows of ``table`` under ``run_dir`` as a DataFrame with the schema's columns and dtypes,
-    sorted by the table's keys. Files written before an optional column existed read it as null."""
+def read(run_dir: str | os.PathLike[str] | RemotePath, table: str) -> pd.DataFrame:
+    """All rows of ``table`` under ``run_dir`` (a path or an object-store URI) as a DataFrame with the
+    schema's columns and dtypes, sorted by the table's keys. Files written before an optional column existed
+    read it as null; a file that a compacted file holds is read once (module doc)."""
     spec = _spec(table)
-    directory = Path(run_dir) / table
-    if not directory.is_dir() or not _has_data(directory):
+    directory = location(run_dir) / table
+    try:
+        files = _readable_files(directory)
+    except (pa.ArrowException, OSError) as error:
+        raise _corrupt_file_error(_visible_files(directory), error, directory) from None
+    if not files:
         return empty_frame(table)
     partitioning = None
     if spec.partition is not None:
         field = spec.schema.field(spec.partition)
         partitioning = ds.partitioning(pa.schema([field]), flavor="hive")
+    base, filesystem = arrow_source(directory)
     try:
-        dataset = ds.dataset(str(directory), format="parquet", partitioning=partitioning, schema=spec.schema)
+        dataset = ds.dataset([arrow_source(path)[0] for path in files], format="parquet", filesystem=filesystem,
+                             partitioning=partitioning, partition_base_dir=base, schema=spec.schema)
         arrow = dataset.to_table()
     except (pa.ArrowException, OSError) as error:
-        raise _corrupt_file_error(_visible_files(directory), error, directory) from None
+        raise _corrupt_file_error(files, error, directory) from None
     frame = _to_pandas(spec, arrow)
     if spec.sort_keys:
         frame = frame.sort_values(list(spec.sort_keys), kind="stable")

@@ -55,9 +55,10 @@ import numpy as np
 
 from . import checkpoint, results
 from .config import Config, load_config
-from .errors import ConfigError, MapperError
+from .errors import MapperError
 from .files import WriteError, check_writable
 from .lock import RunLock
+from .storage import Location, location
 
 _RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:+-]*")
 
@@ -67,10 +68,10 @@ class TrainError(MapperError, RuntimeError):
 
 
 def check_config(config: Config) -> None:
-    """Cross-field rules of a training run that the config tree alone does not state."""
-    if config.run.algorithm == "a3c" and config.population.size != 1:
-        raise ConfigError(f"population.size = {config.population.size}: run.algorithm 'a3c' trains one "
-                          "shared network; expected 1")
+    """Cross-field rules of a training run that the config tree alone does not state (preflight.check_run)."""
+    from .preflight import check_run
+
+    check_run(config)
 
 
 def submission_id(environ: Mapping[str, str]) -> str | None:
@@ -159,7 +160,7 @@ def initial_weights(spec: str, config: Config) -> tuple[dict[str, np.ndarray], d
                          "expected the same model and observation config")
     shipped = policies.find(spec)
     manifest = policies.read_manifest(shipped) if shipped is not None else {}
-    kind = "policy" if shipped is not None else ("run" if Path(spec).is_dir() else "checkpoint")
+    kind = "policy" if shipped is not None else ("run" if location(spec).is_dir() else "checkpoint")
     record = {"spec": str(spec), "kind": kind,
               "name": shipped.name if shipped is not None else None, "path": str(ckpt.path.resolve()),
               "run_dir": None if ckpt.run_dir is None else str(ckpt.run_dir.resolve()),
@@ -175,7 +176,7 @@ def initial_weights(spec: str, config: Config) -> tuple[dict[str, np.ndarray], d
     return {name: np.asarray(value) for name, value in source.items()}, record
 
 
-def run_budget(run_dir: Path, previous: Mapping[str, Any] | None, session: Mapping[str, Any]) -> dict[str, Any]:
+def run_budget(run_dir: Location, previous: Mapping[str, Any] | None, session: Mapping[str, Any]) -> dict[str, Any]:
     """What the run has cost so far: agent-steps (every member's own counter, summed), completed generations,
     the run's wall time over every session (the coordinator's clock), episodes, and each session's machine."""
     updates = results.read(run_dir, "updates")
@@ -192,7 +193,7 @@ def run_budget(run_dir: Path, previous: Mapping[str, Any] | None, session: Mappi
             "machine": dict(session.get("machine") or {}), "sessions": sessions}
 
 
-def _previous_manifest(run_dir: Path) -> dict[str, Any]:
+def _previous_manifest(run_dir: Location) -> dict[str, Any]:
     manifest = results.read(run_dir, "run")
     if not len(manifest):
         return {}
@@ -222,7 +223,7 @@ def resume_command(args: argparse.Namespace, run_id: str) -> str:
     return shlex.join(parts)
 
 
-def _check_new_run_dir(run_dir: Path, run_id: str, resume: bool, command: str) -> None:
+def _check_new_run_dir(run_dir: Location, run_id: str, resume: bool, command: str) -> None:
     if not resume:
         try:
             taken = run_dir.is_dir() and any(run_dir.iterdir())
@@ -235,7 +236,7 @@ def _check_new_run_dir(run_dir: Path, run_id: str, resume: bool, command: str) -
         raise TrainError(f"--resume {run_id!r}: no run directory {str(run_dir)!r}")
 
 
-def _prepare_run_dir(run_dir: Path, run_id: str, resume: bool, config: Config | None = None,
+def _prepare_run_dir(run_dir: Location, run_id: str, resume: bool, config: Config | None = None,
                      say: Any = print) -> dt.datetime | None:
     """On resume: validate what the run will read, then truncate it; return the original start time."""
     if not resume:
@@ -290,10 +291,12 @@ class _Signals:
 
 def main_train(args: argparse.Namespace) -> int:
     """The ``train`` command (see the module doc); returns the exit status."""
+    from .preflight import check_config as preflight
+
     config = load_config(args.config, args.overrides)
-    check_config(config)
+    preflight(config)  # maps, task placement, the run's rules: before the run directory, the lease or Ray
     run_id = choose_run_id(args)
-    output = Path(args.output or config.run.output)
+    output = location(args.output or config.run.output)
     run_dir = output / run_id
     resume = args.resume is not None
     init_from = getattr(args, "init_from", None)
@@ -309,7 +312,18 @@ def main_train(args: argparse.Namespace) -> int:
     try:
         if note is not None:
             print(f"note: {note}", file=sys.stderr, flush=True)
-        return _run(args, config, run_id, run_dir, resume, command, init)
+        from . import remote
+
+        # Ray before anything is written: a cluster that cannot be reached (or an embedded Ray that does not
+        # start) leaves the run directory as it was, so the same --run-id or --resume works afterwards.
+        embedded = remote.connect(args.address, num_cpus=remote.required_cpus(config))
+        try:
+            remote.check_cluster(config)
+        except BaseException:
+            if embedded:
+                remote.disconnect()
+            raise
+        return _run(args, config, run_id, run_dir, resume, command, init, embedded)
     finally:
         lock.release()
 
@@ -326,8 +340,19 @@ def _warn_left_out(summary: Mapping[str, Any]) -> None:
         _warn(f"generation {generation}: member {member_id} left out of the checkpoint ({reason})")
 
 
-def _run(args: argparse.Namespace, config: Config, run_id: str, run_dir: Path, resume: bool, command: str,
-         init: Any = None) -> int:
+def _run(args: argparse.Namespace, config: Config, run_id: str, run_dir: Location, resume: bool, command: str,
+         init: Any = None, embedded: bool = False) -> int:
+    from . import remote
+
+    try:
+        return _run_connected(args, config, run_id, run_dir, resume, command, init, embedded)
+    finally:
+        if embedded:
+            remote.disconnect()
+
+
+def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_dir: Location, resume: bool,
+                   command: str, init: Any, embedded: bool) -> int:
     note = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
     start_time = _prepare_run_dir(run_dir, run_id, resume, config, note) or dt.datetime.now(dt.UTC)
     previous = _previous_manifest(run_dir) if resume else {}
@@ -346,7 +371,6 @@ def _run(args: argparse.Namespace, config: Config, run_id: str, run_dir: Path, r
 
     from . import remote
 
-    embedded = remote.connect(args.address, num_cpus=remote.required_cpus(config))
     status, code, job = "failed", 1, None
     started = time.perf_counter()
     session_start = dt.datetime.now(dt.UTC)
@@ -393,8 +417,6 @@ def _run(args: argparse.Namespace, config: Config, run_id: str, run_dir: Path, r
         except WriteError:
             if status != "failed":
                 raise
-        if embedded:
-            remote.disconnect()
     if status == "stopped":
         say(f"run {run_id} stopped; continue with: {command}")
     return code
