@@ -7,11 +7,12 @@ export OMP_NUM_THREADS := 1
 
 .PHONY: setup run test lint bench results clean clean-cache pogema-venv
 
-$(BIN)/mapper-pbt: pyproject.toml
+# constraints.txt pins the tested version of every dependency (pyproject.toml states ranges).
+$(BIN)/mapper-pbt: pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet "torch==2.13.0"
-	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev]"
 	touch $(BIN)/mapper-pbt
 
 setup: $(BIN)/mapper-pbt

@@ -185,7 +185,10 @@ class Policy:
     def _bind(self, model: ActorCritic, channels_last: bool, bf16: bool) -> None:
         self.model = model
         self.channels_last = channels_last
-        self.bf16 = bf16 and bf16_supported()
+        # The network's device (the learner's GPU for a member with population.member_gpus > 0): inputs go
+        # there, outputs come back to the CPU. bf16 autocast is native on a GPU.
+        self.device = next(model.parameters()).device
+        self.bf16 = bf16 and (self.device.type == "cuda" or bf16_supported())
         self.image_shape = model.image_shape
         self.num_actions = model.num_actions
 
@@ -196,10 +199,11 @@ class Policy:
         if vectors.shape != (images.shape[0], self.model.vector_dim):
             raise LearnerError(f"vectors: expected [{images.shape[0]}, {self.model.vector_dim}], "
                                f"got {vectors.shape}")
-        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            logits, values = self.model(_image_tensor(images, self.channels_last),
-                                        torch.from_numpy(np.ascontiguousarray(vectors, dtype=np.float32)))
-        return logits.float().numpy(), values.float().numpy()
+        with torch.inference_mode(), torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            logits, values = self.model(
+                _image_tensor(images, self.channels_last).to(self.device),
+                torch.from_numpy(np.ascontiguousarray(vectors, dtype=np.float32)).to(self.device))
+        return logits.float().cpu().numpy(), values.float().cpu().numpy()
 
     def probabilities(self, images: np.ndarray, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(pi(. | o) [B, A] float64, values [B] float32)``."""
@@ -255,13 +259,19 @@ class A2CLearner:
     """
 
     def __init__(self, model_cfg: ModelConfig, a2c_cfg: A2CConfig, image_shape: Sequence[int] = (3, 15, 15),
-                 seed: int = 0, vector_dim: int = 3, num_actions: int = NUM_ACTIONS) -> None:
+                 seed: int = 0, vector_dim: int = 3, num_actions: int = NUM_ACTIONS, device: str = "cpu") -> None:
         self.model_cfg = model_cfg
         self.a2c_cfg = a2c_cfg
         self.channels_last = a2c_cfg.channels_last
-        self.bf16 = a2c_cfg.bf16 and bf16_supported()
+        self.device = torch.device(device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise LearnerError(f"device = {device!r}: this process sees no GPU (torch {torch.__version__}, "
+                               f"CUDA build: {torch.version.cuda is not None}); expected a CUDA build of torch on "
+                               "a node with a GPU, or population.member_gpus 0")
+        self.bf16 = a2c_cfg.bf16 and (self.device.type == "cuda" or bf16_supported())
         self.bf16_fallback = a2c_cfg.bf16 and not self.bf16
-        model = _seeded_model(model_cfg, image_shape, vector_dim, num_actions, seed)
+        # Initial weights drawn on the CPU (the same seeded network whatever the device), then moved.
+        model = _seeded_model(model_cfg, image_shape, vector_dim, num_actions, seed).to(self.device)
         self.model = model.to(memory_format=torch.channels_last) if self.channels_last else model
         self.image_shape = self.model.image_shape
         self.num_actions = self.model.num_actions
@@ -273,16 +283,20 @@ class A2CLearner:
         return torch.optim.Adam(self.model.parameters(), lr=self.a2c_cfg.lr)
 
     def _autocast(self) -> torch.autocast:
-        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16)
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16)
+
+    def _tensor(self, array: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(array).to(self.device)
 
     def _bootstrap_values(self, batch: RolloutBatch) -> np.ndarray:
         values = np.zeros(batch.batch_size, dtype=np.float64)
         rows = np.flatnonzero(batch.bootstrap_active)
         if rows.size:
             with torch.no_grad(), self._autocast():
-                _, bootstrap = self.model(_image_tensor(batch.bootstrap_images[rows], self.channels_last),
-                                          torch.from_numpy(batch.bootstrap_vectors[rows]))
-            values[rows] = bootstrap.float().numpy()
+                _, bootstrap = self.model(
+                    _image_tensor(batch.bootstrap_images[rows], self.channels_last).to(self.device),
+                    self._tensor(batch.bootstrap_vectors[rows]))
+            values[rows] = bootstrap.float().cpu().numpy()
         return values
 
     def compute_returns(self, batch: RolloutBatch) -> np.ndarray:
@@ -298,10 +312,11 @@ class A2CLearner:
         flat = np.flatnonzero(batch.active.reshape(-1))
         images = batch.images.reshape(-1, *batch.images.shape[2:])[flat]
         vectors = batch.vectors.reshape(-1, batch.vectors.shape[2])[flat]
-        actions = torch.from_numpy(batch.actions.reshape(-1)[flat])
-        target = torch.from_numpy(returns.reshape(-1)[flat].astype(np.float32))
+        actions = self._tensor(batch.actions.reshape(-1)[flat])
+        target = self._tensor(returns.reshape(-1)[flat].astype(np.float32))
         with self._autocast():
-            logits, values = self.model(_image_tensor(images, self.channels_last), torch.from_numpy(vectors))
+            logits, values = self.model(_image_tensor(images, self.channels_last).to(self.device),
+                                        self._tensor(vectors))
         log_probs = F.log_softmax(logits.float(), dim=1)
         values = values.float()
         entropy = -(log_probs.exp() * log_probs).sum(dim=1).mean()

@@ -184,16 +184,28 @@ class Member:
         self.asynchronous = config.run.algorithm == "a3c" if asynchronous is None else bool(asynchronous)
         learner_seed, rollout_seed = member_seeds(seed)
         image_shape = config.env.observation.image_shape
-        self.learner = A2CLearner(config.model, config.a2c, image_shape, seed=learner_seed)
+        # population.member_gpus > 0: the learner on the GPU Ray gave this actor (CUDA_VISIBLE_DEVICES).
+        device = "cuda" if config.population.member_gpus > 0 else "cpu"
+        try:
+            self.learner = A2CLearner(config.model, config.a2c, image_shape, seed=learner_seed, device=device)
+        except MapperError as error:
+            raise MemberError(f"member {member_id}: population.member_gpus = {config.population.member_gpus:g}: "
+                              f"{error}") from None
         self.stage_index = 0
         self.shared_interaction = config.population.interaction == "shared"
         if rollouts is None:
             mixed = config.population.mixed_share if config.population.interaction == "mixed" else 0.0
             shared = (self.member_id, config.population.size) if self.shared_interaction else None
+            # rollout_device 'learner' (or a CPU learner): inference shares the learner's network; 'cpu' with
+            # a GPU learner: the worker keeps a CPU copy, refreshed after every update.
+            # (shared: a member's own slots always act with the learner's network, on its device.)
+            on_learner = config.population.rollout_device == "learner" or device == "cpu" or self.shared_interaction
             worker = RolloutWorker(config.stage_env(0), config.population.worlds_per_worker, rollout_seed,
-                                   config.model, config.a2c, policy=self.learner.policy, mixed_share=mixed,
-                                   torch_threads=config.run.torch_threads, shared=shared)
-            rollouts = LocalRollouts(worker, shared=True)
+                                   config.model, config.a2c, policy=self.learner.policy if on_learner else None,
+                                   mixed_share=mixed, torch_threads=config.run.torch_threads, shared=shared)
+            rollouts = LocalRollouts(worker, shared=on_learner)
+            if not on_learner:
+                rollouts.set_weights(self.learner.get_weights())
         self.rollouts = rollouts
         self.writer = ResultWriter(self.run_dir, run_id, f"member-{self.member_id}")
         self.episodes = 0  # finished episodes over the run

@@ -425,6 +425,15 @@ class RayJob:
     def request_stop(self) -> None:
         ray.get(self.coordinator.request_stop.remote())
 
+    def placement(self, timeout_s: float | None = None) -> dict[str, list[int]]:
+        """``{node id: [member ids]}``: where the members run (their constructors done)."""
+        ids = dict(zip(self.members, ray.get([m.node_id.remote() for m in self.members.values()],
+                                             timeout=timeout_s), strict=True))
+        nodes: dict[str, list[int]] = {}
+        for member_id, node in sorted(ids.items()):
+            nodes.setdefault(node, []).append(member_id)
+        return nodes
+
     def close(self, timeout_s: float = 30.0) -> None:
         """Flush the coordinator and the members (their rows), then end the actors."""
         refs = [self.coordinator.close.remote()] + [m.close.remote() for m in self.members.values()]

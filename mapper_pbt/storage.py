@@ -65,7 +65,7 @@ def is_uri(spec: Any) -> bool:
 def _s3() -> pafs.FileSystem:
     # The endpoint from AWS_ENDPOINT_URL (the AWS SDKs' standard variable), with its scheme: pyarrow takes
     # the host and the scheme separately.
-    options: dict[str, Any] = {}
+    options: dict[str, Any] = {"allow_delayed_open": True}  # a small file is one request, not three
     endpoint = os.environ.get("AWS_ENDPOINT_URL_S3") or os.environ.get("AWS_ENDPOINT_URL")
     if endpoint:
         scheme, _, host = endpoint.partition("://")

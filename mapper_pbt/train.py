@@ -378,6 +378,12 @@ def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_di
     try:
         warm_kernels(config)
         job = remote.launch(config, run_dir, run_id)
+        try:
+            nodes = job.placement(config.population.member_timeout_s)
+            say(f"placement: {len(job.members)} members on {len(nodes)} node(s): "
+                + "; ".join(f"node {node[:8]} {members}" for node, members in nodes.items()))
+        except Exception as error:  # a member that cannot start is reported by its generation, not here
+            say(f"placement: not known ({type(error).__name__})")
         pop = config.population
         say(f"run {run_id}: {config.run.algorithm}, population {pop.size}, {pop.worlds_per_worker} worlds "
             f"per worker, {pop.num_rollout_workers or 'in-process'} rollout workers, K = "

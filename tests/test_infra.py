@@ -1,5 +1,6 @@
-"""infra/: Ray pinned once (pyproject.toml) and the same version everywhere, manifests that parse, job
-paths that exist, the same torch pin in the image as in the project."""
+"""infra/: Ray's tested version pinned once (constraints.txt; pyproject.toml states a range holding it) and the
+same version everywhere, manifests that parse, job paths that exist, the same torch pin in the image as in
+the constraints, and an image whose dependencies are a layer before the code."""
 
 from __future__ import annotations
 
@@ -38,13 +39,22 @@ def pyproject() -> dict[str, Any]:
 
 
 def pinned(name: str) -> str:
-    """The exact version ``name==X`` pinned among the project's dependencies (exactly one entry)."""
+    """The exact version ``name==X`` of constraints.txt (exactly one entry)."""
+    lines = [line.strip() for line in (ROOT / "constraints.txt").read_text().splitlines()
+             if line.strip() and not line.startswith("#")]
+    entries = [line for line in lines if re.match(rf"{name}(\[|=)", line, flags=re.IGNORECASE)]
+    assert len(entries) == 1, f"{name} appears {len(entries)} times in constraints.txt: {entries}"
+    match = re.fullmatch(rf"{name}(?:\[[\w,]+\])?==(\d+\.\d+\.\d+)", entries[0], flags=re.IGNORECASE)
+    assert match, f"{entries[0]!r} is not an exact pin {name}==X.Y.Z"
+    return match.group(1)
+
+
+def dependency(name: str) -> str:
+    """The one [project] dependency entry of ``name`` in pyproject.toml."""
     dependencies = pyproject()["project"]["dependencies"]
     entries = [d for d in dependencies if re.match(rf"{name}(\[|=|<|>|~|!|\s|$)", d)]
     assert len(entries) == 1, f"{name} appears {len(entries)} times in [project] dependencies: {entries}"
-    match = re.fullmatch(rf"{name}(?:\[[\w,]+\])?==(\d+\.\d+\.\d+)", entries[0].replace(" ", ""))
-    assert match, f"{entries[0]!r} is not an exact pin {name}==X.Y.Z"
-    return match.group(1)
+    return entries[0]
 
 
 RAY = pinned("ray")
@@ -70,10 +80,30 @@ def images(tree: Any) -> list[str]:
     return []
 
 
-def test_ray_is_pinned_once_in_pyproject() -> None:
-    text = (ROOT / "pyproject.toml").read_text()
-    assert len(re.findall(r"[\"']ray(?:\[[\w,]+\])?\s*[=<>~!]", text)) == 1
+def test_ray_and_torch_are_ranges_in_pyproject_that_hold_the_pins() -> None:
+    from packaging.requirements import Requirement
+
     assert RAY == "2.60.0"
+    for name in ("ray", "torch"):
+        requirement = Requirement(dependency(name))
+        assert "==" not in str(requirement.specifier), f"{requirement}: a range, so it installs beside others"
+        assert requirement.specifier.contains(pinned(name)), f"{requirement} excludes the tested {pinned(name)}"
+
+
+def test_make_and_the_image_install_with_the_constraints() -> None:
+    assert "-c constraints.txt" in (ROOT / "Makefile").read_text()
+    assert "make test" in (ROOT / ".ci" / "run").read_text()
+    text = DOCKERFILE.read_text()
+    lines = text.splitlines()
+    first = lambda pattern: next(i for i, line in enumerate(lines) if re.search(pattern, line))  # noqa: E731
+    # Dependencies in a layer before the code: a code change rebuilds only the layers after it.
+    assert first(r"pip install .*-c constraints\.txt -r ") < first(r"^COPY .*mapper_pbt/")
+    assert first(r"^COPY .*constraints\.txt") < first(r"pip install .*-c constraints\.txt -r ")
+    users = re.findall(r"^USER\s+(\S+)", text, flags=re.MULTILINE)
+    assert users and users[-1] not in ("root", "0"), "the image runs as a non-root user"
+    assert first(r"warm_kernels") > first(r"^COPY .*mapper_pbt/")  # kernels compiled at build time
+    ignored = (ROOT / ".dockerignore").read_text().split()
+    assert {".git", ".venv", "results"} <= set(ignored)
 
 
 def test_the_installed_ray_is_the_pinned_one() -> None:

@@ -1,0 +1,185 @@
+"""Real servers for the tests, on loopback: an S3-compatible object store (moto in server mode) and a Ray
+cluster of several nodes (``ray start`` processes). Each runs in its own process group and is ended by that
+group's id; nothing here is mocked, and a server that does not come up fails the test (it never skips)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.error
+import urllib.request
+from dataclasses import dataclass, field
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def end_group(process: subprocess.Popen, grace_s: float = 20.0) -> None:
+    """SIGTERM the process group of ``process`` (started with start_new_session), then SIGKILL."""
+    for number, wait in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 10.0)):
+        try:
+            os.killpg(process.pid, number)
+        except ProcessLookupError:
+            return
+        try:
+            process.wait(timeout=wait)
+            if number == signal.SIGKILL:
+                return
+        except subprocess.TimeoutExpired:
+            continue
+    # the leader is gone; children of the group may linger a moment after SIGTERM: make sure
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(process.pid, signal.SIGKILL)
+
+
+@dataclass
+class S3Server:
+    endpoint: str
+    env: dict[str, str]
+
+    def make_bucket(self, name: str) -> str:
+        """Create bucket ``name`` (a plain S3 PUT); returns ``s3://name``."""
+        request = urllib.request.Request(f"{self.endpoint}/{name}", method="PUT")
+        urllib.request.urlopen(request, timeout=10).read()
+        return f"s3://{name}"
+
+
+@contextlib.contextmanager
+def moto_s3(deadline_s: float = 90.0):
+    """moto's S3 server on 127.0.0.1 at a free port; yields an :class:`S3Server` whose ``env`` holds the
+    standard variables (AWS_ENDPOINT_URL and test credentials) a client needs."""
+    port = free_port()
+    log = tempfile.NamedTemporaryFile(prefix="moto-", suffix=".log", delete=False)
+    server = subprocess.Popen([str(BIN / "moto_server"), "-H", "127.0.0.1", "-p", str(port)], stdout=log,
+                              stderr=subprocess.STDOUT, start_new_session=True)
+    endpoint = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + deadline_s
+        while True:
+            assert server.poll() is None, f"moto_server exited: {Path(log.name).read_text()[-2000:]}"
+            try:
+                urllib.request.urlopen(endpoint, timeout=2).read()
+                break
+            except (urllib.error.URLError, OSError):
+                assert time.monotonic() < deadline, f"moto_server not up on {endpoint} within {deadline_s} s"
+                time.sleep(0.5)
+        env = {"AWS_ENDPOINT_URL": endpoint, "AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing",
+               "AWS_REGION": "us-east-1"}
+        yield S3Server(endpoint, env)
+    finally:
+        end_group(server, grace_s=5)
+        log.close()
+        os.unlink(log.name)
+
+
+@contextlib.contextmanager
+def exported(env: dict[str, str]):
+    """``env`` in this process's environment for the block (the store's variables for in-process reads)."""
+    saved = {key: os.environ.get(key) for key in env}
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
+@dataclass
+class RayCluster:
+    """A head and worker nodes started with ``ray start`` (see :func:`ray_cluster`)."""
+
+    address: str
+    env: dict[str, str]
+    nodes: list[subprocess.Popen] = field(default_factory=list)
+    temp_dirs: list[str] = field(default_factory=list)
+
+    def kill_node(self, index: int) -> None:
+        """SIGKILL every process of node ``index`` (a worker node's machine failing)."""
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.nodes[index].pid, signal.SIGKILL)
+        self.nodes[index].wait(timeout=30)
+
+
+def _alive_nodes(address: str, env: dict[str, str]) -> int:
+    probe = (f"import ray; ray.init(address={address!r}, logging_level='error'); "
+             "print(sum(1 for n in ray.nodes() if n['Alive']))")
+    try:
+        done = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        return 0
+    try:
+        return int(done.stdout.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        return 0
+
+
+@contextlib.contextmanager
+def ray_cluster(worker_cpus: list[float], env: dict[str, str], head_cpus: float = 0, deadline_s: float = 180.0):
+    """A head (``head_cpus`` CPUs: 0, as infra/cluster.yaml, so members run on the workers) and one worker
+    node per entry of ``worker_cpus``, all on 127.0.0.1, each ``ray start --block`` in its own process
+    group with its own temporary directory (nothing shared on disk but what the nodes of a real cluster
+    share: nothing). Token authentication, as every cluster here."""
+    # RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 (the project's default elsewhere) makes `ray start --address` refuse
+    # to join on any platform: a cluster's nodes and drivers need it on.
+    env = dict(env, RAY_AUTH_MODE="token", RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="1", OMP_NUM_THREADS="1",
+               PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}")
+    env.pop("RAY_ADDRESS", None)
+    port = free_port()
+    cluster = RayCluster(f"127.0.0.1:{port}", env)
+    common = ["--block", "--node-ip-address=127.0.0.1", "--disable-usage-stats"]
+
+    def start(args: list[str]) -> None:
+        # Short temp dirs: they hold Unix sockets (a 107-byte path limit).
+        temp_dir = tempfile.mkdtemp(prefix="mrn", dir="/tmp")
+        cluster.temp_dirs.append(temp_dir)
+        cluster.nodes.append(subprocess.Popen(
+            [str(BIN / "ray"), "start", *common, f"--temp-dir={temp_dir}", *args], env=env,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
+
+    try:
+        head_args = ["--head", f"--port={port}", "--dashboard-host=127.0.0.1", "--include-dashboard=false",
+                     f"--num-cpus={head_cpus:g}", f"--ray-client-server-port={free_port()}",
+                     f"--node-manager-port={free_port()}", f"--object-manager-port={free_port()}",
+                     f"--runtime-env-agent-port={free_port()}", f"--dashboard-agent-listen-port={free_port()}",
+                     f"--dashboard-agent-grpc-port={free_port()}", f"--metrics-export-port={free_port()}"]
+        start(head_args)
+        deadline = time.monotonic() + deadline_s
+        while _alive_nodes(cluster.address, env) < 1:
+            if cluster.nodes[0].poll() is not None and len(cluster.temp_dirs) == 1:
+                # Ray gives its raylet 30 s to start; on a busy machine that can pass: once more.
+                cluster.nodes.pop()
+                start(head_args)
+            assert cluster.nodes[0].poll() is None, "ray start --head exited twice"
+            assert time.monotonic() < deadline, f"the Ray head on {cluster.address} is not up within {deadline_s} s"
+            time.sleep(2)
+        for cpus in worker_cpus:
+            start([f"--address={cluster.address}", f"--num-cpus={cpus:g}", f"--node-manager-port={free_port()}",
+                   f"--object-manager-port={free_port()}", f"--runtime-env-agent-port={free_port()}",
+                   f"--dashboard-agent-listen-port={free_port()}", f"--dashboard-agent-grpc-port={free_port()}",
+                   f"--metrics-export-port={free_port()}"])
+        while _alive_nodes(cluster.address, env) < 1 + len(worker_cpus):
+            assert all(node.poll() is None for node in cluster.nodes), "a ray start node exited"
+            assert time.monotonic() < deadline, f"{len(worker_cpus)} worker nodes not up within {deadline_s} s"
+            time.sleep(2)
+        yield cluster
+    finally:
+        for node in reversed(cluster.nodes):
+            end_group(node)
+        for temp_dir in cluster.temp_dirs:
+            shutil.rmtree(temp_dir, ignore_errors=True)

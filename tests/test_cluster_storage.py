@@ -1,0 +1,127 @@
+"""A run as a user's cluster has it: several Ray nodes (each its own `ray start`, its own temporary
+directory, no shared disk), results and checkpoints on an S3-compatible object store (moto on loopback),
+a population larger than one node, the driver killed (SIGKILL) after a generation and the run resumed with
+the same command plus --resume, then read back with pandas through results.read."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from servers import end_group, exported, moto_s3, ray_cluster
+
+from mapper_pbt import results, storage
+
+pytestmark = [pytest.mark.slow, pytest.mark.ray]
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "jobs" / "smoke.yaml"
+# 3 members of 0.5 CPU on worker nodes of 1 CPU each: the population does not fit on one node.
+MEMBERS = (0, 1, 2)
+TINY = ["env.world.time_limit=16", "population.size=3", "population.member_cpus=0.5",
+        "population.worlds_per_worker=1", "evolution.interval_episodes=2", "a2c.n_steps=8",
+        "run.max_generations=3", "run.max_wall_time_s=null", "population.member_timeout_s=120",
+        "population.placement_timeout_s=120"]
+
+
+def sets(overrides):
+    return [item for value in overrides for item in ("--set", value)]
+
+
+@pytest.fixture(scope="module")
+def s3():
+    with moto_s3() as server, exported(server.env):  # this process reads the run back too
+        yield server
+
+
+@pytest.fixture(scope="module")
+def cluster(s3):
+    # Every node gets the store's standard variables, as a cluster's nodes get an instance role or a secret.
+    with ray_cluster([1, 1], env=dict(os.environ, **s3.env)) as running:
+        yield running
+
+
+def train_command(output, *extra):
+    return [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), "--output", output, "--run-id", "spread",
+            *sets(TINY), *extra]
+
+
+def assert_rows_once(run_uri, generations):
+    expected = {(g, m) for g in generations for m in MEMBERS}
+    selection = results.read(run_uri, "selection")
+    assert sorted(zip(selection.generation, selection.member_id, strict=True)) == sorted(expected)
+    episodes = results.read(run_uri, "episodes")
+    assert not episodes.duplicated(["member_id", "episode"]).any()
+    assert set(zip(episodes.generation, episodes.member_id, strict=True)) == expected
+    for member in MEMBERS:  # counters continue over the kill and the resume
+        own = episodes[episodes.member_id == member].sort_values("episode")
+        assert own.episode.tolist() == list(range(len(own)))
+    updates = results.read(run_uri, "updates")
+    assert not updates.duplicated(["member_id", "update"]).any()
+    return episodes
+
+
+def test_members_spread_over_nodes_write_to_s3_survive_a_killed_driver_and_resume(cluster, s3, tmp_path):
+    bucket = s3.make_bucket("runs")
+    output = f"{bucket}/cluster"
+    env = dict(cluster.env, RAY_ADDRESS=cluster.address)
+    driver = subprocess.Popen(train_command(output), cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines = []
+    try:
+        for line in driver.stdout:
+            lines.append(line)
+            if line.startswith("gen    0 |"):
+                break
+        assert lines and lines[-1].startswith("gen    0 |"), "".join(lines)[-4000:]
+        driver.send_signal(signal.SIGKILL)  # the driver only: the cluster, and the object store, stay
+        driver.wait(timeout=30)
+    finally:
+        end_group(driver, grace_s=2)
+    text = "".join(lines)
+    placement = re.search(r"placement: 3 members on (\d+) node\(s\)", text)
+    assert placement and int(placement.group(1)) == 2, text[-3000:]  # larger than a node: spread over both
+
+    run_uri = f"{output}/spread"
+    assert results.completed_generations(run_uri) >= {0}
+    resumed = subprocess.run(train_command(output, "--resume", "spread"), cwd=tmp_path, env=env,
+                             capture_output=True, text=True, timeout=400)
+    assert resumed.returncode == 0, resumed.stdout[-3000:] + resumed.stderr[-3000:]
+    assert "took over the lease" in resumed.stderr, resumed.stderr[-2000:]
+
+    episodes = assert_rows_once(run_uri, (0, 1, 2))
+    assert set(episodes.stage) == {"smoke"}
+    assert results.read(run_uri, "run").status.tolist() == ["completed"]
+    # Pandas straight on the store (through the same pyarrow filesystem) sees the same rows.
+    location = storage.location(run_uri)
+    raw = pd.read_parquet(f"{location.path}/episodes", filesystem=location.fs)
+    assert len(raw) == len(episodes)
+    # Compaction: one file per table and generation, nothing else in the partitions.
+    for table in ("episodes", "updates", "selection"):
+        for generation in (0, 1, 2):
+            names = [p.name for p in (location / table / f"generation={generation}").iterdir()]
+            assert names == [results.COMPACTED_NAME], (table, generation, names)
+    # Nothing landed on local disk: no 's3:' folder, no run directory in the working directory.
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_population_the_cluster_cannot_hold_waits_then_fails_saying_what_is_missing(cluster, s3, tmp_path):
+    bucket = s3.make_bucket("waits")
+    env = dict(cluster.env, RAY_ADDRESS=cluster.address)
+    done = subprocess.run(
+        [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), "--output", bucket, "--run-id", "big",
+         *sets([*TINY, "population.size=5", "population.member_cpus=1", "population.placement_timeout_s=20"])],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 2, done.stdout[-2000:] + done.stderr[-2000:]
+    assert "waiting for the cluster to hold population 5" in done.stderr
+    error = done.stderr.strip().splitlines()[-1]
+    assert error.startswith("error: population.size = 5: the cluster could not hold the population"), error
+    assert "CPU 5 needed, 2 in the cluster" in error, error
+    # No generation ran without the members that could not start.
+    assert results.completed_generations(f"{bucket}/big") == set()
