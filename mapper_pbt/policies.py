@@ -94,7 +94,12 @@ def is_name(text: str) -> bool:
 def find(spec: str | os.PathLike[str]) -> Path | None:
     """The policy directory ``spec`` names: an existing policy directory, the ``weights.pt`` inside one, or
     a policy name; None when ``spec`` is some other existing path (a run directory, a member checkpoint).
-    :class:`PolicyError` for a name that is not a path and not a policy present here."""
+    :class:`PolicyError` for a name that is not a path and not a policy present here. An object-store URI is
+    never a policy directory here (None: a run or checkpoint there, read by ``policy_io``)."""
+    from .storage import is_uri
+
+    if is_uri(spec):
+        return None
     path = Path(spec)
     if path.exists():
         if path.is_dir() and is_policy_dir(path):

@@ -43,6 +43,7 @@ import pandas as pd
 
 from . import results
 from .errors import MapperError
+from .storage import location
 
 
 class ReportError(MapperError, ValueError):
@@ -137,8 +138,9 @@ def _has_files(directory: Path) -> bool:
 
 
 def tables_present(run_dir: str | os.PathLike[str]) -> list[str]:
-    """The results tables with at least one written file under ``run_dir`` (cheap: no file is read)."""
-    run_dir = Path(run_dir)
+    """The results tables with at least one written file under ``run_dir`` (a path or an object-store URI;
+    cheap: no file is read)."""
+    run_dir = location(run_dir)
     present = []
     for name in results.TABLES:
         if name in results.GENERATION_TABLES:
@@ -152,7 +154,7 @@ def tables_present(run_dir: str | os.PathLike[str]) -> list[str]:
 
 def run_info(run_dir: str | os.PathLike[str]) -> RunInfo:
     """What :func:`find_runs` knows about one results directory."""
-    path = Path(run_dir)
+    path = location(run_dir)
     tables = tables_present(path)
     info = RunInfo(path=path, run_id=path.name, tables=tables,
                    has_checkpoint=(path / "checkpoints" / "latest.json").is_file())
@@ -174,8 +176,9 @@ def run_info(run_dir: str | os.PathLike[str]) -> RunInfo:
 
 def find_runs(path: str | os.PathLike[str]) -> list[RunInfo]:
     """The results directories of ``path``: itself when it holds a results table, else its immediate
-    subdirectories that do (sorted by name). ReportError when there is none, or no such directory."""
-    root = Path(path)
+    subdirectories that do (sorted by name). ReportError when there is none, or no such directory. ``path``
+    may be an object-store URI (``s3://bucket/prefix``)."""
+    root = location(path)
     if not root.exists():
         raise ReportError(f"run directory {str(root)!r}: does not exist; expected a directory written by "
                           "`mapper-pbt train` or `mapper-pbt eval` (<output>/<run_id>)")
@@ -195,8 +198,16 @@ def as_list(value: str | os.PathLike[str] | Iterable[str | os.PathLike[str]] | N
     if value is None or value == "":
         return []
     if isinstance(value, str | os.PathLike):
-        return [Path(value)]
-    return [Path(v) for v in value]
+        return [location(value)]
+    parts = [str(v) for v in value]
+    # MAPPER_RUN_DIRS split on ':' cuts a URI in two ('s3', '//bucket/run'): join those back.
+    joined: list[str] = []
+    for part in parts:
+        if joined and part.startswith("//") and re.fullmatch(r"[A-Za-z][A-Za-z0-9+.-]*", joined[-1]):
+            joined[-1] = f"{joined[-1]}:{part}"
+        else:
+            joined.append(part)
+    return [location(v) for v in joined]
 
 
 def runs_of(paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]] | None) -> list[RunInfo]:
@@ -876,9 +887,10 @@ def make_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | N
                 timeout: int = CELL_TIMEOUT_S, only: Iterable[str] | None = None, quiet: bool = False,
                 markdown: str | os.PathLike[str] | None = None) -> tuple[Path, list[NotebookJob]]:
     """Run the applicable notebooks on ``run_dir`` and write ``summary.md``; returns its path and the jobs."""
-    root = Path(run_dir)
+    root = location(run_dir)
     runs = find_runs(root)
-    out_dir = Path(out) if out else root / "report"
+    # A run on object storage gets its report on local disk: ./report/<run id> unless --out says where.
+    out_dir = Path(out) if out else (root / "report" if isinstance(root, Path) else Path("report") / root.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     out_dir = out_dir.resolve()
     jobs = plan_notebooks(runs, out_dir)

@@ -340,6 +340,25 @@ def _warn_left_out(summary: Mapping[str, Any]) -> None:
         _warn(f"generation {generation}: member {member_id} left out of the checkpoint ({reason})")
 
 
+def _note_moves(job: Any, placed: Mapping[int, str], generation: Any, timeout_s: float = 30.0) -> dict[int, str]:
+    """After a generation: a ``note:`` line for each member that now runs on another node (restarted there
+    after its node was lost) or does not answer; returns the new placement."""
+    if not placed:
+        return dict(placed)
+    try:
+        nodes = job.placement(timeout_s)
+    except Exception:  # some member is not back (yet): say which, keep the old placement for the others
+        print(f"note: generation {generation}: not every member answered where it runs (a node lost?)",
+              file=sys.stderr, flush=True)
+        return dict(placed)
+    now = {member: node for node, members in nodes.items() for member in members}
+    for member, node in sorted(now.items()):
+        if placed.get(member) not in (None, node):
+            print(f"note: generation {generation}: member {member} moved from node {placed[member][:8]} to node "
+                  f"{node[:8]} (restarted there from its files)", file=sys.stderr, flush=True)
+    return now
+
+
 def _run(args: argparse.Namespace, config: Config, run_id: str, run_dir: Location, resume: bool, command: str,
          init: Any = None, embedded: bool = False) -> int:
     from . import remote
@@ -378,8 +397,10 @@ def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_di
     try:
         warm_kernels(config)
         job = remote.launch(config, run_dir, run_id)
+        placed: dict[int, str] = {}
         try:
             nodes = job.placement(config.population.member_timeout_s)
+            placed = {member: node for node, members in nodes.items() for member in members}
             say(f"placement: {len(job.members)} members on {len(nodes)} node(s): "
                 + "; ".join(f"node {node[:8]} {members}" for node, members in nodes.items()))
         except Exception as error:  # a member that cannot start is reported by its generation, not here
@@ -394,6 +415,7 @@ def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_di
                 summary = job.step(lambda: signals.received is not None)
                 say(summary["progress"])
                 _warn_left_out(summary)
+                placed = _note_moves(job, placed, summary.get("generation"))
                 if summary.get("stopped") or signals.received is not None:
                     status = "stopped"
                     code = 130 if signals.received == signal.SIGINT else 143

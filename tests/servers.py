@@ -109,6 +109,15 @@ class RayCluster:
     nodes: list[subprocess.Popen] = field(default_factory=list)
     temp_dirs: list[str] = field(default_factory=list)
 
+    def index_of(self, node_id: str) -> int:
+        """The index in ``nodes`` of the node whose id starts with ``node_id`` (matched by its port)."""
+        ports = {port: nid for nid, port in cluster_nodes(self.address, self.env)}
+        for index, node in enumerate(self.nodes):
+            port = next(int(a.split("=", 1)[1]) for a in node.args if a.startswith("--node-manager-port="))
+            if ports.get(port, "").startswith(node_id):
+                return index
+        raise AssertionError(f"no live node {node_id} among {ports}")
+
     def kill_node(self, index: int) -> None:
         """SIGKILL every process of node ``index`` (a worker node's machine failing)."""
         with contextlib.suppress(ProcessLookupError):
@@ -116,17 +125,19 @@ class RayCluster:
         self.nodes[index].wait(timeout=30)
 
 
-def _alive_nodes(address: str, env: dict[str, str]) -> int:
+def cluster_nodes(address: str, env: dict[str, str]) -> list[tuple[str, int]]:
+    """``[(node id, node manager port)]`` of the live nodes (from a short-lived driver); [] if none answers."""
     probe = (f"import ray; ray.init(address={address!r}, logging_level='error'); "
-             "print(sum(1 for n in ray.nodes() if n['Alive']))")
+             "print([(n['NodeID'], n['NodeManagerPort']) for n in ray.nodes() if n['Alive']])")
     try:
         done = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=60)
-    except subprocess.TimeoutExpired:
-        return 0
-    try:
-        return int(done.stdout.strip().splitlines()[-1])
-    except (IndexError, ValueError):
-        return 0
+        return [tuple(item) for item in eval(done.stdout.strip().splitlines()[-1])]  # noqa: S307 (our own print)
+    except (subprocess.TimeoutExpired, IndexError, SyntaxError, ValueError):
+        return []
+
+
+def _alive_nodes(address: str, env: dict[str, str]) -> int:
+    return len(cluster_nodes(address, env))
 
 
 @contextlib.contextmanager
@@ -144,13 +155,22 @@ def ray_cluster(worker_cpus: list[float], env: dict[str, str], head_cpus: float 
     cluster = RayCluster(f"127.0.0.1:{port}", env)
     common = ["--block", "--node-ip-address=127.0.0.1", "--disable-usage-stats"]
 
-    def start(args: list[str]) -> None:
+    def start(args: list[str], index: int | None = None) -> None:
         # Short temp dirs: they hold Unix sockets (a 107-byte path limit).
         temp_dir = tempfile.mkdtemp(prefix="mrn", dir="/tmp")
         cluster.temp_dirs.append(temp_dir)
-        cluster.nodes.append(subprocess.Popen(
-            [str(BIN / "ray"), "start", *common, f"--temp-dir={temp_dir}", *args], env=env,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
+        log = open(os.path.join(temp_dir, "start.log"), "wb")  # noqa: SIM115 (closed with the directory)
+        node = subprocess.Popen([str(BIN / "ray"), "start", *common, f"--temp-dir={temp_dir}", *args], env=env,
+                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        node.log_path = log.name  # type: ignore[attr-defined]
+        node.args = args  # type: ignore[attr-defined]
+        if index is None:
+            cluster.nodes.append(node)
+        else:
+            cluster.nodes[index] = node
+
+    def tail(node: subprocess.Popen) -> str:
+        return Path(node.log_path).read_text(errors="replace")[-1500:]  # type: ignore[attr-defined]
 
     try:
         head_args = ["--head", f"--port={port}", "--dashboard-host=127.0.0.1", "--include-dashboard=false",
@@ -165,18 +185,31 @@ def ray_cluster(worker_cpus: list[float], env: dict[str, str], head_cpus: float 
                 # Ray gives its raylet 30 s to start; on a busy machine that can pass: once more.
                 cluster.nodes.pop()
                 start(head_args)
-            assert cluster.nodes[0].poll() is None, "ray start --head exited twice"
+            assert cluster.nodes[0].poll() is None, f"ray start --head exited twice: {tail(cluster.nodes[0])}"
             assert time.monotonic() < deadline, f"the Ray head on {cluster.address} is not up within {deadline_s} s"
             time.sleep(2)
-        for cpus in worker_cpus:
-            start([f"--address={cluster.address}", f"--num-cpus={cpus:g}", f"--node-manager-port={free_port()}",
-                   f"--object-manager-port={free_port()}", f"--runtime-env-agent-port={free_port()}",
-                   f"--dashboard-agent-listen-port={free_port()}", f"--dashboard-agent-grpc-port={free_port()}",
-                   f"--metrics-export-port={free_port()}"])
-        while _alive_nodes(cluster.address, env) < 1 + len(worker_cpus):
-            assert all(node.poll() is None for node in cluster.nodes), "a ray start node exited"
-            assert time.monotonic() < deadline, f"{len(worker_cpus)} worker nodes not up within {deadline_s} s"
-            time.sleep(2)
+        def add_workers(cpus_list: list[float]) -> None:
+            first = len(cluster.nodes)
+            for cpus in cpus_list:
+                start([f"--address={cluster.address}", f"--num-cpus={cpus:g}", f"--node-manager-port={free_port()}",
+                       f"--object-manager-port={free_port()}", f"--runtime-env-agent-port={free_port()}",
+                       f"--dashboard-agent-listen-port={free_port()}", f"--dashboard-agent-grpc-port={free_port()}",
+                       f"--metrics-export-port={free_port()}"])
+            restarts, until = 0, time.monotonic() + deadline_s
+            expected = sum(1 for node in cluster.nodes[:first] if node.poll() is None) + len(cpus_list)
+            while _alive_nodes(cluster.address, env) < expected:
+                for index in range(first, len(cluster.nodes)):
+                    if cluster.nodes[index].poll() is not None and restarts < 2:
+                        # A raylet that missed Ray's 30 s start window on a busy machine: once more.
+                        restarts += 1
+                        start(cluster.nodes[index].args, index)  # type: ignore[attr-defined]
+                exited = [node for node in cluster.nodes[first:] if node.poll() is not None]
+                assert not exited, f"a ray start node exited: {tail(exited[0])}"
+                assert time.monotonic() < until, f"{len(cpus_list)} worker nodes not up within {deadline_s} s"
+                time.sleep(2)
+
+        add_workers(worker_cpus)
+        cluster.add_workers = add_workers  # type: ignore[attr-defined]
         yield cluster
     finally:
         for node in reversed(cluster.nodes):

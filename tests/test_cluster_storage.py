@@ -67,7 +67,8 @@ def assert_rows_once(run_uri, generations):
     return episodes
 
 
-def test_members_spread_over_nodes_write_to_s3_survive_a_killed_driver_and_resume(cluster, s3, tmp_path):
+def test_members_spread_over_nodes_write_to_s3_survive_a_killed_driver_and_resume(cluster, s3, tmp_path,
+                                                                                 tmp_path_factory):
     bucket = s3.make_bucket("runs")
     output = f"{bucket}/cluster"
     env = dict(cluster.env, RAY_ADDRESS=cluster.address)
@@ -110,6 +111,21 @@ def test_members_spread_over_nodes_write_to_s3_survive_a_killed_driver_and_resum
     # Nothing landed on local disk: no 's3:' folder, no run directory in the working directory.
     assert list(tmp_path.iterdir()) == []
 
+    # The run on the store is a policy source for --init-from and eval --method, and eval writes there too.
+    from mapper_pbt.cli import main
+    from mapper_pbt.config import load_config
+    from mapper_pbt.train import initial_weights
+
+    _, record = initial_weights(run_uri, load_config(SMOKE, TINY))
+    assert record["kind"] == "run" and record["run_dir"] == run_uri and record["path"].startswith(run_uri)
+    suite = tmp_path_factory.mktemp("suite") / "suite.yaml"
+    suite.write_text("name: tiny\nseed: 0\nsettings:\n  - {name: a, map: '20_20', num_agents: 2, num_dynamic: 0, "
+                     "goal_range: 3, episodes: 1}\n")
+    assert main(["eval", "--suite", str(suite), "--method", f"mine={run_uri}", "--output", f"{bucket}/evals",
+                 "--run-id", "ev", "--workers", "0"]) == 0
+    rows = results.read(f"{bucket}/evals/ev", "eval")
+    assert rows.method.tolist() == ["mine"] and rows.checkpoint.iloc[0].startswith(f"{run_uri}/checkpoints/")
+
 
 def test_a_population_the_cluster_cannot_hold_waits_then_fails_saying_what_is_missing(cluster, s3, tmp_path):
     bucket = s3.make_bucket("waits")
@@ -125,3 +141,44 @@ def test_a_population_the_cluster_cannot_hold_waits_then_fails_saying_what_is_mi
     assert "CPU 5 needed, 2 in the cluster" in error, error
     # No generation ran without the members that could not start.
     assert results.completed_generations(f"{bucket}/big") == set()
+
+
+def test_a_worker_node_killed_mid_run_the_run_completes_with_every_row_once(cluster, s3, tmp_path):
+    # Last in this module: it changes the cluster. A spare node of 2 CPUs takes the lost node's members.
+    cluster.add_workers([2])
+    bucket = s3.make_bucket("nodeloss")
+    env = dict(cluster.env, RAY_ADDRESS=cluster.address)
+    command = [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), "--output", bucket, "--run-id", "loss",
+               *sets([*TINY, "run.max_generations=3"])]
+    driver = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True, start_new_session=True)
+    lines, killed = [], None
+    try:
+        for line in driver.stdout:
+            lines.append(line)
+            if line.startswith("placement:"):
+                placed = dict(re.findall(r"node (\w+) \[([\d, ]+)\]", line))
+            if line.startswith("gen    0 |") and killed is None:
+                # The first worker node that hosts members (not the head: it has no CPU for them).
+                node, members = next((n, m) for n, m in placed.items() if cluster.index_of(n) > 0)
+                killed = (cluster.index_of(node), [int(m) for m in members.split(",")])
+                cluster.kill_node(killed[0])
+        assert driver.wait(timeout=600) == 0, "".join(lines)[-4000:]
+    finally:
+        end_group(driver, grace_s=2)
+    text = "".join(lines)
+    assert killed is not None, text[-3000:]
+    # The log says where each of the lost node's members went (moved) or that it was left out.
+    for member in killed[1]:
+        assert (f"member {member} moved from node" in text
+                or f"member {member} left out" in text), text[-4000:]
+    run_uri = f"{bucket}/loss"
+    selection = results.read(run_uri, "selection")
+    episodes = results.read(run_uri, "episodes")
+    assert not episodes.duplicated(["member_id", "episode"]).any()
+    assert not results.read(run_uri, "updates").duplicated(["member_id", "update"]).any()
+    for member in MEMBERS:  # a member's counters continue with no gap: nothing it wrote was lost
+        own = episodes[episodes.member_id == member].sort_values("episode")
+        assert own.episode.tolist() == list(range(len(own)))
+    assert set(selection.generation) == {0, 1, 2}
+    assert results.read(run_uri, "run").status.tolist() == ["completed"]

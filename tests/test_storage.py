@@ -173,3 +173,26 @@ def test_the_lease_on_object_storage_refuses_a_live_run_and_takes_over_a_dead_on
     second = RunLock(run_dir, settle_s=0.2)
     assert "took over the lease of a run that is gone" in second.acquire()
     second.release()
+
+
+def test_the_reading_path_of_report_and_eval_takes_a_uri(bucket):
+    import datetime as dt
+
+    from mapper_pbt import report
+    from mapper_pbt.errors import ConfigError
+    from mapper_pbt.evaluation import parse_method
+
+    run_uri = f"{bucket}/reading/run-9"
+    writer = results.ResultWriter(run_uri, "run-9", "member-0")
+    writer.append("episodes", rows_of(0, 0, 2))
+    writer.flush()
+    writer.write_manifest(config_json="{}", start_time=dt.datetime.now(dt.UTC))
+    # The notebooks get their runs this way (a list, or MAPPER_RUN_DIRS split on ':' by hand).
+    for given in ([run_uri], run_uri.split(":"), f"{bucket}/reading"):
+        (run,) = report.runs_of(given)
+        assert str(run.path) == run_uri and {"episodes", "run"} <= set(run.tables)
+    frame = report.read_runs([run], "episodes")
+    assert keys(frame) == [(0, 0, 0), (0, 0, 1)] and set(frame.run_dir) == {run_uri}
+    assert parse_method(f"mine={run_uri}").spec == run_uri and parse_method(run_uri).name == "run-9"
+    with pytest.raises(ConfigError, match="does not exist"):
+        parse_method(f"{bucket}/reading/nothing-here")
