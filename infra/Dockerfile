@@ -16,6 +16,8 @@ ENV OMP_NUM_THREADS=1 \
 
 # The base image's own non-root user (uid 1000), named here so the image never runs as root.
 USER ray
+# Made by that user (WORKDIR alone may create it owned by root, and pip builds in it).
+RUN mkdir -p /home/ray/mapper-pbt
 WORKDIR /home/ray/mapper-pbt
 
 # Layer 1, dependencies only (rebuilt when constraints.txt or pyproject.toml change, not when code does).

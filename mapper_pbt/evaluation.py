@@ -392,6 +392,11 @@ def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = Fa
             problems.append(f"setting {setting.name!r}: {world.num_agents} agents + {world.num_dynamic} "
                             f"dynamic obstacles do not fit the {grid.num_free} free cells of map "
                             f"{world.map!r}")
+        else:
+            try:  # the check train makes of its stages (mapper_pbt.preflight): a few seeded task draws
+                check_world(world, f"setting {setting.name!r}", suite.seed)
+            except MapperError as error:
+                problems.append(str(error))
         sizes[setting.name] = world.num_agents * (grid.height + grid.width)
     tasks: list[EvalTask] = []
     for method in methods:
@@ -579,11 +584,9 @@ def main_eval(args: Any) -> int:
     run_dir = location(args.output) / run_id
     if args.greedy and args.sample:
         raise ConfigError("--greedy and --sample: expected one (learned policies sample by default)")
-    for setting in suite.settings:  # the checks train makes, before Ray: maps load, tasks can be placed
-        check_world(setting.world_config(), f"suite {suite.name!r}, setting {setting.name!r}")
     _check_fresh(run_dir, suite.name, methods, greedy=args.greedy)
-    check_writable(run_dir)
     the_plan = plan(suite, methods, run_id, greedy=args.greedy)
+    check_writable(run_dir)  # after the plan's checks (which write nothing), before Ray
     where = "in this process" if args.workers == 0 else "on Ray"
     print(f"eval {run_id}: suite {suite.name!r}, {len(suite.settings)} settings x {len(methods)} methods "
           f"({', '.join(m.name for m in methods)}; learned policies {'greedy' if args.greedy else 'sampled'}), "

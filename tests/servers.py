@@ -109,14 +109,15 @@ class RayCluster:
     nodes: list[subprocess.Popen] = field(default_factory=list)
     temp_dirs: list[str] = field(default_factory=list)
 
-    def index_of(self, node_id: str) -> int:
-        """The index in ``nodes`` of the node whose id starts with ``node_id`` (matched by its port)."""
-        ports = {port: nid for nid, port in cluster_nodes(self.address, self.env)}
+    def node_indices(self) -> dict[str, int]:
+        """``{node id: index in nodes}`` of the live nodes (matched by their node manager ports)."""
+        ports = {port: node_id for node_id, port in cluster_nodes(self.address, self.env)}
+        found = {}
         for index, node in enumerate(self.nodes):
             port = next(int(a.split("=", 1)[1]) for a in node.args if a.startswith("--node-manager-port="))
-            if ports.get(port, "").startswith(node_id):
-                return index
-        raise AssertionError(f"no live node {node_id} among {ports}")
+            if port in ports:
+                found[ports[port]] = index
+        return found
 
     def kill_node(self, index: int) -> None:
         """SIGKILL every process of node ``index`` (a worker node's machine failing)."""

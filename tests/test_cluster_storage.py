@@ -148,8 +148,9 @@ def test_a_worker_node_killed_mid_run_the_run_completes_with_every_row_once(clus
     cluster.add_workers([2])
     bucket = s3.make_bucket("nodeloss")
     env = dict(cluster.env, RAY_ADDRESS=cluster.address)
+    indices = cluster.node_indices()  # before the run: the kill must come while generations are left
     command = [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), "--output", bucket, "--run-id", "loss",
-               *sets([*TINY, "run.max_generations=3"])]
+               *sets([*TINY, "run.max_generations=6"])]
     driver = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                               text=True, start_new_session=True)
     lines, killed = [], None
@@ -160,8 +161,9 @@ def test_a_worker_node_killed_mid_run_the_run_completes_with_every_row_once(clus
                 placed = dict(re.findall(r"node (\w+) \[([\d, ]+)\]", line))
             if line.startswith("gen    0 |") and killed is None:
                 # The first worker node that hosts members (not the head: it has no CPU for them).
-                node, members = next((n, m) for n, m in placed.items() if cluster.index_of(n) > 0)
-                killed = (cluster.index_of(node), [int(m) for m in members.split(",")])
+                node, members = next((n, m) for n, m in placed.items()
+                                     if indices[next(i for i in indices if i.startswith(n))] > 0)
+                killed = (indices[next(i for i in indices if i.startswith(node))], [int(m) for m in members.split(",")])
                 cluster.kill_node(killed[0])
         assert driver.wait(timeout=600) == 0, "".join(lines)[-4000:]
     finally:
@@ -180,5 +182,5 @@ def test_a_worker_node_killed_mid_run_the_run_completes_with_every_row_once(clus
     for member in MEMBERS:  # a member's counters continue with no gap: nothing it wrote was lost
         own = episodes[episodes.member_id == member].sort_values("episode")
         assert own.episode.tolist() == list(range(len(own)))
-    assert set(selection.generation) == {0, 1, 2}
+    assert set(selection.generation) == set(range(6))
     assert results.read(run_uri, "run").status.tolist() == ["completed"]

@@ -64,7 +64,7 @@ def test_train_and_eval_find_an_unknown_map_before_ray(tmp_path, monkeypatch, ca
                      "episodes: 1}\n")
     code = main(["eval", "--suite", str(suite), "--method", "random", "--output", str(tmp_path / "out")])
     err = capsys.readouterr().err
-    assert code == 2 and "setting 'a'" in err and "'nowhere'" in err, err
+    assert code == 2 and "setting 'a'" in err and "'nowhere'" in err, err  # eval's plan, before Ray
     assert not (tmp_path / "out").exists()
     assert "ray" not in sys.modules or not sys.modules["ray"].is_initialized()
 
