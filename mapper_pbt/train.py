@@ -257,6 +257,8 @@ def _prepare_run_dir(run_dir: Location, run_id: str, resume: bool, config: Confi
                if removed else ""))
     results.truncate_after(run_dir, -1 if latest is None else latest)
     checkpoint.remove_after(run_dir, latest)
+    if latest is not None and config is not None and config.run.compact_results:
+        results.compact(run_dir, latest)  # a run that died between marking it complete and compacting it
     if len(manifest):
         return manifest["start_time"].iloc[0].to_pydatetime()
     return None

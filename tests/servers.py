@@ -184,7 +184,8 @@ def ray_cluster(worker_cpus: list[float], env: dict[str, str], head_cpus: float 
         while _alive_nodes(cluster.address, env) < 1:
             if cluster.nodes[0].poll() is not None and len(cluster.temp_dirs) == 1:
                 # Ray gives its raylet 30 s to start; on a busy machine that can pass: once more.
-                cluster.nodes.pop()
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(cluster.nodes.pop().pid, signal.SIGKILL)
                 start(head_args)
             assert cluster.nodes[0].poll() is None, f"ray start --head exited twice: {tail(cluster.nodes[0])}"
             assert time.monotonic() < deadline, f"the Ray head on {cluster.address} is not up within {deadline_s} s"
@@ -200,9 +201,12 @@ def ray_cluster(worker_cpus: list[float], env: dict[str, str], head_cpus: float 
             expected = sum(1 for node in cluster.nodes[:first] if node.poll() is None) + len(cpus_list)
             while _alive_nodes(cluster.address, env) < expected:
                 for index in range(first, len(cluster.nodes)):
-                    if cluster.nodes[index].poll() is not None and restarts < 2:
-                        # A raylet that missed Ray's 30 s start window on a busy machine: once more.
+                    if cluster.nodes[index].poll() is not None and restarts < 4:
+                        # A raylet that missed Ray's 30 s start window (hard-coded) on a busy machine: what is
+                        # left of that node goes, and it starts again.
                         restarts += 1
+                        with contextlib.suppress(ProcessLookupError):
+                            os.killpg(cluster.nodes[index].pid, signal.SIGKILL)
                         start(cluster.nodes[index].args, index)  # type: ignore[attr-defined]
                 exited = [node for node in cluster.nodes[first:] if node.poll() is not None]
                 assert not exited, f"a ray start node exited: {tail(exited[0])}"
