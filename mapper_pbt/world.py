@@ -18,6 +18,11 @@ episode inside the same ``step`` (the observations returned are then the new epi
 Rules of one step (see ``_kernels`` for each phase): done agents wait for free; dynamic obstacles propose
 their moves (LRA*), conflicts are resolved obstacles first, then agents in a random priority order; a
 blocked agent stays and is penalised; rewards; waypoints advance; observations are built.
+
+The world allocates every array once, as one :class:`~mapper_pbt.state.WorldState` (``self.state``; each of
+its arrays is also an attribute of the world, the same object), and the rules as one
+:class:`~mapper_pbt.state.StepRules`; it resets worlds, calls the phases in order and collects metrics. A
+controller reads a world through :meth:`BatchedWorld.view` (read-only), not through these arrays.
 """
 
 from __future__ import annotations
@@ -31,7 +36,9 @@ import numpy as np
 from .config import EnvConfig
 from .errors import MapError
 from .maps import GridMap, load_map
+from .planners.astar import HEURISTIC_EUCLIDEAN, HEURISTIC_OCTILE, search_scratch
 from .planners.connectivity import components
+from .state import StepRules, WorldState
 from .tasks import Task, sample_task
 
 COLLISION_KINDS = ("static", "agent", "dynamic")
@@ -87,6 +94,61 @@ def _kernels():
     return _kernels
 
 
+class _Phase:
+    """A phase kernel called with arguments of the same types every time (the world's state and rules, and
+    integers). The first call goes through numba's dispatcher, which compiles or loads the kernel and checks
+    the types; later calls go straight to that compiled entry point. The dispatcher would otherwise type the
+    state tuple field by field in Python on every call, several times the cost of a small world's step."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.entry = None
+
+    def __call__(self, *args):
+        if self.entry is None:
+            kernel = getattr(_kernels(), self.name)
+            result = kernel(*args)
+            overload = kernel.overloads.get(tuple(kernel.typeof_pyval(a) for a in args))
+            self.entry = overload.entry_point if overload is not None else kernel
+            return result
+        return self.entry(*args)
+
+
+@dataclass(frozen=True)
+class WorldView:
+    """What a controller may read of one world, as read-only arrays (``BatchedWorld.view``)."""
+
+    world_id: int  # id() of the BatchedWorld: a controller keeps per-world memory keyed by it
+    seed: int
+    episode: int  # the world's episode index
+    step: int  # the time step of the episode (0 right after a reset)
+    corner_cutting: bool
+    obstacles: np.ndarray  # bool[H, W]
+    cost: np.ndarray  # float64[H, W]: cost of entering each cell (1 free, inf obstacle)
+    occupancy: np.ndarray  # int32[H, W]: 0 empty, i + 1 agent i, -(k + 1) dynamic obstacle k
+    agent_pos: np.ndarray  # int64[N, 2] (row, col)
+    agent_goal: np.ndarray  # int64[N, 2]
+    agent_done: np.ndarray  # bool[N]
+
+    @property
+    def num_agents(self) -> int:
+        return int(self.agent_pos.shape[0])
+
+    @property
+    def height(self) -> int:
+        return int(self.cost.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.cost.shape[1])
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
 class BatchedWorld:
     """``num_worlds`` independent worlds of one configuration, stepped together."""
 
@@ -131,12 +193,14 @@ class BatchedWorld:
         corner = self.config.world.corner_cutting
         self.static_pad = np.ones((B, H + 2 * P, W + 2 * P), dtype=np.uint8)
         self.cost = np.empty((B, H, W), dtype=np.float64)
+        self.cost_pad = np.full((B, H + 2 * P, W + 2 * P), np.inf)
         self.labels = np.empty((B, H, W), dtype=np.int64)
         cells, offsets = [], []
         for b, grid_map in enumerate(self.maps):
             obstacles = grid_map.obstacles
             self.static_pad[b, P : P + H, P : P + W] = obstacles
             self.cost[b] = np.where(obstacles, np.inf, 1.0)
+            self.cost_pad[b, P : P + H, P : P + W] = self.cost[b]
             labels = components(obstacles, corner_cutting=corner).astype(np.int64)
             self.labels[b] = labels
             flat = labels.reshape(-1)
@@ -184,89 +248,85 @@ class BatchedWorld:
 
     def _landmarks_of(self, b: int) -> np.ndarray:
         if self.landmarks is None:
+            from .planners.astar import landmark_fields
+
             maps = len(self.pool_count)
             self.landmarks = np.full((maps, self.NUM_LANDMARKS, self.height * self.width), np.inf, dtype=np.float32)
             for m in range(maps):
                 world = int(np.flatnonzero(self.map_of == m)[0])
                 first = int(np.flatnonzero(np.isfinite(self.cost[world].reshape(-1)))[0])
-                _kernels().landmark_fields(self.cost[world], first, self.NUM_LANDMARKS,
-                                           self.config.world.corner_cutting, self.astar_scratch, self.landmarks[m])
+                landmark_fields(self.cost[world], first, self.NUM_LANDMARKS, self.config.world.corner_cutting,
+                                self.state.search, self.landmarks[m])
         return self.landmarks[self.map_of[b]]
 
     def _allocate(self) -> None:
         B, N, D, H, W, P = self.num_worlds, self.num_agents, self.num_dynamic, self.height, self.width, self.pad
         V = 2 * self.view_radius + 1
-        self.occ = np.zeros((B, H + 2 * P, W + 2 * P), dtype=np.int32)
-        self.claim = np.zeros_like(self.occ)
-        self._stamp = 0
-        self.agent_pos = np.zeros((B, N, 2), dtype=np.int64)
-        self.agent_prev = np.zeros_like(self.agent_pos)
-        self.agent_tgt = np.zeros_like(self.agent_pos)
-        self.agent_goal = np.zeros_like(self.agent_pos)
-        self.agent_start = np.zeros_like(self.agent_pos)
-        self.agent_done = np.zeros((B, N), dtype=np.bool_)
-        self.agent_visible = np.ones((B, N), dtype=np.bool_)
-        self.agent_visible_prev = np.ones((B, N), dtype=np.bool_)
-        self.dyn_pos = np.zeros((B, D, 2), dtype=np.int64)
-        self.dyn_prev = np.zeros_like(self.dyn_pos)
-        self.dyn_next = np.zeros_like(self.dyn_pos)
-        self.dyn_tgt = np.zeros_like(self.dyn_pos)
-        self.dyn_goal = np.zeros_like(self.dyn_pos)
-        self.dyn_coop = np.zeros((B, D), dtype=np.bool_)
-        self.dyn_slot = np.zeros((B, D), dtype=np.int64)
-        self.dyn_wait = np.zeros((B, D), dtype=np.int64)
+        wcfg, ocfg, gcfg, rcfg = self.config.world, self.config.observation, self.config.guidance, self.config.reward
+        positions = lambda count: np.zeros((B, count, 2), dtype=np.int64)  # noqa: E731
         cells = H * W
-        self.astar_scratch = (np.zeros(cells), np.zeros(cells, dtype=np.int64), np.zeros(cells, dtype=np.int64),
-                              np.zeros(1, dtype=np.int64), np.zeros(8 * cells + 16), np.zeros(8 * cells + 16),
-                              np.zeros(8 * cells + 16, dtype=np.int64))
-        #: Budget of one local repair: a few times the cells an obstacle sees.
-        self.repair_expansions = 4 * (2 * self.config.world.dynamic_view_radius + 1) ** 2
-        #: Steps without progress after which an obstacle gives up its goal and draws the next one
-        #: (world.dynamic_patience; None = never, passed to the kernel as the int64 maximum).
-        patience = self.config.world.dynamic_patience
-        self.dynamic_patience = np.iinfo(np.int64).max if patience is None else int(patience)
-        self.rng_state = np.zeros(B, dtype=np.uint64)
-        self.dyn_rng = np.zeros((B, max(D, 1)), dtype=np.uint64)
-        self.hist_agent = np.full((B, self.history, N, 2), -1, dtype=np.int64)
-        self.hist_dyn = np.zeros((B, self.history, D, 2), dtype=np.int64)
-        self.hist_count = np.zeros(B, dtype=np.int64)
-        cap = H * W
-        self.path = np.zeros((B, N, cap, 2), dtype=np.int64)
-        self.path_len = np.ones((B, N), dtype=np.int64)
-        self.astar_len = np.ones((B, N), dtype=np.int64)
-        self.waypoint_index = np.ones((B, N), dtype=np.int64)
-        self.waypoint = np.zeros((B, N, 2), dtype=np.int64)
-        self.work_cost = self.cost.copy()
-        self.path_buf = np.zeros((cap, 2), dtype=np.int64)
-        self.dummy_field = np.zeros((1, 1), dtype=np.float64)
-        self.dummy_occ = np.zeros((1, 1), dtype=np.int32)
-        self.landmarks: np.ndarray | None = None  # built on the first reset (needs the compiled kernels)
-        self.order_buf = np.zeros(max(N, D, 1), dtype=np.int64)
-        self.obj_buf = np.zeros((H + 2 * P, W + 2 * P), dtype=np.float32)
-        self.traj_buf = np.zeros_like(self.obj_buf)
-        self.images = np.zeros((B * N, 3, V, V), dtype=np.float32)
-        self.vectors = np.zeros((B * N, 3), dtype=np.float32)
-        self.actions = np.zeros((B, N), dtype=np.int64)
-        self.reward = np.zeros((B, N), dtype=np.float32)
-        self.reached = np.zeros((B, N), dtype=np.bool_)
-        self.done = np.zeros((B, N), dtype=np.bool_)
-        self.acted = np.zeros((B, N), dtype=np.bool_)
-        self.collision = np.zeros((B, N), dtype=np.int8)
-        self.moved = np.zeros((B, N), dtype=np.bool_)
-        self.episode_over = np.zeros(B, dtype=np.bool_)
-        self.episode_return = np.zeros((B, N), dtype=np.float64)
-        self.collision_counts = np.zeros((B, N, 3), dtype=np.int64)
-        self.reach_time = np.full((B, N), -1, dtype=np.int64)
-        self.t = np.zeros(B, dtype=np.int64)
-        self.time_limit = np.ones(B, dtype=np.int64)
-        self.replans = np.zeros(B, dtype=np.int64)  # dynamic obstacles' local repairs this episode
-        self.goal_draws = np.zeros(B, dtype=np.int64)  # and the goals they drew
-        rc = self.config.reward
-        self._r_collision = np.array([rc.collision_static, rc.collision_agent, rc.collision_dynamic])
-        ocfg = self.config.observation
+        state = WorldState(
+            cost=self.cost, cost_pad=self.cost_pad, static_pad=self.static_pad, labels=self.labels,
+            map_of=self.map_of, pool_cells=self.pool_cells, pool_count=self.pool_count,
+            goal_fields=self.goal_fields, field_ready=self.field_ready,
+            occupancy=np.zeros((B, H + 2 * P, W + 2 * P), dtype=np.int32),
+            claim=np.zeros((B, H + 2 * P, W + 2 * P), dtype=np.int32), stamp=np.zeros(1, dtype=np.int64),
+            agent_pos=positions(N), agent_prev=positions(N), agent_target=positions(N), agent_goal=positions(N),
+            agent_done=np.zeros((B, N), dtype=np.bool_), agent_visible=np.ones((B, N), dtype=np.bool_),
+            agent_visible_prev=np.ones((B, N), dtype=np.bool_),
+            dyn_pos=positions(D), dyn_prev=positions(D), dyn_next=positions(D), dyn_target=positions(D),
+            dyn_goal=positions(D), dyn_cooperative=np.zeros((B, D), dtype=np.bool_),
+            dyn_slot=np.zeros((B, D), dtype=np.int64), dyn_wait=np.zeros((B, D), dtype=np.int64),
+            rng_state=np.zeros(B, dtype=np.uint64), dyn_rng=np.zeros((B, max(D, 1)), dtype=np.uint64),
+            actions=np.zeros((B, N), dtype=np.int64), reward=np.zeros((B, N), dtype=np.float32),
+            reached=np.zeros((B, N), dtype=np.bool_), acted=np.zeros((B, N), dtype=np.bool_),
+            collision=np.zeros((B, N), dtype=np.int8), moved=np.zeros((B, N), dtype=np.bool_),
+            episode_return=np.zeros((B, N), dtype=np.float64),
+            collision_counts=np.zeros((B, N, 3), dtype=np.int64),
+            reach_time=np.full((B, N), -1, dtype=np.int64), t=np.zeros(B, dtype=np.int64),
+            hist_agent=np.full((B, self.history, N, 2), -1, dtype=np.int64),
+            hist_dyn=np.zeros((B, self.history, D, 2), dtype=np.int64), hist_count=np.zeros(B, dtype=np.int64),
+            path=np.zeros((B, N, cells, 2), dtype=np.int64), path_len=np.ones((B, N), dtype=np.int64),
+            waypoint_index=np.ones((B, N), dtype=np.int64), waypoint=positions(N), work_cost=self.cost.copy(),
+            replans=np.zeros(B, dtype=np.int64), goal_draws=np.zeros(B, dtype=np.int64),
+            search=search_scratch(cells), path_buf=np.zeros((cells, 2), dtype=np.int64),
+            order_buf=np.zeros(max(N, D, 1), dtype=np.int64),
+            obj_buf=np.zeros((H + 2 * P, W + 2 * P), dtype=np.float32),
+            traj_buf=np.zeros((H + 2 * P, W + 2 * P), dtype=np.float32),
+            images=np.zeros((B * N, 3, V, V), dtype=np.float32), vectors=np.zeros((B * N, 3), dtype=np.float32))
+        self.state = state
+        for name in WorldState._fields:  # the same arrays, as attributes (read by tests, env and rollouts)
+            setattr(self, name, getattr(state, name))
+        patience = wcfg.dynamic_patience
         order = slice(None, None, -1) if ocfg.trail_order == "paper" else slice(None)
-        self._agent_trail = np.array(ocfg.agent_trail[order], dtype=np.float32)
-        self._dynamic_trail = np.array(ocfg.dynamic_trail[order], dtype=np.float32)
+        self.rules = StepRules(
+            pad=P, view_radius=self.view_radius, dynamic_view_radius=wcfg.dynamic_view_radius,
+            corner_cutting=wcfg.corner_cutting,
+            # Budget of one local repair: a few times the cells an obstacle sees.
+            repair_expansions=4 * (2 * wcfg.dynamic_view_radius + 1) ** 2,
+            # None (never give up a goal) reaches the kernel as the int64 maximum.
+            patience=np.iinfo(np.int64).max if patience is None else int(patience),
+            disappear=wcfg.done_agents == "disappear", guidance=gcfg.enabled,
+            heuristic=HEURISTIC_OCTILE if wcfg.heuristic == "octile" else HEURISTIC_EUCLIDEAN,
+            waypoint_interval=gcfg.waypoint_interval, waypoint_reach=float(gcfg.waypoint_reach),
+            replan_interval=gcfg.replan_interval, carrot=gcfg.mode == "carrot",
+            carrot_lookahead=gcfg.carrot_lookahead, trajectory=ocfg.trajectory,
+            agent_trail=np.array(ocfg.agent_trail[order], dtype=np.float32),
+            dynamic_trail=np.array(ocfg.dynamic_trail[order], dtype=np.float32),
+            r_move=float(rcfg.move), r_wait=float(rcfg.wait),
+            r_collision=np.array([rcfg.collision_static, rcfg.collision_agent, rcfg.collision_dynamic],
+                                 dtype=np.float64),
+            r_oscillation=float(rcfg.oscillation), oscillation_on_wait=rcfg.oscillation_on_wait,
+            off_route_weight=float(rcfg.off_route_weight), r_goal=float(rcfg.goal))
+        self.agent_start = positions(N)
+        self.astar_len = np.ones((B, N), dtype=np.int64)
+        self.done = np.zeros((B, N), dtype=np.bool_)
+        self.episode_over = np.zeros(B, dtype=np.bool_)
+        self.time_limit = np.ones(B, dtype=np.int64)
+        self.landmarks: np.ndarray | None = None  # built on the first reset (needs the compiled kernels)
+        self._phases = {name: _Phase(name) for name in ("dynamic_obstacles_propose", "move_and_score",
+                                                        "update_guidance", "build_observations",
+                                                        "plan_reference_paths")}
 
     # ------------------------------------------------------------------ episodes
     @property
@@ -293,7 +353,6 @@ class BatchedWorld:
 
     def _reset_world(self, b: int, task: Task | None) -> None:
         start_time = time.perf_counter()
-        k = _kernels()
         wcfg = self.config.world
         rng = self._episode_rng(b)
         obstacles = self.maps[b].obstacles
@@ -314,28 +373,28 @@ class BatchedWorld:
         self.agent_visible[b] = True
         self.dyn_pos[b] = task.dynamic_starts
         if task.dynamic_cooperative is not None:
-            self.dyn_coop[b] = task.dynamic_cooperative
+            self.dyn_cooperative[b] = task.dynamic_cooperative
         else:
             num_blind = int(round(wcfg.non_cooperative_share * D))
             coop = np.ones(D, dtype=bool)
             coop[rng.permutation(D)[:num_blind]] = False
-            self.dyn_coop[b] = coop
+            self.dyn_cooperative[b] = coop
         # Obstacles draw their first goal in the first step (they start "arrived").
         self.dyn_goal[b] = task.dynamic_starts
         self.dyn_prev[b] = task.dynamic_starts
         self.dyn_slot[b] = 0
         self.dyn_wait[b] = 0
-        self.occ[b] = 0
-        self.occ[b, self.agent_pos[b, :, 0] + P, self.agent_pos[b, :, 1] + P] = np.arange(1, N + 1)
+        self.occupancy[b] = 0
+        self.occupancy[b, self.agent_pos[b, :, 0] + P, self.agent_pos[b, :, 1] + P] = np.arange(1, N + 1)
         if D:
-            self.occ[b, self.dyn_pos[b, :, 0] + P, self.dyn_pos[b, :, 1] + P] = -np.arange(1, D + 1)
+            self.occupancy[b, self.dyn_pos[b, :, 0] + P, self.dyn_pos[b, :, 1] + P] = -np.arange(1, D + 1)
         self.hist_agent[b] = -1
         self.hist_dyn[b] = 0
         self.hist_count[b] = 0
-        heuristic = 0 if wcfg.heuristic == "octile" else 1
-        failed = k.plan_reference_paths(self.cost[b], task.agent_starts, task.agent_goals, wcfg.corner_cutting,
-                                        heuristic, self.dummy_field, self.path_buf, self.path[b], self.path_len[b],
-                                        self.astar_scratch, self._landmarks_of(b), self.dummy_occ)
+        starts = np.ascontiguousarray(task.agent_starts, dtype=np.int64)
+        goals = np.ascontiguousarray(task.agent_goals, dtype=np.int64)
+        failed = self._phases["plan_reference_paths"](self.state, self.rules, b, starts, goals,
+                                                      self._landmarks_of(b))
         if failed >= 0:
             (sr, sc), (gr, gc) = task.agent_starts[failed], task.agent_goals[failed]
             raise MapError(f"task: agent {failed} has no path from (row {sr}, col {sc}) to (row {gr}, col {gc})")
@@ -351,7 +410,7 @@ class BatchedWorld:
             self.time_limit[b] = wcfg.time_limit
         else:
             self.time_limit[b] = max(1, math.ceil(wcfg.time_limit_factor * int(self.astar_len[b].max())))
-        self._update_guidance(only_world=b)
+        self._update_guidance(b, b + 1)
         self.timings["reset"] += time.perf_counter() - start_time
 
     # ------------------------------------------------------------------ stepping
@@ -366,32 +425,11 @@ class BatchedWorld:
         np.copyto(self.actions, acts.reshape(self.num_worlds, self.num_agents), casting="unsafe")
         if self.actions.min() < 0 or self.actions.max() > 8:
             raise ValueError(f"actions: values must lie in 0..8, got {self.actions.min()}..{self.actions.max()}")
-        k = _kernels()
-        wcfg, rcfg, gcfg = self.config.world, self.config.reward, self.config.guidance
+        wcfg = self.config.world
         t0 = time.perf_counter()
-        k.dynamic_propose(self.cost, self.occ, self.dyn_pos, self.dyn_prev, self.dyn_goal, self.dyn_slot,
-                          self.dyn_coop, self.dyn_wait, self.labels, self.map_of, self.pool_cells, self.pool_count,
-                          self.goal_fields, self.field_ready, self.dyn_rng, wcfg.dynamic_view_radius,
-                          wcfg.corner_cutting, self.pad, self.path_buf, self.astar_scratch, self.repair_expansions,
-                          self.dynamic_patience, self.dyn_next, self.replans, self.goal_draws)
+        self._phases["dynamic_obstacles_propose"](self.state, self.rules)
         t1 = time.perf_counter()
-        np.copyto(self.agent_prev, self.agent_pos)
-        np.copyto(self.dyn_prev, self.dyn_pos)
-        np.copyto(self.agent_visible_prev, self.agent_visible)
-        self._stamp += 1
-        k.resolve_moves(self.static_pad, self.occ, self.claim, self._stamp, self.actions, self.agent_pos,
-                        self.agent_done, self.agent_visible, self.agent_tgt, self.dyn_pos, self.dyn_next,
-                        self.dyn_tgt, self.rng_state, wcfg.corner_cutting, self.pad, self.order_buf,
-                        self.collision, self.moved)
-        k.score_step(self.actions, self.agent_pos, self.agent_goal, self.agent_done, self.agent_visible,
-                     self.occ, self.pad, wcfg.done_agents == "disappear", self.collision, self.moved,
-                     self.hist_agent, self.hist_dyn, self.hist_count, self.dyn_pos, self.path, self.path_len,
-                     gcfg.enabled, rcfg.move, rcfg.wait, self._r_collision, rcfg.oscillation,
-                     rcfg.oscillation_on_wait, rcfg.off_route_weight, rcfg.goal, self.reward, self.reached,
-                     self.acted, self.episode_return, self.collision_counts, self.reach_time, self.t)
-        k.push_history_now(self.agent_prev, self.dyn_prev, self.agent_visible_prev, self.hist_agent,
-                           self.hist_dyn)
-        self.t += 1
+        self._phases["move_and_score"](self.state, self.rules)  # also advances t
         needed = math.ceil(wcfg.done_fraction * self.num_agents - 1e-9)
         self.episode_over[:] = (self.agent_done.sum(axis=1) >= needed) | (self.t >= self.time_limit)
         np.logical_or(self.reached, self.episode_over[:, None] & self.acted, out=self.done)
@@ -404,32 +442,20 @@ class BatchedWorld:
             self.episode_index[b] += 1
             if self.auto_reset:
                 self._reset_world(int(b), None)
-        self._update_guidance()
+        self._update_guidance(0, self.num_worlds)
         self._observe()
         return StepResult(self.reward.reshape(-1), self.reached.reshape(-1), self.done.reshape(-1),
                           self.acted.reshape(-1), self.collision.reshape(-1), self.moved.reshape(-1),
                           self.episode_over)
 
-    def _update_guidance(self, only_world: int | None = None) -> None:
+    def _update_guidance(self, lo: int, hi: int) -> None:
         t0 = time.perf_counter()
-        g, w = self.config.guidance, self.config.world
-        sl = slice(None) if only_world is None else slice(only_world, only_world + 1)
-        _kernels().update_guidance(
-            self.agent_pos[sl], self.agent_goal[sl], self.agent_done[sl], self.path[sl], self.path_len[sl],
-            self.waypoint_index[sl], self.waypoint[sl], g.waypoint_interval, g.waypoint_reach, g.replan_interval,
-            self.t[sl], self.cost[sl], w.corner_cutting, 0 if w.heuristic == "octile" else 1, g.mode == "carrot",
-            g.carrot_lookahead, self.occ[sl], self.pad, self.view_radius, self.work_cost[sl], self.path_buf,
-            self.dummy_field)
+        self._phases["update_guidance"](self.state, self.rules, lo, hi)
         self.timings["guidance"] += time.perf_counter() - t0
 
     def _observe(self) -> None:
         t0 = time.perf_counter()
-        o, g = self.config.observation, self.config.guidance
-        _kernels().build_observations(
-            self.static_pad, self.occ, self.agent_pos, self.agent_visible, self.dyn_pos, self.hist_agent,
-            self.hist_dyn, self.hist_count, self.path, self.path_len, self.waypoint, self.agent_goal, self.pad,
-            self.view_radius, o.trajectory, g.enabled, self._agent_trail, self._dynamic_trail, self.obj_buf,
-            self.traj_buf, self.images, self.vectors)
+        self._phases["build_observations"](self.state, self.rules)
         self.timings["observation"] += time.perf_counter() - t0
 
     def _metrics(self, b: int) -> EpisodeMetrics:
@@ -466,6 +492,17 @@ class BatchedWorld:
         return FrameState(
             obstacles=self.maps[b].obstacles, agent_pos=self.agent_pos[b].copy(),
             agent_goal=self.agent_goal[b].copy(), agent_done=self.agent_done[b].copy(),
-            dynamic_pos=self.dyn_pos[b].copy(), dynamic_cooperative=self.dyn_coop[b].copy(),
+            dynamic_pos=self.dyn_pos[b].copy(), dynamic_cooperative=self.dyn_cooperative[b].copy(),
             paths=paths if self.config.guidance.enabled else None, waypoints=self.waypoint[b].copy(),
             step=int(self.t[b]), agent_visible=self.agent_visible[b].copy())
+
+    def view(self, b: int) -> WorldView:
+        """World ``b`` as a controller may read it: read-only views of its current arrays (valid until the next
+        step or reset)."""
+        P, H, W = self.pad, self.height, self.width
+        return WorldView(
+            world_id=id(self), seed=int(self.seeds[b]), episode=int(self.episode_index[b]), step=int(self.t[b]),
+            corner_cutting=self.config.world.corner_cutting, obstacles=_read_only(self.maps[b].obstacles),
+            cost=_read_only(self.cost[b]), occupancy=_read_only(self.occupancy[b, P : P + H, P : P + W]),
+            agent_pos=_read_only(self.agent_pos[b]), agent_goal=_read_only(self.agent_goal[b]),
+            agent_done=_read_only(self.agent_done[b]))

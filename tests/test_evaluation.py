@@ -112,7 +112,7 @@ def test_every_method_meets_the_same_episode(tmp_path):
     assert env_policy.world == env_lra.world
     seed = episode_seed(suite.seed, setting.name, 0)
     a, b = make_world(env_lra, seed), make_world(env_policy, seed)
-    for name in ("agent_start", "agent_goal", "dyn_pos", "dyn_coop"):
+    for name in ("agent_start", "agent_goal", "dyn_pos", "dyn_cooperative"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     a.step(np.zeros(a.num_agents, dtype=np.int64))
     b.step(np.random.default_rng(0).integers(0, 9, size=b.num_agents))

@@ -333,7 +333,7 @@ def test_cooperative_obstacles_never_propose_agent_cells_and_blind_ones_do():
     rng = np.random.default_rng(0)
     blind_into_agent = 0
     for _ in range(150):
-        occ_before, coop = w.occ.copy(), w.dyn_coop.copy()
+        occ_before, coop = w.occupancy.copy(), w.dyn_cooperative.copy()
         r = w.step(rng.integers(0, 9, size=w.num_worlds * w.num_agents))
         # The proposals (dyn_next) against the occupancy they were made on; a world that ended this step
         # has been reset, so it is left out.
@@ -362,7 +362,7 @@ def test_no_two_entities_share_a_cell_and_nobody_leaves_the_free_cells(seed):
             assert not obstacles[w.agent_pos[b, :, 0], w.agent_pos[b, :, 1]].any()
             assert not obstacles[w.dyn_pos[b, :, 0], w.dyn_pos[b, :, 1]].any()
             # the occupancy grid agrees with the positions
-            occupied = (w.occ[b] != 0).sum()
+            occupied = (w.occupancy[b] != 0).sum()
             assert occupied == len(cells)
 
 

@@ -7,12 +7,13 @@ conflicts between agents." The paper replaces A* by D* Lite, so the repair is in
     controller = LRAStarController(env_config)
     world.reset()
     while not over:
-        actions = controller(world)              # [B*N]; a controller as in mapper_pbt.episode
+        actions = controller(world)              # [B*N]; a controller as in mapper_pbt.episode; it reads
+                                                 # each world through world.view(b), read-only
         world.step(actions)
 
 What one call does, for each world b::
 
-    a new episode (world.t[b] == 0, or another world / seed / episode index):
+    a new episode (view.step == 0, or another world / seed / episode index):
         one DStarLite(static cost map, start, goal) per agent; every agent's overlay is empty
     for each agent i that is not done:                          (done agents wait; the world ignores them)
         overlay_i = costs of the entities i sees now, of its own trail, of the cell it gave up on (below)
@@ -60,7 +61,9 @@ import numpy as np
 
 from ..actions import ACTION_DELTAS
 from ..config import EnvConfig
+from ..planners.astar import move_cost
 from ..planners.dstar_lite import DStarLite
+from ..world import WorldView
 
 #: action index of each (d_row, d_col), stored at (d_row + 1) * 3 + (d_col + 1).
 _ACTION_OF = np.zeros(9, dtype=np.int64)
@@ -164,22 +167,20 @@ class LRAStarController:
     def __call__(self, world) -> np.ndarray:
         actions = np.zeros((world.num_worlds, world.num_agents), dtype=np.int64)
         for b in range(world.num_worlds):
-            actions[b] = self._act_world(world, b)
+            actions[b] = self._act_world(world.view(b), b)
         return actions.reshape(-1)
 
     # ------------------------------------------------------------------ one world
-    def _episode(self, world, b: int) -> _Episode:
-        key = (id(world), int(world.seeds[b]), int(world.episode_index[b]))
+    def _episode(self, world: WorldView, b: int) -> _Episode:
+        key = (world.world_id, world.seed, world.episode)
         episode = self._episodes.get(b)
-        if episode is not None and episode.key == key and world.t[b] != 0:
+        if episode is not None and episode.key == key and world.step != 0:
             return episode
-        corner = world.config.world.corner_cutting
-        cost = world.cost[b]
         planners: list[DStarLite | None] = []
         for i in range(world.num_agents):
-            start = tuple(int(v) for v in world.agent_pos[b, i])
-            goal = tuple(int(v) for v in world.agent_goal[b, i])
-            planners.append(DStarLite(cost, start, goal, corner_cutting=corner))
+            start = tuple(int(v) for v in world.agent_pos[i])
+            goal = tuple(int(v) for v in world.agent_goal[i])
+            planners.append(DStarLite(world.cost, start, goal, corner_cutting=world.corner_cutting))
         rng = np.random.default_rng([self.seed & 0xFFFFFFFF, key[1] & 0xFFFFFFFFFFFF, key[2]])
         n = world.num_agents
         episode = _Episode(key, planners, [np.zeros(0, dtype=np.int64)] * n, np.zeros(n, dtype=np.int64),
@@ -189,13 +190,13 @@ class LRAStarController:
         self._episodes[b] = episode
         return episode
 
-    def _overlays(self, world, b: int, active: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _overlays(self, world: WorldView, active: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every active agent's seen cells and their costs: (flat cells, costs, offsets [N + 1]), grouped by
         agent. One vectorised crop of the occupancy grid for all agents."""
         opt = self.options
-        height, width, pad, radius = world.height, world.width, world.pad, self.view_radius
-        occ = world.occ[b, pad : pad + height, pad : pad + width]
-        pos = world.agent_pos[b]
+        height, width, radius = world.height, world.width, self.view_radius
+        occ = world.occupancy
+        pos = world.agent_pos
         offsets = np.arange(-radius, radius + 1)
         rows = pos[:, 0, None] + offsets  # [N, V]
         cols = pos[:, 1, None] + offsets
@@ -205,7 +206,7 @@ class LRAStarController:
         seen = (codes != 0) & (codes != own) & inside & active[:, None, None]
         agent, y, x = np.nonzero(seen)  # sorted by agent
         code = codes[agent, y, x]
-        done = world.agent_done[b]
+        done = world.agent_done
         costs = np.where(code < 0, opt.dynamic_cost,
                          np.where(done[np.maximum(code, 1) - 1], opt.done_agent_cost, opt.agent_cost))
         cells = (pos[agent, 0] + y - radius) * width + (pos[agent, 1] + x - radius)
@@ -213,16 +214,16 @@ class LRAStarController:
         np.cumsum(np.bincount(agent, minlength=world.num_agents), out=bounds[1:])
         return cells, costs.astype(np.float64), bounds
 
-    def _act_world(self, world, b: int) -> np.ndarray:
+    def _act_world(self, world: WorldView, b: int) -> np.ndarray:
         t0 = time.perf_counter()
         episode = self._episode(world, b)
         width = world.width
-        done = world.agent_done[b]
+        done = world.agent_done
         active = ~done
-        cells, costs, bounds = self._overlays(world, b, active)
-        static = world.cost[b].reshape(-1)
+        cells, costs, bounds = self._overlays(world, active)
+        static = world.cost.reshape(-1)
         t1 = time.perf_counter()
-        positions = world.agent_pos[b].copy()
+        positions = world.agent_pos.copy()
         targets = positions.copy()
         for i in np.flatnonzero(active).tolist():
             planner = episode.planners[i]
@@ -245,7 +246,7 @@ class LRAStarController:
         for i in np.flatnonzero(done).tolist():
             episode.planners[i] = None  # done for good: free its arrays
         t2 = time.perf_counter()
-        actions = self._coordinate(world, b, episode, positions, targets, active)
+        actions = self._coordinate(world, episode, positions, targets, active)
         self.timings["observe"] += t1 - t0
         self.timings["plan"] += t2 - t1
         self.timings["coordinate"] += time.perf_counter() - t2
@@ -273,10 +274,10 @@ class LRAStarController:
             costs = np.append(costs[keep], opt.jam_cost)
         return cells, costs
 
-    def _coordinate(self, world, b: int, episode: _Episode, positions: np.ndarray, targets: np.ndarray,
+    def _coordinate(self, world: WorldView, episode: _Episode, positions: np.ndarray, targets: np.ndarray,
                     active: np.ndarray) -> np.ndarray:
-        height, width, pad = world.height, world.width, world.pad
-        occupied = world.occ[b, pad : pad + height, pad : pad + width] != 0
+        width = world.width
+        occupied = world.occupancy != 0
         wants = active & np.any(targets != positions, axis=1)
         # Longest-blocked first, ties in a fresh random order: lexsort's last key is the primary one.
         order = np.lexsort((episode.rng.random(len(positions)), -episode.blocked))
@@ -293,17 +294,16 @@ class LRAStarController:
         if self.options.side_step_after:
             agitated = np.flatnonzero(episode.blocked >= self.options.side_step_after)
             if len(agitated):
-                final = self._side_steps(world, b, episode, positions, final, occupied, agitated)
+                final = self._side_steps(world, episode, positions, final, occupied, agitated)
         delta = final - positions
         return _ACTION_OF[(delta[:, 0] + 1) * 3 + (delta[:, 1] + 1)]
 
-    def _side_steps(self, world, b: int, episode: _Episode, positions: np.ndarray, final: np.ndarray,
+    def _side_steps(self, world: WorldView, episode: _Episode, positions: np.ndarray, final: np.ndarray,
                     occupied: np.ndarray, agitated: np.ndarray) -> np.ndarray:
-        """Each agitated agent takes a random free king's move that no other mover claimed and that crosses
-        no claimed diagonal (checked by running the coordinator once more with it last in line)."""
+        """Each agitated agent takes a random free king's move (``move_cost``, the world's rule) that no other
+        mover claimed and that crosses no claimed diagonal (checked by running the coordinator once more with
+        it last in line)."""
         height, width = world.height, world.width
-        static = world.maps[b].obstacles
-        corner = world.config.world.corner_cutting
         order = [i for i in range(len(positions)) if np.any(final[i] != positions[i])]
         proposals = final.copy()
         for i in episode.rng.permutation(agitated).tolist():
@@ -311,9 +311,9 @@ class LRAStarController:
             for action in episode.rng.permutation(np.arange(1, 9)).tolist():
                 dr, dc = int(ACTION_DELTAS[action, 0]), int(ACTION_DELTAS[action, 1])
                 tr, tc = r + dr, c + dc
-                if not (0 <= tr < height and 0 <= tc < width) or static[tr, tc] or occupied[tr, tc]:
+                if not (0 <= tr < height and 0 <= tc < width) or occupied[tr, tc]:
                     continue
-                if dr and dc and not corner and (static[r + dr, c] or static[r, c + dc]):
+                if not move_cost(world.cost, r, c, dr, dc, 1.0, world.corner_cutting) < np.inf:
                     continue
                 proposals[i] = (tr, tc)
                 trial = coordinate_moves(positions, proposals, occupied, np.array(order + [i]))

@@ -4,25 +4,31 @@ Contract. A cost grid is ``float64[H, W]``: the cost of ENTERING a cell, >= 1 fo
 for impassable ones; a boolean obstacle grid (True = obstacle) means costs 1 / inf (``to_cost_grid``). A move
 from a to a king's-move neighbour b exists when both a and b are passable and, unless ``corner_cutting``,
 a diagonal move also needs both orthogonal cells it passes by to be passable (the MovingAI octile rule); it
-costs ``step_length * cost[b]`` (step_length 1 orthogonal, sqrt(2) diagonal). ``astar_kernel`` and
-``distance_field_kernel`` are plain ``@njit(cache=True)`` functions over arrays and scalars, so other numba
-kernels (the world step) can call them; they compile on first call, never at import. Heap keys are tuples
-(f, h, g, cell_index) compared lexicographically, so equal inputs give identical paths.
+costs ``step_length * cost[b]`` (step_length 1 orthogonal, sqrt(2) diagonal): ``move_cost``, the one rule.
+
+One A* (``astar_search``: octile, Euclidean, field or ALT-landmark heuristic, an expansion budget, entities to
+go round) and one distance field (``distance_field_into``), both on preallocated ``SearchScratch`` and the one
+heap (``heap``), so the world step calls them without allocating; ``astar_kernel`` and
+``distance_field_kernel`` are the same searches on scratch of their own. All are plain ``@njit(cache=True)``
+functions over arrays and scalars, callable from other numba kernels; they compile on first call, never at
+import. Heap keys are compared lexicographically, so equal inputs give identical paths.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from ..actions import ACTION_DELTAS, STEP_LENGTHS
 from ..errors import MapError
+from .heap import heap_pop, heap_push
 
-#: The heuristic codes of ``astar_kernel``.
-HEURISTIC_OCTILE, HEURISTIC_EUCLIDEAN, HEURISTIC_FIELD = 0, 1, 2
+#: The heuristic codes of ``astar_search`` (``astar_kernel`` takes the first three).
+HEURISTIC_OCTILE, HEURISTIC_EUCLIDEAN, HEURISTIC_FIELD, HEURISTIC_LANDMARKS = 0, 1, 2, 3
 _HEURISTIC_CODES = {"octile": HEURISTIC_OCTILE, "euclidean": HEURISTIC_EUCLIDEAN}
 
 # The 8 moves (action 0, wait, is not a move); numba freezes these global arrays into the compiled code.
@@ -33,7 +39,7 @@ _INF = np.inf
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Kernels shared with dstar_lite and connectivity: the move rule and a growable binary heap.
+# The move rule, shared with dstar_lite, connectivity and the world step.
 
 
 @numba.njit(cache=True)
@@ -58,75 +64,67 @@ def octile(dr, dc):
     return _SQRT2_MINUS_1 * min(a, b) + max(a, b)
 
 
-@numba.njit(cache=True)
-def _key_less(keys, i, j):
-    """Whether heap entry i sorts before entry j: lexicographic over the 4 key columns (f, h, g, cell)."""
-    for k in range(4):
-        if keys[i, k] < keys[j, k]:
-            return True
-        if keys[i, k] > keys[j, k]:
-            return False
-    return False
+# ---------------------------------------------------------------------------------------------------------
+# Scratch and options of the one A*
+
+
+class SearchScratch(NamedTuple):
+    """Preallocated working memory of ``astar_search`` and ``distance_field_into`` on a grid of ``cells`` cells
+    (``search_scratch``): no allocation and no O(cells) reset per search, as visited cells are stamped."""
+
+    g: np.ndarray  # float64[cells]: cost from the start (A*) or to the goal (distance field)
+    parent: np.ndarray  # int64[cells]: the cell each was reached from
+    stamp_of: np.ndarray  # int64[cells]: the search that last wrote g and parent; others read as unvisited
+    stamp: np.ndarray  # int64[1]: the current search's stamp
+    keys: np.ndarray  # float64[8 * cells + 16, 4]: the heap (``heap``); every search pushes at most 8 per cell
+
+
+def search_scratch(cells: int) -> SearchScratch:
+    return SearchScratch(np.zeros(cells), np.zeros(cells, dtype=np.int64), np.zeros(cells, dtype=np.int64),
+                         np.zeros(1, dtype=np.int64), np.zeros((8 * cells + 16, 4)))
+
+
+class Blockers(NamedTuple):
+    """Entities a search treats as impassable: a cell within ``radius`` (Chebyshev) of the start holding a
+    dynamic obstacle other than ``self_code``, or an agent when ``agents``, read from the padded occupancy
+    grid ``occupancy`` (codes as in the world: agent i is i + 1, obstacle k is -(k + 1)). ``radius`` -1: none."""
+
+    occupancy: np.ndarray  # int32[H + 2 pad, W + 2 pad]
+    pad: int
+    self_code: int
+    agents: bool
+    radius: int
+
+
+def no_blockers() -> Blockers:
+    return Blockers(np.zeros((1, 1), dtype=np.int32), 0, 0, False, -1)
 
 
 @numba.njit(cache=True)
-def _heap_swap(keys, i, j):
-    for k in range(4):
-        tmp = keys[i, k]
-        keys[i, k] = keys[j, k]
-        keys[j, k] = tmp
+def _blocked(blockers, start_r, start_c, r, c):
+    if blockers.radius < 0 or abs(r - start_r) > blockers.radius or abs(c - start_c) > blockers.radius:
+        return False
+    e = blockers.occupancy[r + blockers.pad, c + blockers.pad]
+    return (e < 0 and e != blockers.self_code) or (e > 0 and blockers.agents)
 
 
 @numba.njit(cache=True)
-def heap_push(keys, size, k0, k1, k2, cell):
-    """Push (k0, k1, k2, cell) onto the min-heap ``keys[:size]``; returns (keys, size), keys regrown if full.
-
-    The cell index is stored as the 4th float column: exact for any grid below 2**53 cells.
-    """
-    if size == keys.shape[0]:
-        grown = np.empty((2 * keys.shape[0] + 16, 4), dtype=np.float64)
-        grown[:size] = keys[:size]
-        keys = grown
-    i = size
-    keys[i, 0] = k0
-    keys[i, 1] = k1
-    keys[i, 2] = k2
-    keys[i, 3] = cell
-    while i > 0:
-        parent = (i - 1) // 2
-        if _key_less(keys, i, parent):
-            _heap_swap(keys, i, parent)
-            i = parent
-        else:
-            break
-    return keys, size + 1
-
-
-@numba.njit(cache=True)
-def heap_pop(keys, size):
-    """Pop the smallest entry; returns (k0, k1, k2, cell, size). ``size`` must be > 0."""
-    k0 = keys[0, 0]
-    k1 = keys[0, 1]
-    k2 = keys[0, 2]
-    cell = np.int64(keys[0, 3])
-    size -= 1
-    if size > 0:
-        for k in range(4):
-            keys[0, k] = keys[size, k]
-        i = 0
-        while True:
-            left = 2 * i + 1
-            if left >= size:
-                break
-            child = left
-            if left + 1 < size and _key_less(keys, left + 1, left):
-                child = left + 1
-            if _key_less(keys, child, i):
-                _heap_swap(keys, child, i)
-                i = child
-            else:
-                break
-    return k0, k1, k2, cell, size
+def _heuristic(heuristic, h_field, landmarks, landmark_goal, r, c, width, goal_r, goal_c):
+    if heuristic == HEURISTIC_FIELD:
+        return h_field[r, c]
+    if heuristic == HEURISTIC_EUCLIDEAN:
+        return math.sqrt(float((r - goal_r) ** 2 + (c - goal_c) ** 2))
+    h = octile(r - goal_r, c - goal_c)
+    if heuristic == HEURISTIC_LANDMARKS:
+        # ALT (Goldberg & Harrelson 2005): max over landmarks L of |d(L, v) - d(L, goal)|, with the octile bound.
+        v = r * width + c
+        for j in range(landmarks.shape[0]):
+            a, b = landmarks[j, v], landmark_goal[j]
+            if a < _INF and b < _INF:
+                d = abs(a - b)
+                if d > h:
+                    h = d
+    return h
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -134,24 +132,28 @@ def heap_pop(keys, size):
 
 
 @numba.njit(cache=True)
-def _heuristic(heuristic, h_field, r, c, goal_r, goal_c):
-    if heuristic == HEURISTIC_FIELD:
-        return h_field[r, c]
-    if heuristic == HEURISTIC_EUCLIDEAN:
-        return math.sqrt(float((r - goal_r) ** 2 + (c - goal_c) ** 2))
-    return octile(r - goal_r, c - goal_c)
+def astar_search(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heuristic, h_field, landmarks,
+                 max_expand, blockers, tolerant, scratch, out_path):
+    """A* from start to goal on preallocated ``scratch``; writes the path (start..goal inclusive) into
+    ``out_path[:length]`` and returns (length, path_cost).
 
+    Returns (0, inf) when the goal is unreachable, start or goal is impassable or outside the grid, or the
+    search expanded ``max_expand`` cells (<= 0: no budget) without reaching it; (1, 0.0) when start == goal;
+    (-1, path_cost) when the path has more cells than ``out_path`` has rows.
 
-@numba.njit(cache=True)
-def astar_kernel(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heuristic, h_field, out_path):
-    """A* from start to goal; writes the path (start..goal inclusive) into ``out_path[:length]``.
+    ``heuristic``: ``HEURISTIC_OCTILE``, ``HEURISTIC_EUCLIDEAN``, ``HEURISTIC_FIELD`` (an admissible
+    ``h_field[H, W]``; cells where it is inf are skipped as unreachable) or ``HEURISTIC_LANDMARKS`` (the larger
+    of the octile distance and the ALT bound over ``landmarks[L, H*W]``, exact static cost-to-landmark fields;
+    a landmark at the goal makes it the exact static cost-to-go). Every one stays admissible when cells are
+    blocked, as blocking only raises costs. ``h_field`` and ``landmarks`` are ignored by the others and may
+    be (1, 1) dummies. ``blockers`` (``Blockers``): entities near the start that the search goes round;
+    corners are cut only by static cells, as in the world's rule.
 
-    ``heuristic``: 0 octile, 1 euclidean, 2 read the admissible heuristic from ``h_field[H, W]`` (cells where
-    it is inf are skipped as unreachable); for 0 and 1 ``h_field`` is ignored and may be a (1, 1) dummy.
-    Returns (length, path_cost): (0, inf) when the goal is unreachable or start/goal is impassable or outside
-    the grid, (1, 0.0) when start == goal, (-1, path_cost) when the path has more cells than ``out_path`` has
-    rows. Nodes are reopened when a cheaper route is found, so an admissible but inconsistent ``h_field``
-    stays optimal.
+    Two rules for equal-cost routes. ``tolerant`` False (the planners' API): every improvement counts, ties on
+    f and h go to the lower g. ``tolerant`` True (the world's searches): an improvement under 1e-12, the
+    rounding noise between equal-cost routes, does not replace the route found first, a heap entry is stale
+    when more than 1e-9 above the cell's g, and ties go by (f, h, cell). Both are deterministic; the world
+    keeps the tolerant rule so that seeded episodes stay those of every earlier version.
     """
     height, width = cost.shape
     capacity = out_path.shape[0]
@@ -165,24 +167,38 @@ def astar_kernel(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heurist
         out_path[0, 0] = start_r
         out_path[0, 1] = start_c
         return 1, 0.0
-    h_start = _heuristic(heuristic, h_field, start_r, start_c, goal_r, goal_c)
-    if not h_start < _INF:
-        return 0, _INF
-    num_cells = height * width
-    g = np.full(num_cells, _INF)
-    parent = np.full(num_cells, -1, dtype=np.int64)
     start = start_r * width + start_c
     goal = goal_r * width + goal_c
+    landmark_goal = np.empty(landmarks.shape[0])
+    if heuristic == HEURISTIC_LANDMARKS:
+        for j in range(landmarks.shape[0]):
+            landmark_goal[j] = landmarks[j, goal]
+    h_start = _heuristic(heuristic, h_field, landmarks, landmark_goal, start_r, start_c, width, goal_r, goal_c)
+    if not h_start < _INF:
+        return 0, _INF
+    g, parent, stamp_of, stamp_box, keys = scratch
+    stamp_box[0] += 1
+    stamp = stamp_box[0]
+    improvement = 1e-12 if tolerant else 0.0
     g[start] = 0.0
-    keys = np.empty((min(num_cells, 1024) + 16, 4), dtype=np.float64)
+    parent[start] = -1
+    stamp_of[start] = stamp
     keys, size = heap_push(keys, 0, h_start, h_start, 0.0, start)
+    expanded = 0
     found = False
     while size > 0:
-        _, _, g_u, u, size = heap_pop(keys, size)
-        if g_u > g[u]:
-            continue  # stale entry: u was pushed again with a lower g
+        f_u, h_u, g_entry, u, size = heap_pop(keys, size)
+        g_u = g[u]
+        if tolerant:
+            if f_u - h_u > g_u + 1e-9:
+                continue  # stale entry: u was pushed again with a lower g
+        elif g_entry > g_u:
+            continue
         if u == goal:
             found = True
+            break
+        expanded += 1
+        if max_expand > 0 and expanded > max_expand:
             break
         ur = u // width
         uc = u - ur * width
@@ -194,17 +210,18 @@ def astar_kernel(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heurist
             if vr < 0 or vr >= height or vc < 0 or vc >= width:
                 continue
             w = move_cost(cost, ur, uc, dr, dc, MOVE_LENGTHS[k], corner_cutting)
-            if not w < _INF:
+            if not w < _INF or _blocked(blockers, start_r, start_c, vr, vc):
                 continue
             v = vr * width + vc
             g_v = g_u + w
-            if g_v < g[v]:
-                h_v = _heuristic(heuristic, h_field, vr, vc, goal_r, goal_c)
+            if stamp_of[v] != stamp or g_v < g[v] - improvement:
+                h_v = _heuristic(heuristic, h_field, landmarks, landmark_goal, vr, vc, width, goal_r, goal_c)
                 if not h_v < _INF:
                     continue
+                stamp_of[v] = stamp
                 g[v] = g_v
                 parent[v] = u
-                keys, size = heap_push(keys, size, g_v + h_v, h_v, g_v, v)
+                keys, size = heap_push(keys, size, g_v + h_v, h_v, 0.0 if tolerant else g_v, v)
     if not found:
         return 0, _INF
     length = 1
@@ -223,25 +240,51 @@ def astar_kernel(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heurist
 
 
 @numba.njit(cache=True)
-def distance_field_kernel(cost, goal_r, goal_c, corner_cutting, out):
-    """Exact cost-to-goal of every cell into ``out[H, W]`` by backward Dijkstra (inf where unreachable).
+def astar_kernel(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heuristic, h_field, out_path):
+    """``astar_search`` with the planners' rule, no budget and no blockers, on scratch of its own.
 
-    out[s] = min over moves s -> s' of step_length * cost[s'] + out[s'], with out[goal] = 0 (even when the
-    goal itself is impassable, in which case nothing else reaches it); all inf for a goal outside the grid.
+    ``heuristic``: 0 octile, 1 euclidean, 2 read the admissible heuristic from ``h_field[H, W]``; for 0 and 1
+    ``h_field`` is ignored and may be a (1, 1) dummy. Returns (length, path_cost) as ``astar_search``. Nodes
+    are reopened when a cheaper route is found, so an admissible but inconsistent ``h_field`` stays optimal.
     """
     height, width = cost.shape
-    out[:, :] = _INF
+    cells = height * width
+    scratch = (np.zeros(cells), np.zeros(cells, dtype=np.int64), np.zeros(cells, dtype=np.int64),
+               np.zeros(1, dtype=np.int64), np.empty((min(cells, 1024) + 16, 4)))
+    blockers = Blockers(np.zeros((1, 1), dtype=np.int32), 0, 0, False, -1)
+    return astar_search(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heuristic, h_field,
+                        np.zeros((0, 1), dtype=np.float32), 0, blockers, False, scratch, out_path)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Distance fields
+
+
+@numba.njit(cache=True)
+def distance_field_into(cost, goal_r, goal_c, corner_cutting, tolerant, scratch, out):
+    """Exact cost-to-goal of every cell into the flat ``out[H * W]`` (float32 or float64) by backward
+    Dijkstra, inf where unreachable: out[s] = min over moves s -> s' of step_length * cost[s'] + out[s'],
+    out[goal] = 0 (even when the goal is impassable, in which case nothing else reaches it); all inf for a
+    goal outside the grid. ``tolerant``: the world's rule for equal-cost routes (``astar_search``)."""
+    height, width = cost.shape
+    out[:] = _INF
     if not (0 <= goal_r < height and 0 <= goal_c < width):
         return
-    out[goal_r, goal_c] = 0.0
-    keys = np.empty((min(height * width, 1024) + 16, 4), dtype=np.float64)
-    keys, size = heap_push(keys, 0, 0.0, 0.0, 0.0, goal_r * width + goal_c)
+    g, _, stamp_of, stamp_box, keys = scratch
+    stamp_box[0] += 1
+    stamp = stamp_box[0]
+    improvement = 1e-12 if tolerant else 0.0
+    goal = goal_r * width + goal_c
+    g[goal] = 0.0
+    stamp_of[goal] = stamp
+    keys, size = heap_push(keys, 0, 0.0, 0.0, 0.0, goal)
     while size > 0:
         d_u, _, _, u, size = heap_pop(keys, size)
+        if d_u > g[u]:
+            continue
+        out[u] = g[u]
         ur = u // width
         uc = u - ur * width
-        if d_u > out[ur, uc]:
-            continue
         for k in range(8):
             # s = u - delta is a predecessor: the move s -> u has delta (dr, dc) and the same corner cells.
             dr = MOVE_DELTAS[k, 0]
@@ -253,10 +296,47 @@ def distance_field_kernel(cost, goal_r, goal_c, corner_cutting, out):
             w = move_cost(cost, sr, sc, dr, dc, MOVE_LENGTHS[k], corner_cutting)
             if not w < _INF:
                 continue
-            d_s = w + d_u
-            if d_s < out[sr, sc]:
-                out[sr, sc] = d_s
-                keys, size = heap_push(keys, size, d_s, 0.0, 0.0, sr * width + sc)
+            s = sr * width + sc
+            d_s = d_u + w
+            if stamp_of[s] != stamp or d_s < g[s] - improvement:
+                stamp_of[s] = stamp
+                g[s] = d_s
+                keys, size = heap_push(keys, size, d_s, 0.0, 0.0, s)
+
+
+@numba.njit(cache=True)
+def distance_field_kernel(cost, goal_r, goal_c, corner_cutting, out):
+    """``distance_field_into`` with the planners' rule into ``out[H, W]`` (float64), on scratch of its own."""
+    height, width = cost.shape
+    cells = height * width
+    scratch = (np.zeros(cells), np.zeros(1, dtype=np.int64), np.zeros(cells, dtype=np.int64),
+               np.zeros(1, dtype=np.int64), np.empty((min(cells, 1024) + 16, 4)))
+    distance_field_into(cost, goal_r, goal_c, corner_cutting, False, scratch, out.reshape(-1))
+
+
+@numba.njit(cache=True)
+def landmark_fields(cost, first, count, corner_cutting, scratch, out):
+    """ALT landmarks by farthest-point selection: landmark 0 is the flat cell ``first``, each next one the free
+    cell farthest (by exact cost) from those chosen; ``out[j]`` (float32[H * W]) is landmark j's cost-to-go
+    field (the world's rule). Returns how many were set."""
+    width = cost.shape[1]
+    n = out.shape[1]
+    nearest = np.full(n, _INF)
+    cell = first
+    for j in range(count):
+        distance_field_into(cost, cell // width, cell % width, corner_cutting, True, scratch, out[j])
+        best, far = 0.0, -1
+        for v in range(n):
+            d = out[j, v]
+            if d < nearest[v]:
+                nearest[v] = d
+            if nearest[v] < _INF and nearest[v] > best:
+                best = nearest[v]
+                far = v
+        if far < 0:
+            return j + 1
+        cell = far
+    return count
 
 
 # ---------------------------------------------------------------------------------------------------------
