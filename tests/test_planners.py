@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import heapq
 import math
 import subprocess
 import sys
@@ -23,6 +24,14 @@ from mapper_pbt.planners import (
     reachable,
     to_cost_grid,
 )
+from mapper_pbt.planners.astar import (
+    HEURISTIC_LANDMARKS,
+    Blockers,
+    astar_search,
+    distance_field_into,
+    search_scratch,
+)
+from mapper_pbt.planners.oracle import moves as oracle_moves
 from mapper_pbt.planners.oracle import oracle_cost, oracle_costs
 
 WEIGHTS = np.array([1.0, 2.0, 5.0, 500.0])
@@ -158,6 +167,84 @@ def test_astar_with_distance_field_heuristic_stays_optimal_with_extra_obstacles(
             assert_path(blocked, out[:length], start, goal, corner_cutting, cost)
             via_wrapper = astar_path(blocked, start, goal, corner_cutting=corner_cutting, heuristic=field)
             assert via_wrapper is not None and math.isclose(via_wrapper.cost, cost, rel_tol=1e-12)
+
+
+def occupancy_around(rng, costs, start, pad):
+    """A padded occupancy grid (the world's codes) with random agents and dynamic obstacles on free cells, the
+    planner itself (obstacle 0, code -1) on ``start``."""
+    height, width = costs.shape
+    occupancy = np.zeros((height + 2 * pad, width + 2 * pad), dtype=np.int32)
+    free = [tuple(int(v) for v in cell) for cell in np.argwhere(np.isfinite(costs)) if tuple(cell) != start]
+    picks = rng.choice(len(free), size=min(len(free), int(rng.integers(1, 14))), replace=False)
+    for n, index in enumerate(picks):
+        r, c = free[index]
+        occupancy[r + pad, c + pad] = n + 1 if rng.random() < 0.5 else -(n + 2)
+    occupancy[start[0] + pad, start[1] + pad] = -1
+    return occupancy
+
+
+def oracle_cost_around(costs, blocked: set, start, goal, corner_cutting) -> float:
+    """Forward Dijkstra over the oracle's static moves, never entering a cell of ``blocked``: entities close
+    cells but do not make corners (the world's rule: corners are cut only by static obstacles)."""
+    best, done, queue = {start: 0.0}, set(), [(0.0, start)]
+    while queue:
+        dist, cell = heapq.heappop(queue)
+        if cell == goal:
+            return dist
+        if cell in done:
+            continue
+        done.add(cell)
+        for nxt, step_cost in oracle_moves(costs, cell, corner_cutting):
+            if nxt not in blocked and dist + step_cost < best.get(nxt, math.inf):
+                best[nxt] = dist + step_cost
+                heapq.heappush(queue, (dist + step_cost, nxt))
+    return math.inf
+
+
+@pytest.mark.parametrize("tolerant", [True, False])
+@pytest.mark.parametrize("corner_cutting", [False, True])
+def test_the_repair_around_occupied_cells_is_optimal_against_the_oracle(corner_cutting, tolerant):
+    """The dynamic obstacles' local repair: A* round the entities within its view, the goal's exact static
+    field as landmark (ALT), with and without a budget. The oracle never enters exactly the cells the repair
+    must respect (other obstacles always, agents when it respects them, only within the view; its own cell
+    and everything beyond the view stay open)."""
+    rng = np.random.default_rng([53, corner_cutting, tolerant])
+    pad = 4
+    checked = 0
+    for index in range(40):
+        costs = to_cost_grid(random_grid(rng, weighted=False, density=0.2))
+        free = free_cells(costs)
+        if len(free) < 3:
+            continue
+        start, goal = (tuple(int(v) for v in free[i]) for i in rng.choice(len(free), size=2, replace=False))
+        occupancy = occupancy_around(rng, costs, start, pad)
+        occupancy[goal[0] + pad, goal[1] + pad] = 0  # the world repairs only towards a free goal
+        agents, radius = bool(index % 2), int(rng.integers(1, pad + 1))
+        blocked = set()
+        for r, c in np.argwhere(np.isfinite(costs)):
+            code = occupancy[r + pad, c + pad]
+            near = abs(r - start[0]) <= radius and abs(c - start[1]) <= radius
+            if near and ((code < 0 and code != -1) or (code > 0 and agents)):
+                blocked.add((int(r), int(c)))
+        field = np.empty(costs.size, dtype=np.float32)
+        distance_field_into(costs, goal[0], goal[1], corner_cutting, True, search_scratch(costs.size), field)
+        truth = oracle_cost_around(costs, blocked, start, goal, corner_cutting)
+        blockers = Blockers(occupancy, pad, -1, agents, radius)
+        out = np.empty((costs.size, 2), dtype=np.int64)
+        scratch = search_scratch(costs.size)
+        for budget in (0, 4):
+            length, cost = astar_search(costs, start[0], start[1], goal[0], goal[1], corner_cutting,
+                                        HEURISTIC_LANDMARKS, costs, field.reshape(1, -1), budget, blockers,
+                                        tolerant, scratch, out)
+            if math.isinf(truth) or (budget and length == 0):
+                assert (length, cost) == (0, math.inf)
+                continue
+            assert length > 0, f"no path from {start} to {goal}, the oracle's cost {truth}"
+            assert math.isclose(cost, truth, rel_tol=1e-9)
+            assert_path(costs, out[:length], start, goal, corner_cutting, truth)
+            assert not blocked & {tuple(int(v) for v in cell) for cell in out[:length]}
+            checked += 1
+    assert checked >= 30  # most cases have a detour to check, not only a budget that ran out
 
 
 CORNER_MAP = """
@@ -403,7 +490,8 @@ def test_components_agree_with_oracle_reachability(corner_cutting):
         truth = oracle_costs(grid, goal, corner_cutting)
         for cell in free:
             assert reachable(labels, cell, goal) == (cell in truth)
-        assert not reachable(labels, goal, tuple(np.argwhere(grid)[0])) if grid.any() else True
+        assert grid.any(), "the case needs an obstacle"
+        assert not reachable(labels, goal, tuple(np.argwhere(grid)[0]))
 
 
 def test_importing_the_planners_compiles_nothing_and_pulls_neither_torch_nor_ray():
