@@ -49,6 +49,7 @@ from .config import Config
 from .errors import MapperError
 from .files import WriteError
 from .results import ResultWriter
+from .seeds import coordinator_seeds
 from .selection import select
 
 
@@ -165,8 +166,7 @@ class Coordinator:
         self.runtime = runtime if runtime is not None else LocalRuntime()
         self.hooks = dict(hooks or {})
         self.writer = ResultWriter(self.run_dir, run_id, "coordinator")
-        root = np.random.SeedSequence([int(seed) & (2**63 - 1), 0x5E1EC7])
-        selection_seed, opponent_seed = root.generate_state(2)
+        selection_seed, opponent_seed = coordinator_seeds(seed)
         self.rng = np.random.default_rng(int(selection_seed))  # the m_i draws of Algorithm 1
         self.opponent_rng = np.random.default_rng(int(opponent_seed))  # mixed: who plays whom
         self.generation = 0  # the next generation to run

@@ -39,7 +39,6 @@ A suite file::
 
 from __future__ import annotations
 
-import hashlib
 import math
 import re
 import sys
@@ -57,11 +56,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from .config import EnvConfig, ObservationConfig, WorldConfig, validate
 from .errors import ConfigError, MapperError
 from .results import ResultWriter
+from .seeds import EVAL_SEED_DOMAIN, evaluation_seed  # noqa: F401 - EVAL_SEED_DOMAIN: part of this API
 
 BUILTIN_METHODS = ("lra_star", "random")
-#: Bit 46 of every evaluation world seed: training world seeds stay below 2**33 (a 32-bit SeedSequence draw
-#: plus the world's index in its worker), so the two sets of episodes are disjoint by construction.
-EVAL_SEED_DOMAIN = 1 << 46
 _RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:+-]*")
 _METHOD_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
 
@@ -178,12 +175,8 @@ def load_suite(path: str | Path) -> Suite:
     return validate(Suite, tree, f"suite file {str(path)!r}")
 
 
-def episode_seed(base_seed: int, setting: str, episode: int) -> int:
-    """The world seed of episode ``episode`` of ``setting``: a hash, so it depends on neither the order of
-    the settings nor the methods; 46 bits of hash with bit 46 set (:data:`EVAL_SEED_DOMAIN`; the world
-    keeps 48)."""
-    digest = hashlib.blake2b(f"{base_seed}/{setting}/{episode}".encode(), digest_size=8).digest()
-    return (int.from_bytes(digest, "little") & (EVAL_SEED_DOMAIN - 1)) | EVAL_SEED_DOMAIN
+#: The world seed of episode e of a setting (``seeds.evaluation_seed``).
+episode_seed = evaluation_seed
 
 
 # ---------------------------------------------------------------------- methods

@@ -64,6 +64,7 @@ from .files import atomic_write, write_error
 from .learner import A2CLearner, RolloutBatch
 from .results import ResultWriter
 from .rollout import LocalRollouts, RolloutWorker
+from .seeds import member_seed, member_seeds  # noqa: F401 - member_seed: imported from here by callers
 
 
 def _tensors_to_numpy(tree: Any) -> Any:
@@ -111,17 +112,6 @@ def _copy_batch(batch: RolloutBatch) -> RolloutBatch:
 
 _BATCH_FIELDS = ("images", "vectors", "actions", "rewards", "dones", "active", "bootstrap_images",
                  "bootstrap_vectors", "bootstrap_active")
-
-
-def member_seed(run_seed: int, member_id: int) -> int:
-    """Member ``member_id``'s seed, derived from ``run.seed`` (every draw of the member follows from it)."""
-    return int(np.random.SeedSequence([int(run_seed) & (2**63 - 1), int(member_id)]).generate_state(1)[0])
-
-
-def member_seeds(seed: int) -> tuple[int, int]:
-    """(learner seed, rollout seed) from a member's seed."""
-    learner_seed, rollout_seed = np.random.SeedSequence(int(seed) & (2**63 - 1)).generate_state(2)
-    return int(learner_seed), int(rollout_seed)
 
 
 def initial_weights_path(run_dir: str | Path) -> Path:

@@ -45,6 +45,7 @@ import numpy as np
 from . import checkpoint, results
 from .config import Config, EnvConfig, validate
 from .policy_io import PolicyCheckpoint, PolicyError, check_compatible, load_checkpoint
+from .seeds import action_rng
 
 #: The paper's methods, by their shipped names: what each is and the presets that train it.
 SHIPPED: dict[str, str] = {
@@ -265,7 +266,7 @@ class TrainedPolicy:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        self.rng = np.random.default_rng(int(self.seed) & (2**63 - 1))
+        self.rng = action_rng(self.seed)
 
     @property
     def env_config(self) -> EnvConfig:
@@ -273,7 +274,7 @@ class TrainedPolicy:
 
     def reseed(self, seed: int) -> None:
         self.seed = int(seed)
-        self.rng = np.random.default_rng(self.seed & (2**63 - 1))
+        self.rng = action_rng(self.seed)
 
     def act(self, observations: Mapping[str, Mapping[str, np.ndarray]], greedy: bool | None = None) -> dict[str, int]:
         if not observations:

@@ -34,6 +34,7 @@ import numpy as np
 from . import checkpoint, results
 from .config import Config, EnvConfig, validate
 from .errors import MapperError
+from .seeds import action_rng
 
 
 class PolicyError(MapperError, ValueError):
@@ -227,11 +228,11 @@ class PolicyController:
                  checkpoint: PolicyCheckpoint | None = None) -> None:
         self.policy = policy
         self.greedy = bool(greedy)
-        self.rng = np.random.default_rng(int(seed) & (2**63 - 1))
+        self.rng = action_rng(seed)
         self.checkpoint = checkpoint
 
     def reseed(self, seed: int) -> None:
-        self.rng = np.random.default_rng(int(seed) & (2**63 - 1))
+        self.rng = action_rng(seed)
 
     def __call__(self, world) -> np.ndarray:
         actions, _ = self.policy.act(world.images, world.vectors, self.rng, greedy=self.greedy)

@@ -35,8 +35,9 @@ from ray.exceptions import RayActorError, RayTaskError
 from .config import Config, EnvConfig
 from .coordinator import Coordinator
 from .errors import MapperError
-from .member import Member, member_seed, member_seeds
+from .member import Member, member_seed
 from .rollout import RolloutError, RolloutWorker
+from .seeds import rollout_worker_seed
 
 HEAD_RESOURCE = "node:__internal_head__"
 _CONTROL = {"control": 1}
@@ -233,10 +234,6 @@ class RemoteRollouts:
     def close(self) -> None:
         for handle in self.handles:
             ray.kill(handle)
-
-
-def rollout_worker_seed(member_seed: int, index: int) -> int:
-    return int(np.random.SeedSequence([member_seeds(member_seed)[1], index]).generate_state(1)[0])
 
 
 def make_rollout_workers(config: Config, member_seed: int, stage_index: int = 0) -> list[Any]:

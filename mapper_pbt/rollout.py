@@ -44,6 +44,7 @@ import torch
 from .config import A2CConfig, EnvConfig, ModelConfig
 from .errors import MapperError
 from .learner import Policy, RolloutBatch
+from .seeds import rollout_seeds
 from .world import BatchedWorld, EpisodeMetrics
 
 
@@ -119,10 +120,9 @@ class RolloutWorker:
         self.mixed_share = float(mixed_share)
         self.shared = shared
         self.episodic = a2c_cfg.returns == "monte_carlo" if episodic is None else bool(episodic)
-        world_seed, act_seed = np.random.SeedSequence(int(seed) & (2**63 - 1)).generate_state(2)
         # BatchedWorld seeds world b with seed + b; 32 bits keep every seed below its 48-bit mask.
-        self.world_seed = int(world_seed)
-        self.rng = np.random.default_rng(int(act_seed))
+        self.world_seed, act_seed = rollout_seeds(seed)
+        self.rng = np.random.default_rng(act_seed)
         image_shape = env_config.observation.image_shape
         self.policy = policy if policy is not None else Policy(
             model_cfg, image_shape, channels_last=a2c_cfg.channels_last, bf16=a2c_cfg.bf16)

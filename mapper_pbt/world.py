@@ -38,6 +38,7 @@ from .errors import MapError
 from .maps import GridMap, load_map
 from .planners.astar import HEURISTIC_EUCLIDEAN, HEURISTIC_OCTILE, search_scratch
 from .planners.connectivity import components
+from .seeds import episode_rng, goal_pool_rng
 from .state import StepRules, WorldState
 from .tasks import Task, sample_task
 
@@ -231,7 +232,7 @@ class BatchedWorld:
                 keys[key] = len(pools)
                 free = np.flatnonzero(~grid_map.obstacles.reshape(-1))
                 if len(free) > limit:
-                    free = np.sort(np.random.default_rng(self.seeds[b]).choice(free, size=limit, replace=False))
+                    free = np.sort(goal_pool_rng(self.seeds[b]).choice(free, size=limit, replace=False))
                 pools.append(free)
             self.map_of[b] = keys[key]
         size = max(len(p) for p in pools)
@@ -349,7 +350,7 @@ class BatchedWorld:
         self._observe()
 
     def _episode_rng(self, b: int) -> np.random.Generator:
-        return np.random.default_rng([self.seeds[b] & 0xFFFFFFFFFFFF, int(self.episode_index[b])])
+        return episode_rng(self.seeds[b], int(self.episode_index[b]))
 
     def _reset_world(self, b: int, task: Task | None) -> None:
         start_time = time.perf_counter()

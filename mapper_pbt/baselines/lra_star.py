@@ -63,6 +63,7 @@ from ..actions import ACTION_DELTAS
 from ..config import EnvConfig
 from ..planners.astar import move_cost
 from ..planners.dstar_lite import DStarLite
+from ..seeds import lra_star_rng
 from ..world import WorldView
 
 #: action index of each (d_row, d_col), stored at (d_row + 1) * 3 + (d_col + 1).
@@ -181,7 +182,7 @@ class LRAStarController:
             start = tuple(int(v) for v in world.agent_pos[i])
             goal = tuple(int(v) for v in world.agent_goal[i])
             planners.append(DStarLite(world.cost, start, goal, corner_cutting=world.corner_cutting))
-        rng = np.random.default_rng([self.seed & 0xFFFFFFFF, key[1] & 0xFFFFFFFFFFFF, key[2]])
+        rng = lra_star_rng(self.seed, key[1], key[2])
         n = world.num_agents
         episode = _Episode(key, planners, [np.zeros(0, dtype=np.int64)] * n, np.zeros(n, dtype=np.int64),
                            np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=np.int64),

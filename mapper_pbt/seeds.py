@@ -1,0 +1,93 @@
+"""Every seed derivation of the project, in one place: which stream follows from which seed.
+
+    run.seed ──member_seed(run.seed, i)──> member i's seed
+        member seed ──member_seeds──> (learner seed, rollout seed)
+            rollout seed ──rollout_worker_seed(member seed, j)──> remote rollout worker j's seed
+            a worker's seed ──rollout_seeds──> (first world seed, action-sampling seed); world b: + b
+    coordinator seed ──coordinator_seeds──> (selection seed: Algorithm 1's m_i draws, opponent seed: mixed play)
+    world seed, episode index ──episode_rng──> the episode's task, priority and obstacle-goal streams
+    world seed ──goal_pool_rng──> which free cells make a large map's dynamic-obstacle goal pool
+    suite seed, setting, episode ──evaluation_seed──> an evaluation world seed (bit 46 set: EVAL_SEED_DOMAIN)
+    controller seed, world seed, episode index ──lra_star_rng──> LRA*'s priority ties and side-steps
+    a seed ──action_rng──> a policy's action sampling (PolicyController, shipped policies)
+
+Seeds are integers of any size; each derivation masks them to what its generator takes (63 bits for a
+``SeedSequence`` entry, 48 bits of a world seed, 32 of a controller seed), exactly as the code it replaced, so
+every derived number is bit-identical to the earlier versions (tests/test_golden_episodes.py). Evaluation
+seeds carry bit 46, which no training world seed has (training world seeds are 32-bit draws plus a world
+index, below 2**33), so no evaluation episode is a training episode. This module imports numpy only.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+_U63 = 2**63 - 1
+_WORLD_BITS = 0xFFFFFFFFFFFF  # a world seed's 48 bits that reach its episode streams
+_CONTROLLER_BITS = 0xFFFFFFFF
+
+#: Bit 46 of every evaluation world seed (module doc).
+EVAL_SEED_DOMAIN = 1 << 46
+
+#: Mixed into the coordinator's root so that its streams differ from a member's of the same seed.
+_COORDINATOR_SALT = 0x5E1EC7
+
+
+def member_seed(run_seed: int, member_id: int) -> int:
+    """Member ``member_id``'s seed, derived from ``run.seed`` (every draw of the member follows from it)."""
+    return int(np.random.SeedSequence([int(run_seed) & _U63, int(member_id)]).generate_state(1)[0])
+
+
+def member_seeds(seed: int) -> tuple[int, int]:
+    """(learner seed, rollout seed) from a member's seed."""
+    learner_seed, rollout_seed = np.random.SeedSequence(int(seed) & _U63).generate_state(2)
+    return int(learner_seed), int(rollout_seed)
+
+
+def rollout_worker_seed(member_seed: int, index: int) -> int:
+    """The seed of a member's remote rollout worker ``index``."""
+    return int(np.random.SeedSequence([member_seeds(member_seed)[1], index]).generate_state(1)[0])
+
+
+def rollout_seeds(seed: int) -> tuple[int, int]:
+    """(first world seed, action-sampling seed) of a rollout worker: 32-bit draws, so the world seeds
+    ``first + b`` stay below the 48 bits a world uses."""
+    world_seed, act_seed = np.random.SeedSequence(int(seed) & _U63).generate_state(2)
+    return int(world_seed), int(act_seed)
+
+
+def coordinator_seeds(seed: int) -> tuple[int, int]:
+    """(selection seed, opponent seed) of the coordinator."""
+    selection_seed, opponent_seed = np.random.SeedSequence([int(seed) & _U63, _COORDINATOR_SALT]).generate_state(2)
+    return int(selection_seed), int(opponent_seed)
+
+
+def episode_rng(world_seed: int, episode: int) -> np.random.Generator:
+    """The generator of one episode of one world: its task, its splitmix64 priority stream and every dynamic
+    obstacle's goal stream are drawn from it, so the episode depends on (world seed, episode index) alone."""
+    return np.random.default_rng([int(world_seed) & _WORLD_BITS, int(episode)])
+
+
+def goal_pool_rng(world_seed: int) -> np.random.Generator:
+    """Draws the dynamic obstacles' goal pool of a map larger than the pool (seeded by its first world)."""
+    return np.random.default_rng(world_seed)
+
+
+def evaluation_seed(base_seed: int, setting: str, episode: int) -> int:
+    """The world seed of episode ``episode`` of ``setting``: a hash, so it depends on neither the order of
+    the settings nor the methods; 46 bits of hash with bit 46 set (``EVAL_SEED_DOMAIN``; the world keeps 48)."""
+    digest = hashlib.blake2b(f"{base_seed}/{setting}/{episode}".encode(), digest_size=8).digest()
+    return (int.from_bytes(digest, "little") & (EVAL_SEED_DOMAIN - 1)) | EVAL_SEED_DOMAIN
+
+
+def lra_star_rng(controller_seed: int, world_seed: int, episode: int) -> np.random.Generator:
+    """LRA*'s generator for one episode of one world."""
+    return np.random.default_rng([int(controller_seed) & _CONTROLLER_BITS, int(world_seed) & _WORLD_BITS,
+                                  int(episode)])
+
+
+def action_rng(seed: int) -> np.random.Generator:
+    """A policy controller's action-sampling generator."""
+    return np.random.default_rng(int(seed) & _U63)
