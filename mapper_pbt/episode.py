@@ -8,7 +8,9 @@ stochastic policy) unless ``greedy``.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -55,23 +57,53 @@ def load_controller(spec: str, env_config: EnvConfig, seed: int = 0, greedy: boo
                       "), or an existing checkpoint file or run directory")
 
 
-def run_episode(env_config: EnvConfig, controller: Controller, seed: int = 0, max_steps: int | None = None,
-                record: bool = False) -> tuple[EpisodeMetrics | None, list[Any]]:
-    """Play one episode of world seed ``seed``; returns its metrics (None if cut by max_steps) and, with
-    ``record``, a FrameState per step (the first is the initial state)."""
+@dataclass(frozen=True)
+class PlayedEpisode:
+    """One episode played by :func:`play`."""
+
+    metrics: EpisodeMetrics | None  # None when cut by max_steps
+    frames: list[Any]  # with record: a FrameState per step, the first the initial state
+    decide_s: float  # seconds in the controller
+    world_s: float  # seconds stepping the world
+
+
+def episode_world(env_config: EnvConfig, seed: int) -> BatchedWorld:
+    """The one-world BatchedWorld of episode ``seed``, reset: the same for every controller."""
     world = BatchedWorld(env_config, num_worlds=1, seed=seed, auto_reset=False)
     world.reset()
+    return world
+
+
+def play(env_config: EnvConfig, controller: Controller, seed: int = 0, max_steps: int | None = None,
+         record: bool = False) -> PlayedEpisode:
+    """The one episode loop (render, eval, notebooks): play world seed ``seed`` to its end (or ``max_steps``)
+    with ``controller``, timing the controller and the world apart."""
+    world = episode_world(env_config, seed)
     frames = [world.frame_state(0)] if record else []
+    decide = step = 0.0
     steps = 0
     while max_steps is None or steps < max_steps:
-        result = world.step(controller(world))
+        t0 = time.perf_counter()
+        actions = controller(world)
+        t1 = time.perf_counter()
+        result = world.step(actions)
+        t2 = time.perf_counter()
+        decide += t1 - t0
+        step += t2 - t1
         steps += 1
         if record:
             frames.append(world.frame_state(0))
         if result.episode_over[0]:
             (metrics,) = world.pop_finished()
-            return metrics, frames
-    return None, frames
+            return PlayedEpisode(metrics, frames, decide, step)
+    return PlayedEpisode(None, frames, decide, step)
+
+
+def run_episode(env_config: EnvConfig, controller: Controller, seed: int = 0, max_steps: int | None = None,
+                record: bool = False) -> tuple[EpisodeMetrics | None, list[Any]]:
+    """:func:`play`, as (metrics or None if cut by max_steps, frames)."""
+    played = play(env_config, controller, seed, max_steps=max_steps, record=record)
+    return played.metrics, played.frames
 
 
 def main_render(args: Any) -> int:

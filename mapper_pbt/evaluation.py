@@ -53,13 +53,13 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from . import run_ids
 from .config import EnvConfig, ObservationConfig, WorldConfig, validate
 from .errors import ConfigError, MapperError
 from .results import ResultWriter
 from .seeds import EVAL_SEED_DOMAIN, evaluation_seed  # noqa: F401 - EVAL_SEED_DOMAIN: part of this API
 
 BUILTIN_METHODS = ("lra_star", "random")
-_RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:+-]*")
 _METHOD_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
 
 
@@ -255,11 +255,9 @@ class EvalTask:
 
 def make_world(env: EnvConfig, seed: int):
     """The one-world BatchedWorld of an evaluation episode, reset (the same for every method)."""
-    from .world import BatchedWorld
+    from .episode import episode_world
 
-    world = BatchedWorld(env, num_worlds=1, seed=seed, auto_reset=False)
-    world.reset()
-    return world
+    return episode_world(env, seed)
 
 
 def _base_row(task: EvalTask, episode: int, seed: int) -> dict[str, Any]:
@@ -281,20 +279,12 @@ def _failed_row(task: EvalTask, episode: int, seed: int, error: BaseException) -
 
 def play_episode(env: EnvConfig, controller: Callable[[Any], np.ndarray],
                  seed: int) -> tuple[Any, float, float]:
-    """Play episode ``seed`` to its end; returns (EpisodeMetrics, decision seconds, world seconds)."""
-    world = make_world(env, seed)
-    decide = step = 0.0
-    while True:
-        t0 = time.perf_counter()
-        actions = controller(world)
-        t1 = time.perf_counter()
-        result = world.step(actions)
-        t2 = time.perf_counter()
-        decide += t1 - t0
-        step += t2 - t1
-        if result.episode_over[0]:
-            (metrics,) = world.pop_finished()
-            return metrics, decide, step
+    """Play episode ``seed`` to its end (``episode.play``); returns (EpisodeMetrics, decision seconds, world
+    seconds)."""
+    from .episode import play
+
+    played = play(env, controller, seed)
+    return played.metrics, played.decide_s, played.world_s
 
 
 def run_task(task: EvalTask) -> dict[str, Any]:
@@ -554,9 +544,8 @@ def main_eval(args: Any) -> int:
     suite = load_suite(args.suite).with_episodes(args.episodes)
     methods = [parse_method(m) for m in args.method]
     run_id = args.run_id or time.strftime("eval-%Y%m%d-%H%M%S")
-    if not _RUN_ID.fullmatch(run_id) or ".." in run_id:
-        raise ConfigError(f"--run-id {run_id!r}: expected letters, digits and '_', '.', ':', '+', '-' (a "
-                          "directory name), starting with a letter or digit")
+    if not run_ids.is_valid(run_id):
+        raise ConfigError(f"--run-id {run_id!r}: expected {run_ids.EXPECTED}")
     if args.workers is not None and args.workers < 0:
         raise ConfigError(f"--workers {args.workers}: expected >= 0 (0 = in this process, no Ray)")
     run_dir = Path(args.output) / run_id

@@ -250,8 +250,8 @@ def test_evaluation_episodes_share_no_seed_with_training_episodes():
     """Every world seed a training run can use (the in-process worker of each member and the remote rollout
     workers, from the real constructors) lies below EVAL_SEED_DOMAIN; every episode seed of every suite in
     jobs/eval lies at or above it, so no evaluation episode is a training episode."""
-    from mapper_pbt.seeds import member_seed, member_seeds, rollout_worker_seed
     from mapper_pbt.rollout import RolloutWorker
+    from mapper_pbt.seeds import member_seed, member_seeds, rollout_worker_seed
 
     config = load_config(ROOT / "jobs" / "smoke.yaml", ["population.worlds_per_worker=4"])
     training: set[int] = set()
