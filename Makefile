@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 export RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER := 0
 export OMP_NUM_THREADS := 1
 
-.PHONY: setup run test lint bench results clean clean-cache pogema-venv
+.PHONY: setup run test test-fast lint bench results clean clean-cache pogema-venv
 
 $(BIN)/mapper-pbt: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,10 @@ lint: setup
 
 test: lint
 	$(BIN)/python -m pytest -q
+
+# The edit-test loop: everything but the Ray, subprocess and notebook tests (markers in pyproject.toml).
+test-fast: lint
+	$(BIN)/python -m pytest -q -m "not ray and not subprocess and not notebook"
 
 # docs/results.md, its figures and executed notebooks, from the compact eval rows committed in docs/results/
 # (packed there with `mapper-pbt report <eval run> --pack docs/results`).

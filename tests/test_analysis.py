@@ -88,16 +88,15 @@ def produced(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
     root = tmp_path_factory.mktemp("analysis")
     runs = root / "runs"
     train = cli("train", "jobs/smoke.yaml", "--output", runs, "--run-id", "smoke", "--quiet")
-    if train.returncode != 0:
-        pytest.skip(f"`mapper-pbt train jobs/smoke.yaml` does not work here (exit {train.returncode}): "
-                    f"{_last_line(train.stderr)}")
+    # A broken train or eval is a failure of every test that reads what they made, never a skip.
+    assert train.returncode == 0, (f"`mapper-pbt train jobs/smoke.yaml` failed (exit {train.returncode}): "
+                                   f"{_last_line(train.stderr)}")
     suite = root / "tiny.yaml"
     suite.write_text(TINY_SUITE)
     evaluation = cli("eval", "--suite", suite, "--method", "lra_star", "--method", "random", "--method",
                      f"mapper={runs / 'smoke'}", "--output", runs, "--run-id", "ev", "--workers", "0")
-    if evaluation.returncode != 0:
-        pytest.skip(f"`mapper-pbt eval` does not work here (exit {evaluation.returncode}): "
-                    f"{_last_line(evaluation.stderr)}")
+    assert evaluation.returncode == 0, (f"`mapper-pbt eval` failed (exit {evaluation.returncode}): "
+                                        f"{_last_line(evaluation.stderr)}")
     synthetic_run(runs / "notraj", "notraj", "jobs/ablation_no_traj.yaml")
     out = root / "report"
     made = cli("report", runs, "--out", out)
@@ -121,6 +120,7 @@ def _outputs(path: Path) -> tuple[str, list[dict]]:
 
 
 # ---------------------------------------------------------------------- the report on real results
+@pytest.mark.notebook
 def test_report_executes_every_notebook_and_saves_the_figures(produced):
     assert produced.report.returncode == 0, produced.report.stderr
     for name in NOTEBOOKS:
@@ -143,6 +143,7 @@ def test_report_executes_every_notebook_and_saves_the_figures(produced):
     assert "checkpoint" in replay and "smoke" in replay
 
 
+@pytest.mark.notebook
 def test_summary_has_the_manifest_the_generations_table_and_figure_links(produced):
     summary = (produced.out / "summary.md").read_text()
     assert "## Run `smoke` (MAPPER)" in summary and "## Run `notraj` (MAPPER w/o traj)" in summary
@@ -160,6 +161,7 @@ def test_summary_has_the_manifest_the_generations_table_and_figure_links(produce
     assert len(generations) == 3 and generations[0].startswith("generation,stage,episodes,best_success")
 
 
+@pytest.mark.notebook
 def test_table1_output_has_the_papers_numbers_beside_ours(produced):
     text, _ = _outputs(produced.out / "table1.ipynb")
     for number in PAPER_NUMBERS:
@@ -175,6 +177,7 @@ def test_table1_output_has_the_papers_numbers_beside_ours(produced):
 
 
 # ---------------------------------------------------------------------- errors and missing tables
+@pytest.mark.subprocess
 def test_a_missing_run_dir_is_exit_status_2_and_one_line(tmp_path):
     out = cli("report", tmp_path / "nowhere", timeout=60)
     assert out.returncode == 2
@@ -186,6 +189,7 @@ def test_a_missing_run_dir_is_exit_status_2_and_one_line(tmp_path):
     assert len(out.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.notebook
 def test_notebooks_say_so_when_their_table_is_missing(produced, tmp_path):
     eval_only, training_only = produced.runs / "ev", produced.runs / "notraj"
     cases = {"learning_curves": ({"RUN_DIRS": [str(eval_only)]}, "No `episodes` table"),
@@ -206,6 +210,7 @@ def test_notebooks_say_so_when_their_table_is_missing(produced, tmp_path):
     assert (out / "replay.gif").is_file() and (out / "replay_frames.png").is_file()
 
 
+@pytest.mark.notebook
 def test_report_defaults_to_run_dir_report_and_skips_what_does_not_apply(produced):
     summary, jobs = report.make_report(produced.runs / "ev", only=(), quiet=True)
     assert summary == (produced.runs / "ev" / "report" / "summary.md").resolve() and jobs == []

@@ -6,7 +6,10 @@ import json
 import subprocess
 import sys
 
+import pytest
 from PIL import Image
+
+pytestmark = pytest.mark.subprocess  # and, for `train`, Ray (test-fast leaves the whole module out)
 
 
 def cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:

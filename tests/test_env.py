@@ -70,6 +70,7 @@ def test_render_returns_an_rgb_frame():
     assert frame.shape[0] == 20 * 8 and frame.shape[1] == 20 * 8
 
 
+@pytest.mark.subprocess
 def test_the_grid_world_imports_without_torch_ray_or_compiling():
     code = ("import sys; import mapper_pbt.env, mapper_pbt.world; "
             "assert 'torch' not in sys.modules and 'ray' not in sys.modules; "

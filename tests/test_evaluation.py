@@ -74,6 +74,7 @@ def run_cli(*args: str) -> int:
 
 # ---------------------------------------------------------------------- the real command, on Ray
 @pytest.mark.ray
+@pytest.mark.subprocess
 def test_the_eval_command_runs_table1_small_for_lra_star_and_random(tmp_path):
     env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "OMP_NUM_THREADS": "1"}
     env.pop("RAY_ADDRESS", None)

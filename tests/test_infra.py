@@ -120,6 +120,7 @@ def test_every_manifest_parses(path: Path) -> None:
     assert documents(path), f"{path.name} has no YAML document"
 
 
+@pytest.mark.subprocess
 def test_cluster_launcher_config() -> None:
     (config,) = documents(LAUNCHER)
     assert config["provider"]["type"] == "aws"
@@ -155,6 +156,7 @@ def kuberay_cluster_spec(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 @pytest.mark.parametrize("path", [RAYCLUSTER, RAYJOB], ids=lambda p: p.name)
+@pytest.mark.subprocess
 def test_kuberay_manifests_pin_ray_enable_tokens_and_use_the_project_image(path: Path) -> None:
     resource, spec = kuberay_cluster_spec(path)
     assert spec["rayVersion"] == RAY
@@ -167,6 +169,7 @@ def test_kuberay_manifests_pin_ray_enable_tokens_and_use_the_project_image(path:
     assert claims and "ReadWriteMany" in claims[0]["spec"]["accessModes"]  # members on every pod write
 
 
+@pytest.mark.subprocess
 def test_rayjob_runs_the_cluster_job_with_the_submission_id_as_run_id() -> None:
     job, _ = kuberay_cluster_spec(RAYJOB)
     entrypoint = job["spec"]["entrypoint"]

@@ -21,6 +21,7 @@ lock = RunLock(sys.argv[1]); lock.acquire(); print("held", flush=True); time.sle
 """
 
 
+@pytest.mark.subprocess
 def test_a_live_holder_refuses_and_a_dead_ones_lease_is_taken_over(tmp_path):
     holder = subprocess.Popen([sys.executable, "-c", HOLD, str(tmp_path)], stdout=subprocess.PIPE, text=True)
     try:

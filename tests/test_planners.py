@@ -494,6 +494,7 @@ def test_components_agree_with_oracle_reachability(corner_cutting):
         assert not reachable(labels, goal, tuple(np.argwhere(grid)[0]))
 
 
+@pytest.mark.subprocess
 def test_importing_the_planners_compiles_nothing_and_pulls_neither_torch_nor_ray():
     code = ("import sys, mapper_pbt.planners as p; "
             "assert not p.astar_kernel.signatures and not p.distance_field_kernel.signatures; "

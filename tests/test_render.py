@@ -306,6 +306,7 @@ def test_a_failed_write_leaves_neither_the_file_nor_a_temp_file(tmp_path, monkey
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.subprocess
 def test_render_imports_neither_torch_nor_ray_nor_matplotlib() -> None:
     code = ("import sys, mapper_pbt.render; "
             "print(sorted(m for m in ('torch', 'ray', 'matplotlib') if m in sys.modules))")

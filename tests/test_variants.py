@@ -1,6 +1,7 @@
 """Every trained variant of the paper goes through the real train and eval commands: MAPPER w/o traj,
-MAPPER w/o guid and PRIMAL* (A3C), trained for a moment from their jobs/ configs, then evaluated beside LRA* on
-the first setting of the small Table I suite (one episode, with a short time limit)."""
+MAPPER w/o guid and PRIMAL* (A3C), each trained for a moment from its jobs/ config (the real CLI, on Ray), then
+evaluated beside LRA* on the first setting of the small Table I suite (one episode, with a short time limit;
+the eval command runs in this process, with --workers 0). One test per variant, so one failure hides no other."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 import yaml
 
 from mapper_pbt import results
+from mapper_pbt.cli import main as cli_main
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--set", "evolution.interval_episodes=2", "--set", "run.max_generations=1", "--set",
@@ -31,19 +33,21 @@ def cli(*args: object, timeout: float = 300) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.ray
-def test_each_variant_trains_and_runs_through_eval(tmp_path):
-    for name, (config, extra) in VARIANTS.items():
-        out = cli("train", config, *TINY, *extra, "--output", tmp_path, "--run-id", name, "--quiet")
-        assert out.returncode == 0, f"{name}: {out.stderr[-2000:]}"
-        assert len(results.read(tmp_path / name, "episodes")) >= 1
+@pytest.mark.subprocess
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_the_variant_trains_and_runs_through_eval(name, tmp_path, capsys):
+    config, extra = VARIANTS[name]
+    out = cli("train", config, *TINY, *extra, "--output", tmp_path, "--run-id", name, "--quiet")
+    assert out.returncode == 0, f"{name}: {out.stderr[-2000:]}"
+    assert len(results.read(tmp_path / name, "episodes")) >= 1
     suite = yaml.safe_load((ROOT / "jobs/eval/table1_small.yaml").read_text())
     suite["settings"] = [{**suite["settings"][0], "time_limit": 24}]
     suite_path = tmp_path / "suite.yaml"
     suite_path.write_text(yaml.safe_dump(suite))
-    methods = [f"--method={name}={tmp_path / name}" for name in VARIANTS] + ["--method=lra_star"]
-    out = cli("eval", "--suite", suite_path, *methods, "--output", tmp_path, "--run-id", "ev", "--workers", "0")
-    assert out.returncode == 0, out.stderr[-2000:]
+    code = cli_main(["eval", "--suite", str(suite_path), f"--method={name}={tmp_path / name}", "--method=lra_star",
+                     "--output", str(tmp_path), "--run-id", "ev", "--workers", "0"])
+    assert code == 0, capsys.readouterr().err[-2000:]
     rows = results.read(tmp_path / "ev", "eval")
-    assert sorted(rows["method"].unique()) == sorted([*VARIANTS, "lra_star"])
+    assert sorted(rows["method"].unique()) == sorted([name, "lra_star"])
     assert (rows["status"] == "ok").all(), rows[["method", "status", "error"]]
     assert set(rows["setting"]) == {suite["settings"][0]["name"]}
