@@ -31,6 +31,7 @@ from .planners.astar import (
     HEURISTIC_OCTILE,
     Blockers,
     astar_search,
+    corners_allow,
     distance_field_into,
     move_cost,
 )
@@ -81,7 +82,7 @@ def _permutation(state, b, out, n):
 # Step 2 of the architecture: dynamic obstacles (LRA*)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _blocks(code, me, cooperative):
     """Whether an obstacle (code ``me``) respects the entity ``code``: other obstacles always, agents when
     cooperative."""
@@ -128,6 +129,7 @@ def dynamic_obstacles_propose(s, rules):
     pad = rules.pad
     for b in range(n_worlds):
         m = s.map_of[b]
+        cost = s.cost[b]
         for k in range(n_dyn):
             r, c = s.dyn_pos[b, k, 0], s.dyn_pos[b, k, 1]
             if r == s.dyn_prev[b, k, 0] and c == s.dyn_prev[b, k, 1]:
@@ -151,10 +153,10 @@ def dynamic_obstacles_propose(s, rules):
                 nr, nc = r + DR[a], c + DC[a]
                 if nr < 0 or nr >= height or nc < 0 or nc >= width:
                     continue
-                w = move_cost(s.cost[b], r, c, DR[a], DC[a], STEP_LENGTHS[a], rules.corner_cutting)
-                if not w < np.inf:
+                cn = cost[nr, nc]  # move_cost from the obstacle's (passable) cell, its tests written out
+                if not cn < np.inf or not corners_allow(cost, r, c, DR[a], DC[a], rules.corner_cutting):
                     continue
-                value = w + field[nr * width + nc]
+                value = STEP_LENGTHS[a] * cn + field[nr * width + nc]
                 if value < best:
                     best = value
                     br, bc = nr, nc
@@ -171,8 +173,8 @@ def dynamic_obstacles_propose(s, rules):
             s.replans[b] += 1
             p = s.dyn_slot[b, k]
             blockers = Blockers(s.occupancy[b], pad, me, cooperative, rules.dynamic_view_radius)
-            length, _ = astar_search(s.cost[b], r, c, goal_r, goal_c, rules.corner_cutting, HEURISTIC_LANDMARKS,
-                                     s.cost[b], s.goal_fields[m, p : p + 1], rules.repair_expansions, blockers,
+            length, _ = astar_search(cost, r, c, goal_r, goal_c, rules.corner_cutting, HEURISTIC_LANDMARKS,
+                                     cost, s.goal_fields[m, p : p + 1], rules.repair_expansions, blockers,
                                      True, s.search, s.path_buf)
             if length >= 2:
                 s.dyn_next[b, k, 0] = s.path_buf[1, 0]
@@ -183,7 +185,7 @@ def dynamic_obstacles_propose(s, rules):
 # Step 3: conflicts and moves
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _crosses(s, b, pr, pc, dr, dc, pad):
     """The diagonal move from padded (pr, pc) by (dr, dc) crosses an already claimed diagonal move.
 
@@ -430,7 +432,7 @@ def plan_reference_paths(s, rules, b, starts, goals, landmarks):
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _no_blockers(s):
     return Blockers(s.occupancy[0], 0, 0, False, -1)
 
@@ -442,7 +444,7 @@ def _plan_static(s, rules, b, r, c, goal_r, goal_c):
                         s.goal_fields[0, :0], 0, _no_blockers(s), False, s.search, s.path_buf)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _copy_path(s, b, i, length):
     length = min(length, s.path.shape[2])
     for p in range(length):

@@ -13,6 +13,7 @@ Occupancy codes (``occupancy``): 0 empty, ``i + 1`` agent i, ``-(k + 1)`` dynami
 
 from __future__ import annotations
 
+from collections import namedtuple
 from typing import NamedTuple
 
 import numpy as np
@@ -117,3 +118,35 @@ class StepRules(NamedTuple):
     oscillation_on_wait: bool
     off_route_weight: float  # lambda: times the distance to the nearest reference-path cell
     r_goal: float  # Table II: reaching the goal, once
+
+
+# Each phase is called with only the fields it reads: numba unboxes every array of an argument on every call
+# (a fraction of a microsecond each), so handing all of WorldState to each of the four calls of a step would
+# cost more than a small world's whole step. These tuples hold the same arrays under the same names, so the
+# phases read ``s.agent_pos`` whichever they get; ``phase_states`` builds them once.
+DynamicObstaclesState = namedtuple("DynamicObstaclesState", [
+    "cost", "labels", "map_of", "pool_cells", "pool_count", "goal_fields", "field_ready", "occupancy", "dyn_pos",
+    "dyn_prev", "dyn_next", "dyn_goal", "dyn_cooperative", "dyn_slot", "dyn_wait", "dyn_rng", "replans",
+    "goal_draws", "search", "path_buf"])
+MoveAndScoreState = namedtuple("MoveAndScoreState", [
+    "cost_pad", "occupancy", "claim", "stamp", "agent_pos", "agent_prev", "agent_target", "agent_goal",
+    "agent_done", "agent_visible", "agent_visible_prev", "dyn_pos", "dyn_prev", "dyn_next", "dyn_target",
+    "rng_state", "order_buf", "actions", "reward", "reached", "acted", "collision", "moved", "episode_return",
+    "collision_counts", "reach_time", "t", "hist_agent", "hist_dyn", "hist_count", "path", "path_len"])
+GuidanceState = namedtuple("GuidanceState", [
+    "cost", "occupancy", "agent_pos", "agent_goal", "agent_done", "t", "path", "path_len", "waypoint_index",
+    "waypoint", "work_cost", "search", "path_buf", "goal_fields"])
+ObservationState = namedtuple("ObservationState", [
+    "static_pad", "agent_pos", "agent_visible", "dyn_pos", "hist_agent", "hist_dyn", "hist_count", "path",
+    "path_len", "waypoint", "agent_goal", "obj_buf", "traj_buf", "images", "vectors"])
+
+#: The state each phase kernel of ``_kernels`` takes (plan_reference_paths takes the guidance's).
+PHASE_STATES = {"dynamic_obstacles_propose": DynamicObstaclesState, "move_and_score": MoveAndScoreState,
+                "update_guidance": GuidanceState, "plan_reference_paths": GuidanceState,
+                "build_observations": ObservationState}
+
+
+def phase_states(state: WorldState) -> dict[str, tuple]:
+    """Every phase's view of ``state`` (the same arrays), by kernel name."""
+    return {name: cls(**{field: getattr(state, field) for field in cls._fields})
+            for name, cls in PHASE_STATES.items()}

@@ -39,7 +39,7 @@ from .maps import GridMap, load_map
 from .planners.astar import HEURISTIC_EUCLIDEAN, HEURISTIC_OCTILE, search_scratch
 from .planners.connectivity import components
 from .seeds import episode_rng, goal_pool_rng
-from .state import StepRules, WorldState
+from .state import StepRules, WorldState, phase_states
 from .tasks import Task, sample_task
 
 COLLISION_KINDS = ("static", "agent", "dynamic")
@@ -96,16 +96,19 @@ def _kernels():
 
 
 class _Phase:
-    """A phase kernel called with arguments of the same types every time (the world's state and rules, and
-    integers). The first call goes through numba's dispatcher, which compiles or loads the kernel and checks
-    the types; later calls go straight to that compiled entry point. The dispatcher would otherwise type the
-    state tuple field by field in Python on every call, several times the cost of a small world's step."""
+    """A phase kernel bound to its state view and the rules, called with further integers (or arrays) of the
+    same types every time. The first call goes through numba's dispatcher, which compiles or loads the kernel
+    and checks the types; later calls go straight to that compiled entry point. The dispatcher would otherwise
+    type the state tuple field by field in Python on every call, several times the cost of a small world's
+    step."""
 
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, state: tuple, rules: StepRules) -> None:
         self.name = name
+        self.bound = (state, rules)
         self.entry = None
 
-    def __call__(self, *args):
+    def __call__(self, *extra):
+        args = self.bound + extra
         if self.entry is None:
             kernel = getattr(_kernels(), self.name)
             result = kernel(*args)
@@ -325,9 +328,7 @@ class BatchedWorld:
         self.episode_over = np.zeros(B, dtype=np.bool_)
         self.time_limit = np.ones(B, dtype=np.int64)
         self.landmarks: np.ndarray | None = None  # built on the first reset (needs the compiled kernels)
-        self._phases = {name: _Phase(name) for name in ("dynamic_obstacles_propose", "move_and_score",
-                                                        "update_guidance", "build_observations",
-                                                        "plan_reference_paths")}
+        self._phases = {name: _Phase(name, view, self.rules) for name, view in phase_states(state).items()}
 
     # ------------------------------------------------------------------ episodes
     @property
@@ -394,8 +395,7 @@ class BatchedWorld:
         self.hist_count[b] = 0
         starts = np.ascontiguousarray(task.agent_starts, dtype=np.int64)
         goals = np.ascontiguousarray(task.agent_goals, dtype=np.int64)
-        failed = self._phases["plan_reference_paths"](self.state, self.rules, b, starts, goals,
-                                                      self._landmarks_of(b))
+        failed = self._phases["plan_reference_paths"](b, starts, goals, self._landmarks_of(b))
         if failed >= 0:
             (sr, sc), (gr, gc) = task.agent_starts[failed], task.agent_goals[failed]
             raise MapError(f"task: agent {failed} has no path from (row {sr}, col {sc}) to (row {gr}, col {gc})")
@@ -428,9 +428,9 @@ class BatchedWorld:
             raise ValueError(f"actions: values must lie in 0..8, got {self.actions.min()}..{self.actions.max()}")
         wcfg = self.config.world
         t0 = time.perf_counter()
-        self._phases["dynamic_obstacles_propose"](self.state, self.rules)
+        self._phases["dynamic_obstacles_propose"]()
         t1 = time.perf_counter()
-        self._phases["move_and_score"](self.state, self.rules)  # also advances t
+        self._phases["move_and_score"]()  # also advances t
         needed = math.ceil(wcfg.done_fraction * self.num_agents - 1e-9)
         self.episode_over[:] = (self.agent_done.sum(axis=1) >= needed) | (self.t >= self.time_limit)
         np.logical_or(self.reached, self.episode_over[:, None] & self.acted, out=self.done)
@@ -451,12 +451,12 @@ class BatchedWorld:
 
     def _update_guidance(self, lo: int, hi: int) -> None:
         t0 = time.perf_counter()
-        self._phases["update_guidance"](self.state, self.rules, lo, hi)
+        self._phases["update_guidance"](lo, hi)
         self.timings["guidance"] += time.perf_counter() - t0
 
     def _observe(self) -> None:
         t0 = time.perf_counter()
-        self._phases["build_observations"](self.state, self.rules)
+        self._phases["build_observations"]()
         self.timings["observation"] += time.perf_counter() - t0
 
     def _metrics(self, b: int) -> EpisodeMetrics:

@@ -42,17 +42,26 @@ _INF = np.inf
 # The move rule, shared with dstar_lite, connectivity and the world step.
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
+def corners_allow(cost, r, c, dr, dc, corner_cutting):
+    """The corner half of the move rule: a diagonal move from (r, c) by (dr, dc) without corner cutting needs
+    both cells it passes by passable."""
+    if dr == 0 or dc == 0 or corner_cutting:
+        return True
+    return cost[r + dr, c] < _INF and cost[r, c + dc] < _INF
+
+
+@numba.njit(cache=True, inline="always")
 def move_cost(cost, r, c, dr, dc, step, corner_cutting):
-    """Cost of the move (r, c) -> (r + dr, c + dc), inf when not allowed. Both cells must be in bounds."""
+    """Cost of the move (r, c) -> (r + dr, c + dc), inf when not allowed. Both cells must be in bounds.
+
+    The one move rule: both cells passable and ``corners_allow``; the cost is step_length x the entered cell's
+    cost. Hot loops that have read the cells' costs already apply the same two tests themselves."""
     if not cost[r, c] < _INF:  # also rejects NaN
         return _INF
     target = cost[r + dr, c + dc]
-    if not target < _INF:
+    if not target < _INF or not corners_allow(cost, r, c, dr, dc, corner_cutting):
         return _INF
-    if dr != 0 and dc != 0 and not corner_cutting:
-        if not (cost[r + dr, c] < _INF and cost[r, c + dc] < _INF):
-            return _INF
     return step * target
 
 
@@ -76,12 +85,18 @@ class SearchScratch(NamedTuple):
     parent: np.ndarray  # int64[cells]: the cell each was reached from
     stamp_of: np.ndarray  # int64[cells]: the search that last wrote g and parent; others read as unvisited
     stamp: np.ndarray  # int64[1]: the current search's stamp
-    keys: np.ndarray  # float64[8 * cells + 16, 4]: the heap (``heap``); every search pushes at most 8 per cell
+    # The heap (``heap``), 8 * cells + 16 slots: a search with a consistent heuristic pushes at most 8 per cell.
+    heap_0: np.ndarray  # float64: f (A*) or d (distance field)
+    heap_1: np.ndarray  # float64: h
+    heap_2: np.ndarray  # float64: g (A* with the planners' rule), else 0
+    heap_cell: np.ndarray  # int64
 
 
 def search_scratch(cells: int) -> SearchScratch:
+    slots = 8 * cells + 16
     return SearchScratch(np.zeros(cells), np.zeros(cells, dtype=np.int64), np.zeros(cells, dtype=np.int64),
-                         np.zeros(1, dtype=np.int64), np.zeros((8 * cells + 16, 4)))
+                         np.zeros(1, dtype=np.int64), np.zeros(slots), np.zeros(slots), np.zeros(slots),
+                         np.zeros(slots, dtype=np.int64))
 
 
 class Blockers(NamedTuple):
@@ -100,7 +115,7 @@ def no_blockers() -> Blockers:
     return Blockers(np.zeros((1, 1), dtype=np.int32), 0, 0, False, -1)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _blocked(blockers, start_r, start_c, r, c):
     if blockers.radius < 0 or abs(r - start_r) > blockers.radius or abs(c - start_c) > blockers.radius:
         return False
@@ -108,7 +123,7 @@ def _blocked(blockers, start_r, start_c, r, c):
     return (e < 0 and e != blockers.self_code) or (e > 0 and blockers.agents)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _heuristic(heuristic, h_field, landmarks, landmark_goal, r, c, width, goal_r, goal_c):
     if heuristic == HEURISTIC_FIELD:
         return h_field[r, c]
@@ -139,7 +154,8 @@ def astar_search(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heurist
 
     Returns (0, inf) when the goal is unreachable, start or goal is impassable or outside the grid, or the
     search expanded ``max_expand`` cells (<= 0: no budget) without reaching it; (1, 0.0) when start == goal;
-    (-1, path_cost) when the path has more cells than ``out_path`` has rows.
+    (-1, path_cost) when the path has more cells than ``out_path`` has rows; (-2, inf) when the heap is full,
+    which only an inconsistent ``h_field`` can cause (8 slots per cell hold any consistent search).
 
     ``heuristic``: ``HEURISTIC_OCTILE``, ``HEURISTIC_EUCLIDEAN``, ``HEURISTIC_FIELD`` (an admissible
     ``h_field[H, W]``; cells where it is inf are skipped as unreachable) or ``HEURISTIC_LANDMARKS`` (the larger
@@ -176,18 +192,18 @@ def astar_search(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heurist
     h_start = _heuristic(heuristic, h_field, landmarks, landmark_goal, start_r, start_c, width, goal_r, goal_c)
     if not h_start < _INF:
         return 0, _INF
-    g, parent, stamp_of, stamp_box, keys = scratch
+    g, parent, stamp_of, stamp_box, heap_0, heap_1, heap_2, heap_cell = scratch
     stamp_box[0] += 1
     stamp = stamp_box[0]
     improvement = 1e-12 if tolerant else 0.0
     g[start] = 0.0
     parent[start] = -1
     stamp_of[start] = stamp
-    keys, size = heap_push(keys, 0, h_start, h_start, 0.0, start)
+    size = heap_push(heap_0, heap_1, heap_2, heap_cell, 0, h_start, h_start, 0.0, start)
     expanded = 0
     found = False
     while size > 0:
-        f_u, h_u, g_entry, u, size = heap_pop(keys, size)
+        f_u, h_u, g_entry, u, size = heap_pop(heap_0, heap_1, heap_2, heap_cell, size)
         g_u = g[u]
         if tolerant:
             if f_u - h_u > g_u + 1e-9:
@@ -202,18 +218,20 @@ def astar_search(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heurist
             break
         ur = u // width
         uc = u - ur * width
-        for k in range(8):
+        for k in range(8):  # move_cost from the passable u, its two tests written out (module doc)
             dr = MOVE_DELTAS[k, 0]
             dc = MOVE_DELTAS[k, 1]
             vr = ur + dr
             vc = uc + dc
             if vr < 0 or vr >= height or vc < 0 or vc >= width:
                 continue
-            w = move_cost(cost, ur, uc, dr, dc, MOVE_LENGTHS[k], corner_cutting)
-            if not w < _INF or _blocked(blockers, start_r, start_c, vr, vc):
+            cv = cost[vr, vc]
+            if not cv < _INF or not corners_allow(cost, ur, uc, dr, dc, corner_cutting):
+                continue
+            if _blocked(blockers, start_r, start_c, vr, vc):
                 continue
             v = vr * width + vc
-            g_v = g_u + w
+            g_v = g_u + MOVE_LENGTHS[k] * cv
             if stamp_of[v] != stamp or g_v < g[v] - improvement:
                 h_v = _heuristic(heuristic, h_field, landmarks, landmark_goal, vr, vc, width, goal_r, goal_c)
                 if not h_v < _INF:
@@ -221,7 +239,10 @@ def astar_search(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heurist
                 stamp_of[v] = stamp
                 g[v] = g_v
                 parent[v] = u
-                keys, size = heap_push(keys, size, g_v + h_v, h_v, 0.0 if tolerant else g_v, v)
+                if size == heap_cell.shape[0]:  # only with an inconsistent h_field (astar_kernel retries)
+                    return -2, _INF
+                size = heap_push(heap_0, heap_1, heap_2, heap_cell, size, g_v + h_v, h_v, 0.0 if tolerant else g_v,
+                                 v)
     if not found:
         return 0, _INF
     length = 1
@@ -249,11 +270,18 @@ def astar_kernel(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heurist
     """
     height, width = cost.shape
     cells = height * width
-    scratch = (np.zeros(cells), np.zeros(cells, dtype=np.int64), np.zeros(cells, dtype=np.int64),
-               np.zeros(1, dtype=np.int64), np.empty((min(cells, 1024) + 16, 4)))
+    slots = 8 * cells + 16
     blockers = Blockers(np.zeros((1, 1), dtype=np.int32), 0, 0, False, -1)
-    return astar_search(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heuristic, h_field,
-                        np.zeros((0, 1), dtype=np.float32), 0, blockers, False, scratch, out_path)
+    while True:
+        scratch = (np.zeros(cells), np.zeros(cells, dtype=np.int64), np.zeros(cells, dtype=np.int64),
+                   np.zeros(1, dtype=np.int64), np.empty(slots), np.empty(slots), np.empty(slots),
+                   np.empty(slots, dtype=np.int64))
+        length, path_cost = astar_search(cost, start_r, start_c, goal_r, goal_c, corner_cutting, heuristic,
+                                         h_field, np.zeros((0, 1), dtype=np.float32), 0, blockers, False, scratch,
+                                         out_path)
+        if length != -2:
+            return length, path_cost
+        slots *= 4  # an inconsistent h_field reopened cells: again with a larger heap
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -270,38 +298,41 @@ def distance_field_into(cost, goal_r, goal_c, corner_cutting, tolerant, scratch,
     out[:] = _INF
     if not (0 <= goal_r < height and 0 <= goal_c < width):
         return
-    g, _, stamp_of, stamp_box, keys = scratch
+    g, _, stamp_of, stamp_box, heap_0, heap_1, heap_2, heap_cell = scratch
     stamp_box[0] += 1
     stamp = stamp_box[0]
     improvement = 1e-12 if tolerant else 0.0
     goal = goal_r * width + goal_c
     g[goal] = 0.0
     stamp_of[goal] = stamp
-    keys, size = heap_push(keys, 0, 0.0, 0.0, 0.0, goal)
+    size = heap_push(heap_0, heap_1, heap_2, heap_cell, 0, 0.0, 0.0, 0.0, goal)
     while size > 0:
-        d_u, _, _, u, size = heap_pop(keys, size)
+        d_u, _, _, u, size = heap_pop(heap_0, heap_1, heap_2, heap_cell, size)
         if d_u > g[u]:
             continue
         out[u] = g[u]
         ur = u // width
         uc = u - ur * width
+        cu = cost[ur, uc]
+        if not cu < _INF:
+            continue  # an impassable goal: nothing enters it
         for k in range(8):
-            # s = u - delta is a predecessor: the move s -> u has delta (dr, dc) and the same corner cells.
+            # s = u - delta is a predecessor: the move s -> u (move_cost, its tests written out) enters u.
             dr = MOVE_DELTAS[k, 0]
             dc = MOVE_DELTAS[k, 1]
             sr = ur - dr
             sc = uc - dc
-            if sr < 0 or sr >= height or sc < 0 or sc >= width:
+            if sr < 0 or sr >= height or sc < 0 or sc >= width or not cost[sr, sc] < _INF:
                 continue
-            w = move_cost(cost, sr, sc, dr, dc, MOVE_LENGTHS[k], corner_cutting)
-            if not w < _INF:
+            if not corners_allow(cost, sr, sc, dr, dc, corner_cutting):
                 continue
             s = sr * width + sc
-            d_s = d_u + w
+            d_s = d_u + MOVE_LENGTHS[k] * cu
             if stamp_of[s] != stamp or d_s < g[s] - improvement:
                 stamp_of[s] = stamp
                 g[s] = d_s
-                keys, size = heap_push(keys, size, d_s, 0.0, 0.0, s)
+                if size < heap_cell.shape[0]:  # always: a cell is pushed at most once per settled neighbour
+                    size = heap_push(heap_0, heap_1, heap_2, heap_cell, size, d_s, 0.0, 0.0, s)
 
 
 @numba.njit(cache=True)
@@ -309,8 +340,10 @@ def distance_field_kernel(cost, goal_r, goal_c, corner_cutting, out):
     """``distance_field_into`` with the planners' rule into ``out[H, W]`` (float64), on scratch of its own."""
     height, width = cost.shape
     cells = height * width
+    slots = 8 * cells + 16
     scratch = (np.zeros(cells), np.zeros(1, dtype=np.int64), np.zeros(cells, dtype=np.int64),
-               np.zeros(1, dtype=np.int64), np.empty((min(cells, 1024) + 16, 4)))
+               np.zeros(1, dtype=np.int64), np.empty(slots), np.empty(slots), np.empty(slots),
+               np.empty(slots, dtype=np.int64))
     distance_field_into(cost, goal_r, goal_c, corner_cutting, False, scratch, out.reshape(-1))
 
 
