@@ -21,6 +21,7 @@ import pytest
 from PIL import Image
 
 from mapper_pbt import report, results
+from mapper_pbt.cli import main as cli_main
 from mapper_pbt.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,10 +94,10 @@ def produced(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
                                    f"{_last_line(train.stderr)}")
     suite = root / "tiny.yaml"
     suite.write_text(TINY_SUITE)
-    evaluation = cli("eval", "--suite", suite, "--method", "lra_star", "--method", "random", "--method",
-                     f"mapper={runs / 'smoke'}", "--output", runs, "--run-id", "ev", "--workers", "0")
-    assert evaluation.returncode == 0, (f"`mapper-pbt eval` failed (exit {evaluation.returncode}): "
-                                        f"{_last_line(evaluation.stderr)}")
+    # The eval command in this process (--workers 0): one interpreter start less than a subprocess.
+    code = cli_main(["eval", "--suite", str(suite), "--method", "lra_star", "--method", "random", "--method",
+                     f"mapper={runs / 'smoke'}", "--output", str(runs), "--run-id", "ev", "--workers", "0"])
+    assert code == 0, "`mapper-pbt eval` failed in the analysis fixture"
     synthetic_run(runs / "notraj", "notraj", "jobs/ablation_no_traj.yaml")
     out = root / "report"
     made = cli("report", runs, "--out", out)
