@@ -74,6 +74,7 @@ def run_cli(*args: str) -> int:
 
 # ---------------------------------------------------------------------- the real command, on Ray
 @pytest.mark.ray
+@pytest.mark.subprocess
 def test_the_eval_command_runs_table1_small_for_lra_star_and_random(tmp_path):
     env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "OMP_NUM_THREADS": "1"}
     env.pop("RAY_ADDRESS", None)
@@ -112,7 +113,7 @@ def test_every_method_meets_the_same_episode(tmp_path):
     assert env_policy.world == env_lra.world
     seed = episode_seed(suite.seed, setting.name, 0)
     a, b = make_world(env_lra, seed), make_world(env_policy, seed)
-    for name in ("agent_start", "agent_goal", "dyn_pos", "dyn_coop"):
+    for name in ("agent_start", "agent_goal", "dyn_pos", "dyn_cooperative"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     a.step(np.zeros(a.num_agents, dtype=np.int64))
     b.step(np.random.default_rng(0).integers(0, 9, size=b.num_agents))
@@ -250,9 +251,8 @@ def test_evaluation_episodes_share_no_seed_with_training_episodes():
     """Every world seed a training run can use (the in-process worker of each member and the remote rollout
     workers, from the real constructors) lies below EVAL_SEED_DOMAIN; every episode seed of every suite in
     jobs/eval lies at or above it, so no evaluation episode is a training episode."""
-    from mapper_pbt.member import member_seed, member_seeds
-    from mapper_pbt.remote import rollout_worker_seed
     from mapper_pbt.rollout import RolloutWorker
+    from mapper_pbt.seeds import member_seed, member_seeds, rollout_worker_seed
 
     config = load_config(ROOT / "jobs" / "smoke.yaml", ["population.worlds_per_worker=4"])
     training: set[int] = set()
