@@ -132,6 +132,7 @@ def test_bad_parameters_are_one_line_errors(kind, params, words):
     assert words in str(error.value) and "\n" not in str(error.value)
 
 
+@pytest.mark.subprocess
 def test_the_cli_writes_a_map_the_world_loads_and_render_draws(tmp_path):
     out = tmp_path / "site.map"
     cli = [sys.executable, "-m", "mapper_pbt.cli"]
@@ -153,6 +154,7 @@ def test_the_cli_writes_a_map_the_world_loads_and_render_draws(tmp_path):
     assert "Traceback" not in bad.stderr
 
 
+@pytest.mark.subprocess
 def test_maps_without_a_subcommand_still_lists_the_bundled_maps():
     done = subprocess.run([sys.executable, "-m", "mapper_pbt.cli", "maps"], capture_output=True, text=True,
                           check=True)
