@@ -41,7 +41,6 @@ import argparse
 import datetime as dt
 import json
 import os
-import re
 import shlex
 import signal
 import subprocess
@@ -53,14 +52,12 @@ from typing import Any
 
 import numpy as np
 
-from . import checkpoint, results
+from . import checkpoint, results, run_ids
 from .config import Config, load_config
 from .errors import MapperError
 from .files import WriteError, check_writable
 from .lock import RunLock
 from .storage import Location, location
-
-_RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:+-]*")
 
 
 class TrainError(MapperError, RuntimeError):
@@ -95,9 +92,8 @@ def choose_run_id(args: argparse.Namespace, environ: Mapping[str, str] | None = 
     if args.resume and args.run_id and args.resume != args.run_id:
         raise TrainError(f"--run-id {args.run_id!r} and --resume {args.resume!r}: expected one run id")
     run_id = args.resume or args.run_id or submission_id(environ) or time.strftime("%Y%m%d-%H%M%S")
-    if not _RUN_ID.fullmatch(run_id) or ".." in run_id:
-        raise TrainError(f"run id {run_id!r}: expected letters, digits and '_', '.', ':', '+', '-' (a "
-                         "directory name), starting with a letter or digit")
+    if not run_ids.is_valid(run_id):
+        raise TrainError(f"run id {run_id!r}: expected {run_ids.EXPECTED}")
     return run_id
 
 
