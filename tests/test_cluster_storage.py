@@ -18,7 +18,7 @@ from servers import end_group, exported, moto_s3, ray_cluster
 
 from mapper_pbt import results, storage
 
-pytestmark = [pytest.mark.slow, pytest.mark.ray]
+pytestmark = [pytest.mark.ray, pytest.mark.subprocess]
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "jobs" / "smoke.yaml"

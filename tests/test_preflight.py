@@ -83,6 +83,7 @@ def test_a_failed_connect_leaves_no_half_made_run(tmp_path, capsys):
 
 
 @pytest.mark.ray
+@pytest.mark.subprocess
 def test_gpus_asked_of_a_machine_without_them_is_one_clear_error(tmp_path):
     done = cli("train", str(SMOKE), "--set", "population.member_gpus=0.5", "--output", str(tmp_path),
                "--run-id", "gpu", timeout=240)
