@@ -594,22 +594,28 @@ class NotebookJob:
     outputs: list[Path] = field(default_factory=list)
 
 
+def _notebook_path(path: Any) -> str:
+    """A run's path as a notebook parameter: local paths absolute (the notebooks run in their own working
+    directory, so `make results`' relative docs/results would not resolve there), URIs as they are."""
+    return str(Path(path).resolve()) if isinstance(path, Path) else str(path)
+
+
 def plan_notebooks(runs: Sequence[RunInfo], out_dir: Path) -> list[NotebookJob]:
     """The notebooks that apply to the tables present, with their parameters."""
-    out = str(out_dir)
+    out = _notebook_path(out_dir)
     training = [r for r in runs if r.is_training]
     evals = [r for r in runs if "eval" in r.tables]
     jobs: list[NotebookJob] = []
-    with_episodes = [str(r.path) for r in training if "episodes" in r.tables]
+    with_episodes = [_notebook_path(r.path) for r in training if "episodes" in r.tables]
     if with_episodes:
         jobs.append(NotebookJob("learning_curves", {"RUN_DIRS": with_episodes, "OUT_DIR": out},
                                 f"episodes table in {len(with_episodes)} run(s)"))
-    with_selection = [str(r.path) for r in training if "selection" in r.tables]
+    with_selection = [_notebook_path(r.path) for r in training if "selection" in r.tables]
     if with_selection:
         jobs.append(NotebookJob("lineage", {"RUN_DIRS": with_selection, "OUT_DIR": out},
                                 f"selection table in {len(with_selection)} run(s)"))
     if evals:
-        eval_dirs = [str(r.path) for r in evals]
+        eval_dirs = [_notebook_path(r.path) for r in evals]
         jobs.append(NotebookJob("table1", {"EVAL_DIRS": eval_dirs, "OUT_DIR": out},
                                 f"eval table in {len(evals)} director{'y' if len(evals) == 1 else 'ies'}"))
         sweeps = goal_range_suites(read_runs(evals, "eval"))
@@ -802,6 +808,8 @@ def eval_section(run: RunInfo) -> list[str]:
     lines = []
     for suite, rows in summary.groupby("suite", sort=False):
         order = list(dict.fromkeys(rows["setting"]))
+        # a learned policy's sampled and greedy rows are two methods here, never averaged together
+        rows = rows.assign(method=[method_column(m, a) for m, a in zip(rows["method"], rows["acting"], strict=True)])
         success = rows.pivot_table(index="method", columns="setting", values="success_rate", aggfunc="mean")
         success = success.reindex(columns=order)
         collisions = rows.pivot_table(index="method", columns="setting", values="collision_rate", aggfunc="mean")
