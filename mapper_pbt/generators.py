@@ -142,6 +142,17 @@ def _digest(params: Mapping[str, Any]) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:8]
 
 
+def parse_value(text: str) -> float | tuple[float, float]:
+    """A parameter's value as written in a spec or on the command line: a number, or a range ``LOW..HIGH``
+    (``LOW,HIGH`` too); whole numbers come back as ints. ValueError otherwise."""
+    parts = text.split("..") if ".." in text else text.split(",")
+    if len(parts) > 2:
+        raise ValueError(text)
+    numbers = [float(v) for v in parts]
+    numbers = [int(v) if v.is_integer() else v for v in numbers]
+    return numbers[0] if len(numbers) == 1 else (numbers[0], numbers[1])
+
+
 def parse_spec(spec: str) -> tuple[str, dict[str, Any], int | None]:
     """``generate:KIND?NAME=VALUE&...`` -> (kind, parameters, seed or None); VALUE is a number or LOW..HIGH.
     Checks the kind, the names and the ranges (MapError naming the part)."""
@@ -155,18 +166,15 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any], int | None]:
         if not sep or not name:
             raise MapError(f"map {spec!r}: {part!r} is not NAME=VALUE")
         try:
-            numbers = [float(v) for v in value.split("..")]
+            parsed = parse_value(value)
         except ValueError:
             raise MapError(f"map {spec!r}: {name} = {value!r}; expected a number or LOW..HIGH") from None
-        numbers = [int(v) if v.is_integer() else v for v in numbers]
-        if len(numbers) > 2:
-            raise MapError(f"map {spec!r}: {name} = {value!r}; expected a number or LOW..HIGH")
         if name == "seed":
-            if len(numbers) != 1 or not isinstance(numbers[0], int) or numbers[0] < 0:
+            if not isinstance(parsed, int) or parsed < 0:
                 raise MapError(f"map {spec!r}: seed = {value!r}; expected an integer >= 0")
-            seed = int(numbers[0])
+            seed = parsed
             continue
-        params[name] = numbers[0] if len(numbers) == 1 else tuple(numbers)
+        params[name] = parsed
     try:
         resolve(kind, params, 0 if seed is None else seed)  # checks the kind, the names and the ranges
     except MapError as error:
@@ -316,13 +324,9 @@ def _parse_param(text: str) -> tuple[str, Any]:
     if not sep or not name:
         raise MapError(f"--param {text!r}: expected NAME=VALUE or NAME=LOW,HIGH")
     try:
-        numbers = [float(v) for v in value.split(",")]
+        return name.strip(), parse_value(value)
     except ValueError:
-        raise MapError(f"--param {text!r}: value {value!r} is not a number or a LOW,HIGH pair") from None
-    numbers = [int(v) if v.is_integer() else v for v in numbers]
-    if len(numbers) > 2:
-        raise MapError(f"--param {text!r}: expected one number or a LOW,HIGH pair, got {len(numbers)} numbers")
-    return name.strip(), numbers[0] if len(numbers) == 1 else tuple(numbers)
+        raise MapError(f"--param {text!r}: value {value!r} is not a number or a LOW,HIGH (LOW..HIGH) pair") from None
 
 
 def main_maps(args: Any) -> int:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import heapq
 import math
 import subprocess
 import sys
@@ -31,7 +30,6 @@ from mapper_pbt.planners.astar import (
     distance_field_into,
     search_scratch,
 )
-from mapper_pbt.planners.oracle import moves as oracle_moves
 from mapper_pbt.planners.oracle import oracle_cost, oracle_costs
 
 WEIGHTS = np.array([1.0, 2.0, 5.0, 500.0])
@@ -183,24 +181,6 @@ def occupancy_around(rng, costs, start, pad):
     return occupancy
 
 
-def oracle_cost_around(costs, blocked: set, start, goal, corner_cutting) -> float:
-    """Forward Dijkstra over the oracle's static moves, never entering a cell of ``blocked``: entities close
-    cells but do not make corners (the world's rule: corners are cut only by static obstacles)."""
-    best, done, queue = {start: 0.0}, set(), [(0.0, start)]
-    while queue:
-        dist, cell = heapq.heappop(queue)
-        if cell == goal:
-            return dist
-        if cell in done:
-            continue
-        done.add(cell)
-        for nxt, step_cost in oracle_moves(costs, cell, corner_cutting):
-            if nxt not in blocked and dist + step_cost < best.get(nxt, math.inf):
-                best[nxt] = dist + step_cost
-                heapq.heappush(queue, (dist + step_cost, nxt))
-    return math.inf
-
-
 @pytest.mark.parametrize("tolerant", [True, False])
 @pytest.mark.parametrize("corner_cutting", [False, True])
 def test_the_repair_around_occupied_cells_is_optimal_against_the_oracle(corner_cutting, tolerant):
@@ -228,7 +208,7 @@ def test_the_repair_around_occupied_cells_is_optimal_against_the_oracle(corner_c
                 blocked.add((int(r), int(c)))
         field = np.empty(costs.size, dtype=np.float32)
         distance_field_into(costs, goal[0], goal[1], corner_cutting, True, search_scratch(costs.size), field)
-        truth = oracle_cost_around(costs, blocked, start, goal, corner_cutting)
+        truth = oracle_cost(costs, start, goal, corner_cutting, blocked=blocked)
         blockers = Blockers(occupancy, pad, -1, agents, radius)
         out = np.empty((costs.size, 2), dtype=np.int64)
         scratch = search_scratch(costs.size)

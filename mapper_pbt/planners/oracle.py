@@ -77,8 +77,10 @@ def oracle_costs(grid, goal: tuple[int, int], corner_cutting: bool = False) -> d
     return best
 
 
-def oracle_cost(grid, start: tuple[int, int], goal: tuple[int, int], corner_cutting: bool = False) -> float:
-    """Cost of the cheapest path from ``start`` to ``goal`` by forward Dijkstra (inf when unreachable)."""
+def oracle_cost(grid, start: tuple[int, int], goal: tuple[int, int], corner_cutting: bool = False,
+                blocked: frozenset | set = frozenset()) -> float:
+    """Cost of the cheapest path from ``start`` to ``goal`` by forward Dijkstra (inf when unreachable), never
+    entering a cell of ``blocked`` (entities: they close cells but do not make corners, the world's rule)."""
     costs = _costs(grid)
     start = (int(start[0]), int(start[1]))
     goal = (int(goal[0]), int(goal[1]))
@@ -94,7 +96,7 @@ def oracle_cost(grid, start: tuple[int, int], goal: tuple[int, int], corner_cutt
         done.add(cell)
         for nxt, step_cost in moves(costs, cell, corner_cutting):
             candidate = dist + step_cost
-            if candidate < best.get(nxt, math.inf):
+            if nxt not in blocked and candidate < best.get(nxt, math.inf):
                 best[nxt] = candidate
                 heapq.heappush(queue, (candidate, nxt))
     return math.inf
