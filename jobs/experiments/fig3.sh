@@ -10,8 +10,7 @@ set -uo pipefail
 cd "$(dirname "$0")/../.."
 OUT=${1:-/work/runs/recipe}
 BUDGET=${2:-1500000}
-BIN=${MAPPER_PBT:-.venv/bin/mapper-pbt}
-export OMP_NUM_THREADS=1 RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 RAY_worker_niceness=0
+source jobs/experiments/common.sh
 mkdir -p "$OUT"
 # name | preset
 VARIANTS=(
@@ -27,8 +26,7 @@ for seed in $SEEDS; do
     name=${entry%%|*}; preset=${entry#*|}
     run="$name-s$seed"
     [[ $run =~ $ONLY ]] || continue
-    status=$(.venv/bin/python -c "from mapper_pbt import results
-m = results.read('$OUT/$run', 'run'); print(m.status.iloc[0] if len(m) else 'none')" 2>/dev/null || echo none)
+    status=$(run_status "$OUT/$run")
     if [[ $status == completed ]]; then echo "skip $run (completed)"; continue; fi
     mode=(--run-id "$run"); [[ -d $OUT/$run ]] && mode=(--resume "$run")
     echo "$(date -u +%FT%TZ) start $run ($status)"

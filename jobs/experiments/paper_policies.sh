@@ -11,22 +11,15 @@ set -uo pipefail
 cd "$(dirname "$0")/../.."
 OUT=${1:-/work/runs/paper}; shift || true
 STEPS=${*:-"mapper no-traj no-guid primal-star table1 goal-range pack"}
-BIN=${MAPPER_PBT:-.venv/bin/mapper-pbt}
-PY=${PYTHON:-.venv/bin/python}
 STAGE1_STEPS=${STAGE1_STEPS:-1500000}
 STAGE2_S=${STAGE2_S:-7200}
 EPISODES=${EPISODES:-}          # empty: the suites' 100 episodes per setting
-export OMP_NUM_THREADS=1 RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 RAY_worker_niceness=0
+source jobs/experiments/common.sh
 mkdir -p "$OUT"
-
-status() {  # completed | running | failed | none
-  $PY -c "from mapper_pbt import results
-m = results.read('$OUT/$1', 'run'); print(m.status.iloc[0] if len(m) else 'none')" 2>/dev/null || echo none
-}
 
 train() {  # run_id preset [overrides...]
   local run=$1 preset=$2; shift 2
-  local state; state=$(status "$run")
+  local state; state=$(run_status "$OUT/$run")
   if [[ $state == completed ]]; then echo "skip $run (completed)"; return 0; fi
   local mode=(--run-id "$run"); [[ -d $OUT/$run ]] && mode=(--resume "$run")
   echo "$(date -u +%FT%TZ) train $run ($state)"
