@@ -62,6 +62,24 @@ class WorldConfig(_Section):
     random_density: float = Field(0.15, ge=0.0, lt=1.0, description="Obstacle share of a random map.")
     random_map_seed: int | None = Field(None, description="Seed of the random map; None derives it from each "
                                         "world's seed, so every world gets its own map.")
+    map_pool: tuple[str, ...] | None = Field(None, description="Maps to draw from instead of `map` (each "
+                                             "entry as `map` accepts: a bundled name, a .map file, 'random', a "
+                                             "generate: spec; a spec without seed= is a family, one layout per "
+                                             "seed); when set, `map` is not used. An entry is drawn uniformly "
+                                             "(repeat one to weight it) per world or per episode (map_draw). "
+                                             "Maps of different sizes may be mixed: the world is as large as "
+                                             "the largest map the pool can give, the cells beyond a smaller map "
+                                             "are obstacles (mapper_pbt.map_source).")
+    map_draw: Literal["per_world", "per_episode"] = Field("per_world", description="'per_world' (default, as "
+                                                          "before): each world keeps one map for the run (a "
+                                                          "pool entry drawn from its seed; 'random' and "
+                                                          "generate: specs without seed= are drawn from its "
+                                                          "seed). 'per_episode': every episode draws its map "
+                                                          "anew, entry and map seed from (world seed, episode "
+                                                          "index) (seeds.episode_map; bit 45, never an "
+                                                          "evaluation suite's seed); each episode row's `map` "
+                                                          "names the map it was played on. Needs map_pool or "
+                                                          "a map that varies with its seed.")
     num_agents: int = Field(4, ge=1, le=4096, description="Learning agents per world (paper stage 1: 4).")
     num_dynamic: int = Field(10, ge=0, le=4096, description="Dynamic obstacles per world (paper stage 1: 10).")
     non_cooperative_share: float = Field(0.5, ge=0.0, le=1.0, description="Share of dynamic obstacles that "
@@ -98,20 +116,42 @@ class WorldConfig(_Section):
         if isinstance(data, dict) and isinstance(data.get("map"), int | float) and not isinstance(data["map"], bool):
             raise ValueError(f"map = {data['map']!r}: expected a map name; YAML reads 20_20 as the number 2020, "
                              "so quote map names: map: '20_20'")
+        pool = data.get("map_pool") if isinstance(data, dict) else None
+        if pool is not None:
+            if isinstance(pool, str) or not isinstance(pool, list | tuple):
+                raise ValueError(f"map_pool = {pool!r}: expected a list of map names or specs, or null")
+            for index, entry in enumerate(pool):
+                if not isinstance(entry, str) or not entry:
+                    hint = ("; YAML reads 20_20 as the number 2020, so quote map names"
+                            if isinstance(entry, int | float) and not isinstance(entry, bool) else "")
+                    raise ValueError(f"map_pool[{index}] = {entry!r}: expected a map name, a .map file, 'random' "
+                                     f"or a generate: spec{hint}")
         return data
 
     @model_validator(mode="after")
     def _check(self) -> WorldConfig:
         if self.map == "random" and self.random_height * self.random_width < 2:
             raise ValueError("random map needs at least 2 cells")
-        if self.map.startswith("generate:"):  # a generated map's spec: checked now, not when a world starts
-            from .errors import MapError
-            from .generators import parse_spec
+        from .errors import MapError
+        from .generators import parse_spec
 
-            try:
-                parse_spec(self.map)
-            except MapError as error:
-                raise ValueError(str(error)) from None
+        for where, spec in [("map", self.map)] + [(f"map_pool[{i}]", e) for i, e in enumerate(self.map_pool or ())]:
+            if spec.startswith("generate:"):  # a generated map's spec: checked now, not when a world starts
+                try:
+                    parse_spec(spec)
+                except MapError as error:
+                    raise ValueError(str(error) if where == "map" else f"{where}: {error}") from None
+        if self.map_pool is not None and not self.map_pool:
+            raise ValueError("map_pool = []: expected at least one map, or null (then `map` is used)")
+        if self.map_draw == "per_episode":
+            if self.random_map_seed is not None:
+                raise ValueError(f"random_map_seed = {self.random_map_seed}: it fixes the map seed, but map_draw "
+                                 "= 'per_episode' draws one per episode; expected random_map_seed null")
+            from .map_source import varies_with_seed
+
+            if self.map_pool is None and not varies_with_seed(self.map):
+                raise ValueError(f"map_draw = 'per_episode': map = {self.map!r} is one fixed map; expected a "
+                                 "map_pool, 'random' or a generate: spec without seed=")
         return self
 
 

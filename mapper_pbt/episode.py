@@ -114,8 +114,8 @@ def main_render(args: Any) -> int:
 
         env = training_env(args.policy)  # a policy plays in the world layout it was trained in
     world_update: dict[str, Any] = {}
-    if args.map:
-        world_update["map"] = args.map
+    if args.map:  # one map: it replaces a pool the config (or the policy's training) draws from
+        world_update.update(map=args.map, map_pool=None, map_draw="per_world")
     if args.agents is not None:
         world_update["num_agents"] = args.agents
     if args.dynamic is not None:

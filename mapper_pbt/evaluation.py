@@ -353,7 +353,7 @@ class Plan:
 def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = False) -> Plan:
     """Check every method against every setting and cut the suite into tasks; EvaluationError listing
     every problem found, before anything runs."""
-    from .maps import load_map
+    from .map_source import MapSource
     from .policy_io import check_compatible, load_checkpoint, training_env
 
     names = [m.name for m in methods]
@@ -366,8 +366,7 @@ def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = Fa
     for setting in suite.settings:
         world = setting.world_config()
         try:
-            grid = load_map(world.map, random_height=world.random_height, random_width=world.random_width,
-                            random_density=world.random_density, seed=world.random_map_seed or 0)
+            grid = MapSource(world).for_world(0).grid  # the map (a pool: one of its maps) of world seed 0
         except MapperError as error:
             problems.append(f"setting {setting.name!r}: {error}")
             continue

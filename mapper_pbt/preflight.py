@@ -34,17 +34,48 @@ def check_run(config: Config) -> None:
 
 
 def check_world(world: WorldConfig, where: str, seed: int = 0) -> None:
-    """The map of ``world`` loads and a task of its size can be placed; ConfigError naming ``where``."""
-    from .maps import load_map
+    """The maps of ``world`` load and a task of its size can be placed on them; ConfigError naming ``where``.
+    A pool's fixed maps are checked each, a family (a generate: spec without seed=, 'random') on a few of the
+    maps it draws."""
+    from .map_source import MapSource
+
+    try:
+        source = MapSource(world)
+        if not source.pooled and not source.per_episode:
+            drawn = [source.for_world(seed)]
+        else:
+            drawn = source.fixed_maps()
+            for entry, kind in enumerate(source.kinds):
+                if kind != "fixed":
+                    drawn += [source.build(entry, map_seed) for map_seed in _family_seeds(source, seed, entry)]
+    except MapError as error:
+        if world.map_pool:  # the error names the entry: map_pool[i] = '...': ...
+            raise ConfigError(f"{where}.{error}") from None
+        raise ConfigError(f"{where}.map = {world.map!r}: {error}") from None
+    for grid in drawn:
+        _check_task(world, where, grid.identity, grid.grid, seed)
+
+
+def _family_seeds(source: Any, seed: int, entry: int) -> list[int]:
+    """A few map seeds of pool entry ``entry`` that the world itself draws (per episode) or keeps."""
+    from .seeds import episode_map
+
+    if not source.per_episode:
+        return [world.random_map_seed if (world := source.world).random_map_seed is not None else seed]
+    found = []
+    for episode in range(64 * len(source.entries)):
+        drawn_entry, map_seed = episode_map(seed, episode, len(source.entries))
+        if drawn_entry == entry:
+            found.append(map_seed)
+            if len(found) == TASK_TRIES:
+                break
+    return found
+
+
+def _check_task(world: WorldConfig, where: str, name: str, grid: Any, seed: int) -> None:
     from .planners.connectivity import components
     from .tasks import sample_task
 
-    map_seed = world.random_map_seed if world.random_map_seed is not None else seed
-    try:
-        grid = load_map(world.map, random_height=world.random_height, random_width=world.random_width,
-                        random_density=world.random_density, seed=map_seed)
-    except MapError as error:
-        raise ConfigError(f"{where}.map = {world.map!r}: {error}") from None
     labels = components(grid.obstacles, world.corner_cutting)
     rng = np.random.default_rng(seed)
     for _ in range(TASK_TRIES):
@@ -52,7 +83,7 @@ def check_world(world: WorldConfig, where: str, seed: int = 0) -> None:
             task = sample_task(grid.obstacles, labels, world.num_agents, world.num_dynamic, world.goal_range, rng)
             task.validate(grid.obstacles, labels)
         except MapError as error:
-            raise ConfigError(f"{where}: map {world.map!r} ({grid.height} x {grid.width}) cannot hold the task "
+            raise ConfigError(f"{where}: map {name!r} ({grid.height} x {grid.width}) cannot hold the task "
                               f"(num_agents = {world.num_agents}, num_dynamic = {world.num_dynamic}, goal_range = "
                               f"{world.goal_range}): {error}") from None
 

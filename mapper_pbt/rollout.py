@@ -366,7 +366,7 @@ class RolloutWorker:
             "makespan": int(metrics.makespan) if metrics.all_success else None,
             "extra_time_ratio": None if extra is None or math.isnan(extra) else float(extra),
             "num_agents": int(metrics.num_agents), "num_dynamic": int(self.world.num_dynamic),
-            "map": str(self.env_config.world.map), "own_success_rate": float(np.mean(metrics.done[slots])),
+            "map": self.world.episode_map_name(metrics), "own_success_rate": float(np.mean(metrics.done[slots])),
             "dynamic_stuck": int(metrics.dynamic_stuck),
         }
 

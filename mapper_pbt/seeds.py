@@ -7,6 +7,10 @@
     coordinator seed ──coordinator_seeds──> (selection seed: Algorithm 1's m_i draws, opponent seed: mixed play)
     world seed, episode index ──episode_rng──> the episode's task, priority and obstacle-goal streams
     world seed ──goal_pool_rng──> which free cells make a large map's dynamic-obstacle goal pool
+    world seed ──world_map_entry──> which world.map_pool entry a world keeps (map_draw per_world)
+    world seed, episode index ──episode_map──> (pool entry, map seed) of an episode's map (map_draw
+        per_episode; bit 45 set: MAP_SEED_DOMAIN, and bit 46 only where the world seed has it)
+    map identity ──drawn_map_pool_rng──> which free cells make a drawn map's goal pool
     suite seed, setting, episode ──evaluation_seed──> an evaluation world seed (bit 46 set: EVAL_SEED_DOMAIN)
     controller seed, world seed, episode index ──lra_star_rng──> LRA*'s priority ties and side-steps
     a seed ──action_rng──> a policy's action sampling (PolicyController, shipped policies)
@@ -15,7 +19,11 @@ Seeds are integers of any size; each derivation masks them to what its generator
 ``SeedSequence`` entry, 48 bits of a world seed, 32 of a controller seed), exactly as the code it replaced, so
 every derived number is bit-identical to the earlier versions (tests/test_golden_episodes.py). Evaluation
 seeds carry bit 46, which no training world seed has (training world seeds are 32-bit draws plus a world
-index, below 2**33), so no evaluation episode is a training episode. This module imports numpy only.
+index, below 2**33), so no evaluation episode is a training episode. A generated map's seed is its world's
+seed (``map_draw: per_world``) or an ``episode_map`` draw, which keeps the world seed's bit 46 and sets bit 45
+(``MAP_SEED_DOMAIN``), so a training map seed never has bit 46 and an evaluation map seed always does: no
+training layout is one an evaluation suite plays on (tests/test_map_source.py). This module imports numpy
+only.
 """
 
 from __future__ import annotations
@@ -30,6 +38,13 @@ _CONTROLLER_BITS = 0xFFFFFFFF
 
 #: Bit 46 of every evaluation world seed (module doc).
 EVAL_SEED_DOMAIN = 1 << 46
+
+#: Bit 45 of every map seed drawn per episode (module doc): apart from every world seed (below 2**33 in
+#: training) that names a map drawn per world.
+MAP_SEED_DOMAIN = 1 << 45
+
+#: Mixed into an episode's map draw so that it is not the episode's own stream (``episode_rng``).
+_MAP_SALT = 0x3A9D7A11
 
 #: Mixed into the coordinator's root so that its streams differ from a member's of the same seed.
 _COORDINATOR_SALT = 0x5E1EC7
@@ -73,6 +88,32 @@ def episode_rng(world_seed: int, episode: int) -> np.random.Generator:
 def goal_pool_rng(world_seed: int) -> np.random.Generator:
     """Draws the dynamic obstacles' goal pool of a map larger than the pool (seeded by its first world)."""
     return np.random.default_rng(world_seed)
+
+
+def world_map_entry(world_seed: int, entries: int) -> int:
+    """Which of ``entries`` pool maps a world keeps for the run (``map_draw: per_world``); 0 for one entry."""
+    if entries <= 1:
+        return 0
+    state = np.random.SeedSequence([int(world_seed) & _WORLD_BITS, _MAP_SALT]).generate_state(1, dtype=np.uint64)
+    return int(state[0] % np.uint64(entries))
+
+
+def episode_map(world_seed: int, episode: int, entries: int) -> tuple[int, int]:
+    """(pool entry, map seed) of episode ``episode`` of a world (``map_draw: per_episode``). The map seed has
+    45 bits of hash, bit 45 set (``MAP_SEED_DOMAIN``) and bit 46 copied from the world seed, so an
+    evaluation world's maps stay in the evaluation domain and a training world's never enter it."""
+    state = np.random.SeedSequence([int(world_seed) & _WORLD_BITS, int(episode), _MAP_SALT]).generate_state(
+        2, dtype=np.uint64)
+    entry = int(state[0] % np.uint64(max(entries, 1)))
+    seed = (int(state[1]) & (MAP_SEED_DOMAIN - 1)) | MAP_SEED_DOMAIN | (int(world_seed) & EVAL_SEED_DOMAIN)
+    return entry, seed
+
+
+def drawn_map_pool_rng(identity: str) -> np.random.Generator:
+    """Draws the goal pool of a map drawn per episode: seeded by the map's identity alone, so every world and
+    episode that meets the map meets the same pool."""
+    digest = hashlib.blake2b(identity.encode(), digest_size=8).digest()
+    return np.random.default_rng(int.from_bytes(digest, "little"))
 
 
 def evaluation_seed(base_seed: int, setting: str, episode: int) -> int:

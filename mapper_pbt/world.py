@@ -29,16 +29,18 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .config import EnvConfig
 from .errors import MapError
-from .maps import GridMap, load_map
+from .map_source import DrawnMap, MapSource
+from .maps import GridMap
 from .planners.astar import HEURISTIC_EUCLIDEAN, HEURISTIC_OCTILE, search_scratch
 from .planners.connectivity import components
-from .seeds import episode_rng, goal_pool_rng
+from .seeds import drawn_map_pool_rng, episode_rng, goal_pool_rng
 from .state import StepRules, WorldState, phase_states
 from .tasks import Task, sample_task
 
@@ -167,13 +169,27 @@ class BatchedWorld:
         if len(self.seeds) != num_worlds:
             raise ValueError(f"seed: {len(self.seeds)} seeds for {num_worlds} worlds")
         self.auto_reset = auto_reset
+        # Where the maps come from (map_source): given by hand, kept per world, or drawn per episode.
+        self.source = MapSource(wcfg) if maps is None else None
+        self.per_episode = self.source is not None and self.source.per_episode
         if maps is None:
-            maps = [self._load_map(b) for b in range(num_worlds)]
-        shapes = {m.obstacles.shape for m in maps}
-        if len(maps) != num_worlds or len(shapes) != 1:
-            raise MapError(f"maps: expected {num_worlds} maps of one shape, got shapes {sorted(shapes)}")
-        self.maps = maps
-        self.height, self.width = maps[0].obstacles.shape
+            drawn = [self.source.for_episode(s, 0) if self.per_episode else self.source.for_world(s)
+                     for s in self.seeds]
+            maps = [d.grid for d in drawn]
+        elif len(maps) != num_worlds:
+            raise MapError(f"maps: expected {num_worlds} maps, got {len(maps)}")
+        else:
+            drawn = [DrawnMap(m.name, m, 0, True) for m in maps]
+        self.maps = list(maps)
+        #: the identity of the map each world holds now (map_source; a hand-given map: its name)
+        self.map_names = [d.identity for d in drawn]
+        # The world is as large as the largest map it holds or can draw; cells beyond a smaller map are
+        # obstacles, so the kernels need no map size of their own.
+        heights = [m.obstacles.shape[0] for m in maps] + ([self.source.capacity[0]] if self.per_episode else [])
+        widths = [m.obstacles.shape[1] for m in maps] + ([self.source.capacity[1]] if self.per_episode else [])
+        self.height, self.width = max(heights), max(widths)
+        self.map_shape = np.array([m.obstacles.shape for m in maps], dtype=np.int64).reshape(num_worlds, 2)
+        self.map_stats = {"maps_drawn": 0, "goal_fields": 0}  # per-episode draws and goal fields they discarded
         self.num_agents, self.num_dynamic = wcfg.num_agents, wcfg.num_dynamic
         self.view_radius = ocfg.view_radius
         self.pad = max(ocfg.view_radius, wcfg.dynamic_view_radius, 1)
@@ -183,85 +199,139 @@ class BatchedWorld:
         self.episode_index = np.zeros(num_worlds, dtype=np.int64)
         self._finished: list[EpisodeMetrics] = []
         self.timings = {"dynamic": 0.0, "move": 0.0, "guidance": 0.0, "observation": 0.0, "reset": 0.0}
+        if self.per_episode:
+            self.timings["map"] = 0.0  # drawing and installing per-episode maps, their landmarks
         self._started = False
 
     # ------------------------------------------------------------------ set-up
-    def _load_map(self, b: int) -> GridMap:
-        w = self.config.world
-        seed = w.random_map_seed if w.random_map_seed is not None else self.seeds[b]
-        return load_map(w.map, random_height=w.random_height, random_width=w.random_width,
-                        random_density=w.random_density, seed=seed)
-
     def _build_static(self) -> None:
         B, H, W, P = self.num_worlds, self.height, self.width, self.pad
-        corner = self.config.world.corner_cutting
         self.static_pad = np.ones((B, H + 2 * P, W + 2 * P), dtype=np.uint8)
-        self.cost = np.empty((B, H, W), dtype=np.float64)
+        self.cost = np.full((B, H, W), np.inf)
         self.cost_pad = np.full((B, H + 2 * P, W + 2 * P), np.inf)
-        self.labels = np.empty((B, H, W), dtype=np.int64)
-        cells, offsets = [], []
+        self.labels = np.full((B, H, W), -1, dtype=np.int64)
         for b, grid_map in enumerate(self.maps):
-            obstacles = grid_map.obstacles
-            self.static_pad[b, P : P + H, P : P + W] = obstacles
-            self.cost[b] = np.where(obstacles, np.inf, 1.0)
-            self.cost_pad[b, P : P + H, P : P + W] = self.cost[b]
-            labels = components(obstacles, corner_cutting=corner).astype(np.int64)
-            self.labels[b] = labels
-            flat = labels.reshape(-1)
-            free = np.flatnonzero(flat >= 0)
-            order = free[np.argsort(flat[free], kind="stable")]
-            counts = np.bincount(flat[free], minlength=int(flat.max()) + 1 if len(free) else 1)
-            cells.append(order)
-            offsets.append(np.concatenate([[0], np.cumsum(counts)]))
-        self._build_goal_pools()
-        self.comp_cells = np.zeros((B, max(len(c) for c in cells)), dtype=np.int64)
-        self.comp_offsets = np.zeros((B, max(len(o) for o in offsets)), dtype=np.int64)
-        for b in range(B):
-            self.comp_cells[b, : len(cells[b])] = cells[b]
-            self.comp_offsets[b, : len(offsets[b])] = offsets[b]
-            self.comp_offsets[b, len(offsets[b]) :] = offsets[b][-1]
+            self._write_map(b, grid_map)
+        if self.per_episode:
+            self._build_drawn_pools()
+        else:
+            self._build_goal_pools()
 
-    def _build_goal_pools(self) -> None:
-        """Dynamic obstacles' goal cells per distinct map, with their cost-to-go fields (computed lazily in the
-        step kernel, then shared by every world and obstacle on that map)."""
-        B, H, W = self.num_worlds, self.height, self.width
+    def _write_map(self, b: int, grid_map: GridMap) -> None:
+        """World b's static arrays for ``grid_map``, in its top-left corner; every other cell an obstacle."""
+        obstacles = grid_map.obstacles
+        h, w = obstacles.shape
+        P = self.pad
+        self.static_pad[b] = 1
+        self.static_pad[b, P : P + h, P : P + w] = obstacles
+        self.cost[b] = np.inf
+        self.cost[b, :h, :w] = np.where(obstacles, np.inf, 1.0)
+        self.cost_pad[b, P : P + self.height, P : P + self.width] = self.cost[b]
+        self.labels[b] = -1
+        self.labels[b, :h, :w] = components(obstacles, corner_cutting=self.config.world.corner_cutting)
+        self.map_shape[b] = (h, w)
+
+    def _pool_of(self, grid_map: GridMap, rng: Callable[[], np.random.Generator]) -> np.ndarray:
+        """The dynamic obstacles' goal cells of a map (all its free cells, or ``dynamic_goal_pool`` of them
+        drawn by ``rng()``), as flat cells of the world's grid."""
         limit = self.config.world.dynamic_goal_pool
-        keys: dict[bytes, int] = {}
-        self.map_of = np.zeros(B, dtype=np.int64)
-        pools = []
-        for b, grid_map in enumerate(self.maps):
-            key = grid_map.obstacles.tobytes()
-            if key not in keys:
-                keys[key] = len(pools)
-                free = np.flatnonzero(~grid_map.obstacles.reshape(-1))
-                if len(free) > limit:
-                    free = np.sort(goal_pool_rng(self.seeds[b]).choice(free, size=limit, replace=False))
-                pools.append(free)
-            self.map_of[b] = keys[key]
-        size = max(len(p) for p in pools)
+        free = np.flatnonzero(~grid_map.obstacles.reshape(-1))
+        if len(free) > limit:
+            free = np.sort(rng().choice(free, size=limit, replace=False))
+        rows, cols = np.divmod(free, grid_map.obstacles.shape[1])
+        return rows * self.width + cols
+
+    def _allocate_pools(self, pools: list[np.ndarray], size: int) -> None:
+        size = max([size] + [len(p) for p in pools])
         self.pool_cells = np.zeros((len(pools), size), dtype=np.int64)
         self.pool_count = np.array([len(p) for p in pools], dtype=np.int64)
         for m, pool in enumerate(pools):
             self.pool_cells[m, : len(pool)] = pool
         # np.zeros maps pages lazily: only the fields of goals actually drawn take memory.
-        self.goal_fields = np.zeros((len(pools), size, H * W), dtype=np.float32)
+        self.goal_fields = np.zeros((len(pools), size, self.height * self.width), dtype=np.float32)
         self.field_ready = np.zeros((len(pools), size), dtype=np.bool_)
+        self.landmark_ready = np.zeros(len(pools), dtype=np.bool_)
+
+    def _build_goal_pools(self) -> None:
+        """Dynamic obstacles' goal cells per distinct map, with their cost-to-go fields (computed lazily in the
+        step kernel, then shared by every world and obstacle on that map)."""
+        keys: dict[tuple, int] = {}
+        self.map_of = np.zeros(self.num_worlds, dtype=np.int64)
+        pools = []
+        for b, grid_map in enumerate(self.maps):
+            key = (grid_map.obstacles.shape, grid_map.obstacles.tobytes())
+            if key not in keys:
+                keys[key] = len(pools)
+                pools.append(self._pool_of(grid_map, lambda b=b: goal_pool_rng(self.seeds[b])))
+            self.map_of[b] = keys[key]
+        self._allocate_pools(pools, 0)
+
+    def _build_drawn_pools(self) -> None:
+        """Maps drawn per episode: one slot per fixed map of the pool (shared by every world, its goal fields
+        and landmarks kept), then, when the pool has families, one private slot per world, rewritten whenever
+        the world draws a new map (its goal fields computed afresh)."""
+        fixed = self.source.fixed_maps()
+        self._slot_of = {d.identity: m for m, d in enumerate(fixed)}
+        pools = [self._pool_of(d.grid, lambda d=d: drawn_map_pool_rng(d.identity)) for d in fixed]
+        self._first_private = len(pools)
+        if self.source.varies:
+            pools += [np.zeros(0, dtype=np.int64)] * self.num_worlds
+        cells = min(self.config.world.dynamic_goal_pool, self.height * self.width)
+        self._allocate_pools(pools, cells if self.source.varies else 0)
+        self.map_of = np.zeros(self.num_worlds, dtype=np.int64)
+        for b, grid_map in enumerate(self.maps):
+            self._assign_slot(b, self.map_names[b], grid_map)
+
+    def _assign_slot(self, b: int, identity: str, grid_map: GridMap) -> None:
+        if identity in self._slot_of:
+            self.map_of[b] = self._slot_of[identity]
+            return
+        m = self._first_private + b
+        self.map_of[b] = m
+        pool = self._pool_of(grid_map, lambda: drawn_map_pool_rng(identity))
+        self.pool_cells[m, : len(pool)] = pool
+        self.pool_count[m] = len(pool)
+        self.map_stats["goal_fields"] += int(self.field_ready[m].sum())
+        self.field_ready[m] = False
+        self.landmark_ready[m] = False
+
+    def _draw_episode_map(self, b: int) -> None:
+        """Per-episode maps: install the map of world b's next episode unless it holds it already."""
+        identity = self.source.identity(self.seeds[b], int(self.episode_index[b]))
+        if identity == self.map_names[b]:
+            return
+        drawn = self.source.for_episode(self.seeds[b], int(self.episode_index[b]))
+        self.maps[b] = drawn.grid
+        self.map_names[b] = drawn.identity
+        self._write_map(b, drawn.grid)
+        self.work_cost[b] = self.cost[b]
+        self._assign_slot(b, drawn.identity, drawn.grid)
+        self.map_stats["maps_drawn"] += 1
+
+    def episode_map_name(self, metrics: EpisodeMetrics) -> str:
+        """The identity of the map a finished episode was played on (map_source): a function of its world's
+        seed and episode index, so it is named without keeping the map."""
+        if self.per_episode:
+            return self.source.identity(metrics.seed, metrics.episode)
+        return self.map_names[metrics.world]
 
     #: ALT landmarks per distinct map, for the agents' reference A* (2-3x fewer expansions on maze-like maps).
     NUM_LANDMARKS = 8
 
     def _landmarks_of(self, b: int) -> np.ndarray:
+        m = int(self.map_of[b])
         if self.landmarks is None:
+            self.landmarks = np.full((len(self.pool_count), self.NUM_LANDMARKS, self.height * self.width), np.inf,
+                                     dtype=np.float32)
+        if not self.landmark_ready[m]:
             from .planners.astar import landmark_fields
 
-            maps = len(self.pool_count)
-            self.landmarks = np.full((maps, self.NUM_LANDMARKS, self.height * self.width), np.inf, dtype=np.float32)
-            for m in range(maps):
-                world = int(np.flatnonzero(self.map_of == m)[0])
-                first = int(np.flatnonzero(np.isfinite(self.cost[world].reshape(-1)))[0])
-                landmark_fields(self.cost[world], first, self.NUM_LANDMARKS, self.config.world.corner_cutting,
-                                self.state.search, self.landmarks[m])
-        return self.landmarks[self.map_of[b]]
+            self.landmarks[m] = np.inf
+            first = int(np.flatnonzero(np.isfinite(self.cost[b].reshape(-1)))[0])
+            landmark_fields(self.cost[b], first, self.NUM_LANDMARKS, self.config.world.corner_cutting,
+                            self.state.search, self.landmarks[m])
+            self.landmark_ready[m] = True
+        return self.landmarks[m]
 
     def _allocate(self) -> None:
         B, N, D, H, W, P = self.num_worlds, self.num_agents, self.num_dynamic, self.height, self.width, self.pad
@@ -354,17 +424,26 @@ class BatchedWorld:
         return episode_rng(self.seeds[b], int(self.episode_index[b]))
 
     def _reset_world(self, b: int, task: Task | None) -> None:
+        if self.per_episode:
+            map_time = time.perf_counter()
+            self._draw_episode_map(b)
+            self._landmarks_of(b)
+            self.timings["map"] += time.perf_counter() - map_time
         start_time = time.perf_counter()
         wcfg = self.config.world
         rng = self._episode_rng(b)
         obstacles = self.maps[b].obstacles
+        labels = self.labels[b, : obstacles.shape[0], : obstacles.shape[1]]
         if task is None:
-            task = sample_task(obstacles, self.labels[b], self.num_agents, self.num_dynamic, wcfg.goal_range, rng)
+            try:
+                task = sample_task(obstacles, labels, self.num_agents, self.num_dynamic, wcfg.goal_range, rng)
+            except MapError as error:
+                raise MapError(f"map {self.map_names[b]!r}: {error}") from None
         else:
             if len(task.agent_starts) != self.num_agents or len(task.dynamic_starts) != self.num_dynamic:
                 raise MapError(f"task: {len(task.agent_starts)} agents and {len(task.dynamic_starts)} dynamic "
                                f"obstacles, the world is configured for {self.num_agents} and {self.num_dynamic}")
-            task.validate(obstacles, self.labels[b])
+            task.validate(obstacles, labels)
         N, D, P = self.num_agents, self.num_dynamic, self.pad
         self.rng_state[b] = np.uint64(rng.integers(0, 2**63))
         self.dyn_rng[b] = rng.integers(0, 2**63, size=self.dyn_rng.shape[1]).astype(np.uint64)
@@ -500,10 +579,13 @@ class BatchedWorld:
     def view(self, b: int) -> WorldView:
         """World ``b`` as a controller may read it: read-only views of its current arrays (valid until the next
         step or reset)."""
-        P, H, W = self.pad, self.height, self.width
+        P, (H, W) = self.pad, self.map_shape[b]
+        cost, occupancy = self.cost[b], self.occupancy[b, P : P + H, P : P + W]
+        if (H, W) != (self.height, self.width):  # a map smaller than the world: the map alone, contiguous
+            cost, occupancy = np.ascontiguousarray(cost[:H, :W]), np.ascontiguousarray(occupancy)
         return WorldView(
             world_id=id(self), seed=int(self.seeds[b]), episode=int(self.episode_index[b]), step=int(self.t[b]),
             corner_cutting=self.config.world.corner_cutting, obstacles=_read_only(self.maps[b].obstacles),
-            cost=_read_only(self.cost[b]), occupancy=_read_only(self.occupancy[b, P : P + H, P : P + W]),
+            cost=_read_only(cost), occupancy=_read_only(occupancy),
             agent_pos=_read_only(self.agent_pos[b]), agent_goal=_read_only(self.agent_goal[b]),
             agent_done=_read_only(self.agent_done[b]))
