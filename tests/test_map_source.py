@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from mapper_pbt import generators, seeds
+from mapper_pbt import generators, results, seeds
 from mapper_pbt.config import ConfigError, env_config_from_kwargs, load_config
 from mapper_pbt.env import parallel_env
 from mapper_pbt.map_source import MapSource, with_seed
@@ -290,3 +290,50 @@ def test_episode_map_draws_cover_the_pool_and_keep_their_domains():
             _, seed = seeds.episode_map(world_seed, episode, 2)
             assert seed & seeds.MAP_SEED_DOMAIN and seed < 2 * seeds.EVAL_SEED_DOMAIN
             assert bool(seed & seeds.EVAL_SEED_DOMAIN) == bool(world_seed & seeds.EVAL_SEED_DOMAIN)
+
+
+def test_a_short_training_run_moves_from_a_fixed_map_onto_a_drawn_pool(tmp_path):
+    """Real members in process: stage 0 on 20_20, stage 1 on a tiny pool drawn per episode; every episode row
+    names its map, and each one of the pool stage rebuilds from its name alone."""
+    from mapper_pbt.coordinator import Coordinator, LocalHandle
+    from mapper_pbt.member import Member, member_seed
+
+    pool = '["generate:rooms?height=9..11&width=9..13&room=3", "generate:random?height=8&width=10..12"]'
+    config = load_config(None, [
+        "env.world.time_limit=12", "a2c.n_steps=6", "evolution.interval_episodes=2", "population.size=2",
+        "population.worlds_per_worker=2", "run.max_generations=3",
+        'curriculum=[{name: fixed, generations: 1, world: {map: "20_20", num_agents: 2, num_dynamic: 1, '
+        'goal_range: 4}}, {name: drawn, world: {map_pool: ' + pool + ', map_draw: per_episode, num_agents: 2, '
+        'num_dynamic: 1, goal_range: null}}]'])
+
+    members = {i: LocalHandle(Member(i, config, tmp_path, "run", member_seed(0, i))) for i in range(2)}
+    Coordinator(config, tmp_path, "run", 0, members=members).run()
+    episodes = results.read(tmp_path, "episodes")
+    assert set(episodes.stage) == {"fixed", "drawn"}
+    assert set(episodes[episodes.stage == "fixed"]["map"]) == {"20_20"}
+    drawn = episodes[episodes.stage == "drawn"]["map"]
+    assert len(drawn) >= 4 and drawn.str.contains("&seed=").all() and drawn.nunique() >= 3
+    for name in drawn:
+        kind = generators.parse_spec(name)[0]
+        grid = load_map(name)
+        assert grid.obstacles.shape[0] <= 11 and kind in ("rooms", "random")
+
+
+def test_an_evaluation_setting_can_draw_from_a_pool(tmp_path):
+    """Evaluation plays each episode in its own world (seeded with bit 46): a pool setting gives every episode
+    a pool entry and a layout of its own, in the evaluation domain, and every method meets the same one."""
+    from mapper_pbt.evaluation import Method, load_suite, plan, run_task
+
+    suite_file = tmp_path / "pool.yaml"
+    suite_file.write_text(yaml.safe_dump({"name": "pool", "seed": 0, "episodes_per_task": 3, "settings": [
+        {"name": "mixed", "map": "20_20", "num_agents": 3, "num_dynamic": 2, "episodes": 3,
+         "map_pool": ["generate:rooms?height=11&width=11", "generate:random?height=9&width=12"]}]}))
+    suite = load_suite(suite_file)
+    tasks = plan(suite, [Method("lra_star", "lra_star"), Method("random", "random")], "run").tasks
+    outcome = {task.method: run_task(task)["rows"] for task in tasks}
+    assert [row["status"] for rows in outcome.values() for row in rows] == ["ok"] * 6
+    source = MapSource(tasks[0].env.world)
+    drawn = [source.for_world(row["seed"]) for row in outcome["lra_star"]]
+    assert all(d.identity.endswith(f"&seed={row['seed']}") for d, row in zip(drawn, outcome["lra_star"],
+                                                                                 strict=True))
+    assert all(row["seed"] & seeds.EVAL_SEED_DOMAIN for row in outcome["random"])

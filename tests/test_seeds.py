@@ -28,3 +28,18 @@ def test_evaluation_seeds_carry_their_domain_bit_and_training_seeds_do_not():
     assert seeds.evaluation_seed(3, "s", 9) < 2 * seeds.EVAL_SEED_DOMAIN
     world_seed, _ = seeds.rollout_seeds(seeds.member_seeds(seeds.member_seed(2**62 + 7, 5))[1])
     assert world_seed < 2**32  # plus a world index: below the domain bit
+
+
+def test_map_draws_are_pinned():
+    """The per-episode map draw (issue 12) is part of every drawn-map run's reproducibility: pinned here."""
+    assert seeds.episode_map(2**50 + 5, 3, 4) == (3, 49390166824519)
+    assert seeds.episode_map(seeds.EVAL_SEED_DOMAIN + 7, 0, 2) == (1, 137693306018944)
+    assert seeds.world_map_entry(2**50 + 5, 3) == 0 and seeds.world_map_entry(9, 1) == 0
+    assert seeds.drawn_map_pool_rng("generate:rooms?seed=3").integers(0, 2**63) == 1967001766678839301
+
+
+def test_map_seeds_keep_their_domain_bits():
+    _, training = seeds.episode_map(2**32 + 17, 8, 3)
+    assert training & seeds.MAP_SEED_DOMAIN and not training & seeds.EVAL_SEED_DOMAIN
+    _, evaluation = seeds.episode_map(seeds.evaluation_seed(0, "s", 1), 8, 3)
+    assert evaluation & seeds.MAP_SEED_DOMAIN and evaluation & seeds.EVAL_SEED_DOMAIN
