@@ -58,6 +58,13 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--worlds", type=int, default=1, help="worlds stepped together (default 1)")
     e.add_argument("--goal-range", type=int, default=None)
     e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--pool", action="append", default=[], metavar="MAP",
+                   help="a map_pool entry (repeatable; replaces --map): names, .map files, generate: specs")
+    e.add_argument("--map-draw", choices=("per_world", "per_episode"), default="per_world",
+                   help="world.map_draw: per_episode draws a new map every episode (from --pool or --map)")
+    e.add_argument("--against", metavar="MAP", help="also time this fixed map (map_draw per_world), alternated "
+                   "with the first setting --repeats times; CPU-time medians and their ratio")
+    e.add_argument("--repeats", type=int, default=5, help="alternations with --against (default 5)")
     e.add_argument("--pogema", action="store_true", help="also time POGEMA (from .venv-pogema, see README)")
     e.add_argument("--pogema-python", help="python of a venv with pogema installed")
     e.add_argument("--json", action="store_true", help="print one JSON object as the last line")

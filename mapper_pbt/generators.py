@@ -19,8 +19,9 @@ describes a family of layouts (``shelf_length: (4, 10)``); a number is a range o
 Anywhere a map name is accepted (``world.map``, eval suites, ``render --map``), ``generate:KIND?NAME=VALUE&...``
 names a generated map: ``generate:warehouse?height=41&width=57&shelf_length=4..8``. With ``seed=N`` in it the
 map is fixed; without, the map's seed is the world's seed (``world.random_map_seed`` when set), so every
-world of a run, and every episode of an evaluation setting, gets its own layout of the family. The worlds of
-one batched world share one size: give fixed ``height`` and ``width`` for training.
+world of a run, and every episode of an evaluation setting, gets its own layout of the family. Training on a
+new layout every episode, from one spec or a pool of them: ``world.map_draw: per_episode`` and
+``world.map_pool`` (:mod:`mapper_pbt.map_source`); maps of one batched world may differ in size.
 """
 
 from __future__ import annotations

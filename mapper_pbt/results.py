@@ -150,7 +150,9 @@ EPISODES = TableSpec("episodes", (
     _o("extra_time_ratio", "float64", "mean over arrived agents of (steps - A* length) / A* length"),
     _o("num_agents", "int64"),
     _o("num_dynamic", "int64"),
-    _o("map", "string"),
+    _o("map", "string", "the map the episode was played on, by the identity that rebuilds it (map_source): a "
+       "bundled name or .map path, a generate: spec with &seed=N (maps.load_map, `maps generate`), a random "
+       "map's name random_HxW_DENSITY_SEED"),
     _o("own_success_rate", "float64", "share of the member's own agents on their goal (shared, mixed: the "
        "member's slots; self: every agent)"),
     _o("dynamic_stuck", "int64", "dynamic obstacles that had not moved for 50 steps at the episode's end"),

@@ -337,3 +337,14 @@ def test_an_evaluation_setting_can_draw_from_a_pool(tmp_path):
     assert all(d.identity.endswith(f"&seed={row['seed']}") for d, row in zip(drawn, outcome["lra_star"],
                                                                                  strict=True))
     assert all(row["seed"] & seeds.EVAL_SEED_DOMAIN for row in outcome["random"])
+
+
+def test_bench_pair_times_a_drawn_setting_beside_a_fixed_one():
+    from mapper_pbt.bench import bench_pair, format_pair
+
+    common = dict(num_agents=2, num_dynamic=2, time_limit=5)
+    result = bench_pair(dict(map="generate:rooms?height=9..11&width=9&room=3", map_draw="per_episode", **common),
+                        dict(map="20_20", **common), seconds=0.3, repeats=2)
+    assert result["first"]["maps_drawn_per_episode"] > 0.5 and result["against"]["maps_drawn_per_episode"] == 0
+    assert len(result["first"]["agent_steps_per_cpu_s"]) == 2 and result["ratio"] > 0
+    assert "ratio first / against" in format_pair(result)
