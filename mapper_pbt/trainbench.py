@@ -173,9 +173,10 @@ def bench_train(config: Config, seconds: float = 20.0, seed: int = 0) -> dict[st
     e2e = end_to_end(config, seconds * 0.6, seed)
     ratio = e2e["end_to_end_agent_steps_per_s"] / bound["learner_bound_samples_per_s"]
     stage = config.stage_env(0).world
-    return {"benchmark": "train", "map": stage.map, "agents": stage.num_agents, "dynamic": stage.num_dynamic,
-            "worlds": config.population.worlds_per_worker, "torch_threads": config.run.torch_threads,
-            **bound, **e2e, "ratio": ratio}
+    maps = ", ".join(stage.map_pool) if stage.map_pool else stage.map  # a pool: its entries
+    return {"benchmark": "train", "map": maps, "map_draw": stage.map_draw, "agents": stage.num_agents,
+            "dynamic": stage.num_dynamic, "worlds": config.population.worlds_per_worker,
+            "torch_threads": config.run.torch_threads, **bound, **e2e, "ratio": ratio}
 
 
 def main_train(args: argparse.Namespace) -> int:

@@ -19,6 +19,11 @@ Rules of one step (see ``_kernels`` for each phase): done agents wait for free; 
 their moves (LRA*), conflicts are resolved obstacles first, then agents in a random priority order; a
 blocked agent stays and is penalised; rewards; waypoints advance; observations are built.
 
+Maps: ``world.map`` (or ``world.map_pool``) is kept per world or drawn anew every episode
+(``world.map_draw``, :mod:`mapper_pbt.map_source`); the world is as large as the largest map it can hold, a
+smaller map sits in its top-left corner with obstacles beyond it, and ``episode_map_name`` names the map of a
+finished episode.
+
 The world allocates every array once, as one :class:`~mapper_pbt.state.WorldState` (``self.state``; each of
 its arrays is also an attribute of the world, the same object), and the rules as one
 :class:`~mapper_pbt.state.StepRules`; it resets worlds, calls the phases in order and collects metrics. A
