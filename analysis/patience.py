@@ -6,7 +6,7 @@ never give up a goal), on the Table I settings, with LRA* agents (the strongest 
 For each Table I setting (jobs/eval/table1.yaml) and each patience (10, the default before this
 measurement, and None = never), the same seeded episodes (the suite's episode seeds) are played; a row per
 episode records the agents' success, the episode length and `dynamic_stuck`: obstacles that had not moved
-for 50 steps when the episode ended (mapper_pbt.world.STUCK_STEPS).
+for 50 steps when the episode ended (mapper_pbt.world.batched.STUCK_STEPS).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from mapper_pbt.episode import load_controller
-from mapper_pbt.evaluation import Method, episode_seed, load_suite, method_env, play_episode
+from mapper_pbt.evaluation.episode import load_controller
+from mapper_pbt.evaluation.suite import Method, episode_seed, load_suite, method_env, play_episode
 
 ROOT = Path(__file__).resolve().parents[1]
 

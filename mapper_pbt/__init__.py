@@ -19,7 +19,7 @@ __all__ = ["load_policy"]
 
 def __getattr__(name: str) -> Any:
     if name == "load_policy":
-        from .policies import load_policy
+        from .learning.policies import load_policy
 
         return load_policy
     raise AttributeError(f"module 'mapper_pbt' has no attribute {name!r}")

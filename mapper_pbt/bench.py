@@ -42,7 +42,7 @@ def bench_env(map_name: str, agents: int, dynamic: int, seconds: float, worlds: 
               goal_range: int | None = None, pogema_python: str | None = None, **options: Any) -> dict[str, Any]:
     """Step ``worlds`` worlds with uniform random actions for ``seconds`` (after a warm-up that compiles
     the kernels) and report agent-steps/s with the time split by phase."""
-    from .world import BatchedWorld
+    from .world.batched import BatchedWorld
 
     config = env_config_from_kwargs(map=map_name, num_agents=agents, num_dynamic=dynamic, goal_range=goal_range,
                                     **options)
@@ -137,6 +137,6 @@ def main_env(args: Any) -> int:
 
 def main_train(args: Any) -> int:
     """``mapper-pbt bench train``: the network bound against end-to-end A2C agent-steps/s (trainbench)."""
-    from .trainbench import main_train as run
+    from .population.trainbench import main_train as run
 
     return run(args)

@@ -154,15 +154,15 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "train":
-            from .train import main_train
+            from .population.train import main_train
 
             return main_train(args)
         if args.command == "check":
-            from .preflight import main_check
+            from .world.preflight import main_check
 
             return main_check(args)
         if args.command == "eval":
-            from .evaluation import main_eval
+            from .evaluation.suite import main_eval
 
             return main_eval(args)
         if args.command == "bench":
@@ -170,19 +170,19 @@ def main(argv: list[str] | None = None) -> int:
 
             return bench.main_env(args) if args.bench == "env" else bench.main_train(args)
         if args.command == "render":
-            from .episode import main_render
+            from .evaluation.episode import main_render
 
             return main_render(args)
         if args.command == "policy":
-            from .policies import main_policy
+            from .learning.policies import main_policy
 
             return main_policy(args)
         if args.command == "report":
-            from .report import main_report
+            from .analysis.frames import main_report
 
             return main_report(args)
         if args.command == "maps":
-            from .generators import main_maps
+            from .world.generators import main_maps
 
             return main_maps(args)
     except MapperError as error:

@@ -106,7 +106,7 @@ class WorldConfig(_Section):
             raise ValueError("random map needs at least 2 cells")
         if self.map.startswith("generate:"):  # a generated map's spec: checked now, not when a world starts
             from .errors import MapError
-            from .generators import parse_spec
+            from .world.generators import parse_spec
 
             try:
                 parse_spec(self.map)

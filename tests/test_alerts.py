@@ -1,9 +1,10 @@
 """The reward-hacking alert: a pure rule, and the coordinator's progress line and `alerts` rows."""
 
-from mapper_pbt import checkpoint, results
-from mapper_pbt.alerts import reward_hacking
+from mapper_pbt import results
 from mapper_pbt.config import load_config
-from mapper_pbt.coordinator import Coordinator, LocalHandle
+from mapper_pbt.learning import checkpoint
+from mapper_pbt.population.alerts import reward_hacking
+from mapper_pbt.population.coordinator import Coordinator, LocalHandle
 
 
 def test_rule_fires_only_when_return_rises_and_success_falls():

@@ -20,9 +20,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mapper_pbt import report, results
+from mapper_pbt.analysis import frames as report
 from mapper_pbt.cli import main as cli_main
 from mapper_pbt.config import load_config
+from mapper_pbt.results import tables as results
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ("learning_curves", "lineage", "table1", "goal_range", "replay")

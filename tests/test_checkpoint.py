@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from mapper_pbt.checkpoint import (
+from mapper_pbt.config import A2CConfig, ModelConfig
+from mapper_pbt.learning.checkpoint import (
     CheckpointError,
     checkpoint_generations,
     coordinator_path,
@@ -20,8 +21,7 @@ from mapper_pbt.checkpoint import (
     save_coordinator,
     save_member,
 )
-from mapper_pbt.config import A2CConfig, ModelConfig
-from mapper_pbt.learner import A2CLearner, RolloutBatch
+from mapper_pbt.learning.learner import A2CLearner, RolloutBatch
 
 SHAPE = (3, 7, 7)  # a small view keeps these tests fast; the format does not depend on it
 
@@ -181,7 +181,7 @@ def test_binary_latest_json_is_a_named_error(tmp_path):
 
 
 def test_check_resumable_names_the_bad_file_and_lists_fallbacks(tmp_path):
-    from mapper_pbt.checkpoint import check_resumable
+    from mapper_pbt.learning.checkpoint import check_resumable
 
     for generation in (0, 1):
         members = [0, 1, 2] if generation == 0 else [0, 1]  # member 2 was left out of generation 1
@@ -204,7 +204,7 @@ def test_check_resumable_names_the_bad_file_and_lists_fallbacks(tmp_path):
 
 def test_a_full_disk_is_a_named_write_error_and_the_old_checkpoint_stays(small_tmpfs):
     """A real 256 KiB tmpfs: the second, bigger checkpoint does not fit."""
-    from mapper_pbt.files import WriteError
+    from mapper_pbt.results.files import WriteError
 
     save_member(small_tmpfs, 0, 0, {"counters": {"episodes": 1}})
     with pytest.raises(WriteError, match=r"cannot write '.*member_0\.pt': No space left on device"):

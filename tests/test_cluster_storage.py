@@ -16,7 +16,8 @@ import pandas as pd
 import pytest
 from servers import end_group, exported, moto_s3, ray_cluster
 
-from mapper_pbt import results, storage
+from mapper_pbt.results import storage
+from mapper_pbt.results import tables as results
 
 pytestmark = [pytest.mark.ray, pytest.mark.subprocess]
 
@@ -114,7 +115,7 @@ def test_members_spread_over_nodes_write_to_s3_survive_a_killed_driver_and_resum
     # The run on the store is a policy source for --init-from and eval --method, and eval writes there too.
     from mapper_pbt.cli import main
     from mapper_pbt.config import load_config
-    from mapper_pbt.train import initial_weights
+    from mapper_pbt.population.train import initial_weights
 
     _, record = initial_weights(run_uri, load_config(SMOKE, TINY))
     assert record["kind"] == "run" and record["run_dir"] == run_uri and record["path"].startswith(run_uri)

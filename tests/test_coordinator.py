@@ -6,10 +6,11 @@ import threading
 import numpy as np
 import pytest
 
-from mapper_pbt import checkpoint, results
+from mapper_pbt import results
 from mapper_pbt.config import load_config
-from mapper_pbt.coordinator import Coordinator, CoordinatorError, LocalHandle
-from mapper_pbt.selection import select
+from mapper_pbt.learning import checkpoint
+from mapper_pbt.population.coordinator import Coordinator, CoordinatorError, LocalHandle
+from mapper_pbt.population.selection import select
 
 
 class FakeMember:
@@ -181,7 +182,7 @@ def test_disabled_evolution_writes_rows_but_replaces_nobody(tmp_path):
 
 
 def test_real_members_in_process(tmp_path):
-    from mapper_pbt.member import Member, member_seed
+    from mapper_pbt.population.member import Member, member_seed
 
     config = load_config(None, ["env.world.time_limit=16", "a2c.n_steps=8", "evolution.interval_episodes=2",
                                 "population.size=2", "population.worlds_per_worker=2", "run.max_generations=2",

@@ -12,7 +12,7 @@ from pettingzoo.test import parallel_api_test
 from mapper_pbt.config import env_config_from_kwargs
 from mapper_pbt.env import parallel_env
 from mapper_pbt.errors import ConfigError
-from mapper_pbt.world import BatchedWorld
+from mapper_pbt.world.batched import BatchedWorld
 
 
 def test_passes_the_pettingzoo_parallel_api_test():
@@ -72,7 +72,7 @@ def test_render_returns_an_rgb_frame():
 
 @pytest.mark.subprocess
 def test_the_grid_world_imports_without_torch_ray_or_compiling():
-    code = ("import sys; import mapper_pbt.env, mapper_pbt.world; "
+    code = ("import sys; import mapper_pbt.env, mapper_pbt.world.batched; "
             "assert 'torch' not in sys.modules and 'ray' not in sys.modules; "
-            "assert 'mapper_pbt._kernels' not in sys.modules, 'importing the world compiled its kernels'")
+            "assert 'mapper_pbt.world._kernels' not in sys.modules, 'importing the world compiled its kernels'")
     subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

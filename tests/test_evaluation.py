@@ -13,10 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mapper_pbt import checkpoint, cli, evaluation, results
+from mapper_pbt import cli
 from mapper_pbt.config import load_config
-from mapper_pbt.evaluation import Method, episode_seed, load_suite, make_world, method_env
-from mapper_pbt.policy_io import resolve
+from mapper_pbt.evaluation import suite as evaluation
+from mapper_pbt.evaluation.suite import Method, episode_seed, load_suite, make_world, method_env
+from mapper_pbt.learning import checkpoint
+from mapper_pbt.learning.policy_io import resolve
+from mapper_pbt.results import tables as results
 
 ROOT = Path(__file__).resolve().parent.parent
 TABLE1_SMALL = ROOT / "jobs" / "eval" / "table1_small.yaml"
@@ -46,7 +49,7 @@ def fake_run(root: Path, name: str, *, overrides: tuple[str, ...] = (), members:
              best: int | None = 1) -> Path:
     """A training run directory in the real layout: the manifest with the run's config, member checkpoints
     of generation 0 (Member.checkpoint_state's keys) marked complete, and the generation's selection rows."""
-    from mapper_pbt.learner import A2CLearner
+    from mapper_pbt.learning.learner import A2CLearner
 
     config = load_config(None, list(overrides))
     run_dir = root / name
@@ -251,7 +254,7 @@ def test_evaluation_episodes_share_no_seed_with_training_episodes():
     """Every world seed a training run can use (the in-process worker of each member and the remote rollout
     workers, from the real constructors) lies below EVAL_SEED_DOMAIN; every episode seed of every suite in
     jobs/eval lies at or above it, so no evaluation episode is a training episode."""
-    from mapper_pbt.rollout import RolloutWorker
+    from mapper_pbt.population.rollout import RolloutWorker
     from mapper_pbt.seeds import member_seed, member_seeds, rollout_worker_seed
 
     config = load_config(ROOT / "jobs" / "smoke.yaml", ["population.worlds_per_worker=4"])

@@ -15,7 +15,8 @@ import pytest
 from faults import KillWhenTrained, children, find_process, tmpfs
 from test_train_ray import SMOKE, TINY, assert_rows_once, ray_env, sets, train
 
-from mapper_pbt import checkpoint, results
+from mapper_pbt import results
+from mapper_pbt.learning import checkpoint
 
 pytestmark = pytest.mark.ray
 
@@ -28,7 +29,7 @@ def rows(run_dir, table):
 
 
 def run_job(run_dir, config, hooks=None):
-    from mapper_pbt import remote
+    from mapper_pbt.population import remote
 
     job = remote.launch(config, run_dir, run_dir.name, hooks=hooks)
     try:
@@ -49,8 +50,8 @@ def test_a_member_killed_while_idle_rejoins_with_the_rows_and_selection_of_the_u
     uninterrupted run's (no row twice, no generation repeated)."""
     import ray
 
-    from mapper_pbt import remote
     from mapper_pbt.config import load_config
+    from mapper_pbt.population import remote
 
     os.environ.pop("RAY_ADDRESS", None)
     config = load_config(SMOKE, [*TINY, "population.size=3", "run.max_generations=3"])

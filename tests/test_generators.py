@@ -1,4 +1,4 @@
-"""Procedural maps (mapper_pbt.generators): seeded, connected (against a plain flood fill), the layouts they
+"""Procedural maps (mapper_pbt.world.generators): seeded, connected (against a plain flood fill), the layouts they
 promise, .map files the world reads back, and clear errors."""
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mapper_pbt import generators
 from mapper_pbt.errors import MapError
-from mapper_pbt.maps import from_ascii, load_map, parse_movingai
+from mapper_pbt.world import generators
+from mapper_pbt.world.maps import from_ascii, load_map, parse_movingai
 
 
 def regions_oracle(obstacles: np.ndarray) -> int:
@@ -171,7 +171,7 @@ def _world_config(map_spec: str, **fields):
 
 
 def test_a_spec_names_a_generated_map_in_the_world_seeded_by_each_world():
-    from mapper_pbt.world import BatchedWorld
+    from mapper_pbt.world.batched import BatchedWorld
 
     env = _world_config("generate:warehouse?height=21&width=30&shelf_length=4..6", num_agents=8, num_dynamic=4)
     world = BatchedWorld(env, num_worlds=3, seed=[11, 12, 11])
@@ -204,7 +204,7 @@ def test_a_bad_spec_is_refused_by_the_config_naming_the_part(spec, words):
 def test_the_generated_suite_plays_every_episode_on_its_own_unseen_layout():
     """Each setting's map seed is its episode's seed (>= EVAL_SEED_DOMAIN, which no training world's seed
     reaches: tests/test_evaluation.py checks the training side from the real constructors)."""
-    from mapper_pbt import evaluation
+    from mapper_pbt.evaluation import suite as evaluation
 
     root = Path(__file__).resolve().parents[1]
     suite = evaluation.load_suite(root / "jobs" / "eval" / "generated.yaml")

@@ -24,10 +24,10 @@ import hashlib
 import numpy as np
 import pytest
 
-from mapper_pbt.baselines.lra_star import LRAStarController
 from mapper_pbt.config import EnvConfig
 from mapper_pbt.env import parallel_env
-from mapper_pbt.world import BatchedWorld
+from mapper_pbt.evaluation.lra_star import LRAStarController
+from mapper_pbt.world.batched import BatchedWorld
 
 #: Today's value of every environment field (main at 86169e7).
 BASE = {

@@ -7,9 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mapper_pbt.config import A2CConfig, ModelConfig
-from mapper_pbt.learner import A2CLearner, LearnerError, Policy, RolloutBatch, bf16_supported
-from mapper_pbt.results import validate_rows
-from mapper_pbt.returns import ReturnsError, nstep_returns, nstep_returns_reference
+from mapper_pbt.learning.learner import A2CLearner, LearnerError, Policy, RolloutBatch, bf16_supported
+from mapper_pbt.learning.returns import ReturnsError, nstep_returns, nstep_returns_reference
+from mapper_pbt.results.tables import validate_rows
 
 MODEL = ModelConfig()
 SHAPE = (3, 15, 15)
@@ -339,7 +339,7 @@ def test_bf16_autocast_is_close_to_fp32():
 
 
 def test_bf16_request_falls_back_silently_when_unsupported(monkeypatch):
-    import mapper_pbt.learner as learner_module
+    import mapper_pbt.learning.learner as learner_module
 
     monkeypatch.setattr(learner_module, "bf16_supported", lambda: False)
     learner = A2CLearner(MODEL, A2CConfig(bf16=True), SHAPE, seed=0)

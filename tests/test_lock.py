@@ -12,11 +12,11 @@ import time
 
 import pytest
 
-from mapper_pbt.lock import LOCK_NAME, LockError, RunLock
+from mapper_pbt.results.lock import LOCK_NAME, LockError, RunLock
 
 HOLD = """
 import sys, time
-from mapper_pbt.lock import RunLock
+from mapper_pbt.results.lock import RunLock
 lock = RunLock(sys.argv[1]); lock.acquire(); print("held", flush=True); time.sleep(600)
 """
 

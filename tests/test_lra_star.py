@@ -10,13 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mapper_pbt.actions import ACTION_DELTAS, E
-from mapper_pbt.baselines.lra_star import LRAStarController, LRAStarOptions, coordinate_moves
 from mapper_pbt.config import env_config_from_kwargs
-from mapper_pbt.maps import from_ascii
-from mapper_pbt.planners import astar_path
-from mapper_pbt.tasks import Task
-from mapper_pbt.world import BatchedWorld
+from mapper_pbt.evaluation.lra_star import LRAStarController, LRAStarOptions, coordinate_moves
+from mapper_pbt.world.actions import ACTION_DELTAS, E
+from mapper_pbt.world.batched import BatchedWorld
+from mapper_pbt.world.maps import from_ascii
+from mapper_pbt.world.planners import astar_path
+from mapper_pbt.world.tasks import Task
 
 
 def make(ascii_map: str, *, seed: int = 0, **world) -> tuple[BatchedWorld, dict]:

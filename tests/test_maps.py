@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mapper_pbt.errors import MapError
-from mapper_pbt.maps import bundled_names, from_ascii, load_map, parse_movingai, random_map
+from mapper_pbt.world.maps import bundled_names, from_ascii, load_map, parse_movingai, random_map
 
 
 @pytest.mark.parametrize("name, shape", [("20_20", (20, 20)), ("32_32", (32, 32)), ("60_65_hard", (60, 65)),

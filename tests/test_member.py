@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from mapper_pbt import checkpoint, results
+from mapper_pbt import results
 from mapper_pbt.config import load_config
-from mapper_pbt.member import Member, MemberError, concat_batches
+from mapper_pbt.learning import checkpoint
+from mapper_pbt.population.member import Member, MemberError, concat_batches
 
 TINY = ["env.world.time_limit=16", "a2c.n_steps=8", "evolution.interval_episodes=2",
         "population.worlds_per_worker=2",

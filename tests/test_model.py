@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from mapper_pbt.config import ModelConfig
-from mapper_pbt.model import ActorCritic, count_parameters
+from mapper_pbt.learning.model import ActorCritic, count_parameters
 
 #: The authors' network has "about 115k" parameters; ours adds the paper's second shared FC layer
 #: (64 x 64 + 64 = 4,160), so we allow 5 %.

@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mapper_pbt.maps import from_ascii
-from mapper_pbt.planners import (
+from mapper_pbt.world.maps import from_ascii
+from mapper_pbt.world.planners import (
     DStarLite,
     astar_kernel,
     astar_path,
@@ -23,14 +23,14 @@ from mapper_pbt.planners import (
     reachable,
     to_cost_grid,
 )
-from mapper_pbt.planners.astar import (
+from mapper_pbt.world.planners.astar import (
     HEURISTIC_LANDMARKS,
     Blockers,
     astar_search,
     distance_field_into,
     search_scratch,
 )
-from mapper_pbt.planners.oracle import oracle_cost, oracle_costs
+from mapper_pbt.world.planners.oracle import oracle_cost, oracle_costs
 
 WEIGHTS = np.array([1.0, 2.0, 5.0, 500.0])
 
@@ -476,7 +476,7 @@ def test_components_agree_with_oracle_reachability(corner_cutting):
 
 @pytest.mark.subprocess
 def test_importing_the_planners_compiles_nothing_and_pulls_neither_torch_nor_ray():
-    code = ("import sys, mapper_pbt.planners as p; "
+    code = ("import sys, mapper_pbt.world.planners as p; "
             "assert not p.astar_kernel.signatures and not p.distance_field_kernel.signatures; "
             "assert 'torch' not in sys.modules and 'ray' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -21,9 +21,11 @@ import numpy as np
 import pytest
 import torch
 
-from mapper_pbt import checkpoint, cli, policies, report, results
-from mapper_pbt.model import ActorCritic
-from mapper_pbt.policy_io import load_checkpoint
+from mapper_pbt import cli, results
+from mapper_pbt.analysis import frames as report
+from mapper_pbt.learning import checkpoint, policies
+from mapper_pbt.learning.model import ActorCritic
+from mapper_pbt.learning.policy_io import load_checkpoint
 
 pytestmark = pytest.mark.ray
 

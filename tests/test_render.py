@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mapper_pbt import render
-from mapper_pbt.maps import from_ascii, load_map
-from mapper_pbt.render import FrameState, render_frame, save_gif, save_svg
+from mapper_pbt.world import render
+from mapper_pbt.world.maps import from_ascii, load_map
+from mapper_pbt.world.render import FrameState, render_frame, save_gif, save_svg
 
 SVG = "{http://www.w3.org/2000/svg}"
 
@@ -308,7 +308,7 @@ def test_a_failed_write_leaves_neither_the_file_nor_a_temp_file(tmp_path, monkey
 
 @pytest.mark.subprocess
 def test_render_imports_neither_torch_nor_ray_nor_matplotlib() -> None:
-    code = ("import sys, mapper_pbt.render; "
+    code = ("import sys, mapper_pbt.world.render; "
             "print(sorted(m for m in ('torch', 'ray', 'matplotlib') if m in sys.modules))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "[]"

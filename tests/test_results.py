@@ -11,7 +11,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from mapper_pbt.errors import MapperError
-from mapper_pbt.results import (
+from mapper_pbt.population.selection import select
+from mapper_pbt.results.tables import (
     TABLES,
     ResultsError,
     ResultWriter,
@@ -21,7 +22,6 @@ from mapper_pbt.results import (
     read,
     truncate_after,
 )
-from mapper_pbt.selection import select
 
 
 def episode(generation=0, member_id=0, number=0, **extra):
@@ -167,7 +167,7 @@ def test_a_second_writer_and_a_restarted_writer_never_overwrite(tmp_path):
 
 def test_files_appear_only_complete(tmp_path, monkeypatch):
     """A crash inside the Parquet write leaves no visible file behind (and no temporary either)."""
-    import mapper_pbt.results as results
+    import mapper_pbt.results.tables as results
 
     writer = ResultWriter(tmp_path, "run-1")
     writer.append("episodes", [episode()])
@@ -265,7 +265,7 @@ def test_buffers_flush_on_their_own_when_full(tmp_path):
 
 
 def test_a_corrupt_part_file_is_named_by_read_and_check_files(tmp_path):
-    from mapper_pbt.results import check_files
+    from mapper_pbt.results.tables import check_files
 
     with ResultWriter(tmp_path, "run", "member-0") as writer:
         writer.append("episodes", [episode(generation=g, number=g) for g in (0, 1)])

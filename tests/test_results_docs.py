@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from mapper_pbt import report, results
+from mapper_pbt import results
+from mapper_pbt.analysis import frames as report
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKED = ROOT / "docs" / "results"

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from mapper_pbt.config import load_config
-from mapper_pbt.learner import RolloutBatch
-from mapper_pbt.rollout import LocalRollouts, RolloutError, RolloutWorker, opponent_count
+from mapper_pbt.learning.learner import RolloutBatch
+from mapper_pbt.population.rollout import LocalRollouts, RolloutError, RolloutWorker, opponent_count
 
 
 def tiny_config(*overrides):

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mapper_pbt.selection import SelectionError, select
+from mapper_pbt.population.selection import SelectionError, select
 
 returns_lists = st.lists(st.floats(-1e4, 1e4, allow_nan=False), min_size=1, max_size=12)
 

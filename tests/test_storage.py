@@ -1,4 +1,4 @@
-"""The storage seam (mapper_pbt.storage) and what stands on it, against a real S3-compatible server on
+"""The storage seam (mapper_pbt.results.storage) and what stands on it, against a real S3-compatible server on
 loopback (moto in server mode) and the local disk: results, compaction, checkpoints and the run lease.
 The oracle for every table is the list of rows written."""
 
@@ -13,9 +13,11 @@ from pathlib import Path
 import pytest
 from servers import exported, moto_s3
 
-from mapper_pbt import checkpoint, results, storage
-from mapper_pbt.files import WriteError, atomic_write, check_writable
-from mapper_pbt.lock import LockError, RunLock
+from mapper_pbt.learning import checkpoint
+from mapper_pbt.results import storage
+from mapper_pbt.results import tables as results
+from mapper_pbt.results.files import WriteError, atomic_write, check_writable
+from mapper_pbt.results.lock import LockError, RunLock
 
 
 @pytest.fixture(scope="module")
@@ -178,9 +180,9 @@ def test_the_lease_on_object_storage_refuses_a_live_run_and_takes_over_a_dead_on
 def test_the_reading_path_of_report_and_eval_takes_a_uri(bucket):
     import datetime as dt
 
-    from mapper_pbt import report
+    from mapper_pbt.analysis import frames as report
     from mapper_pbt.errors import ConfigError
-    from mapper_pbt.evaluation import parse_method
+    from mapper_pbt.evaluation.suite import parse_method
 
     run_uri = f"{bucket}/reading/run-9"
     writer = results.ResultWriter(run_uri, "run-9", "member-0")

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from mapper_pbt import checkpoint, results
+from mapper_pbt import results
+from mapper_pbt.learning import checkpoint
 
 pytestmark = pytest.mark.ray
 
@@ -111,7 +112,7 @@ def test_resume_continues_from_the_last_complete_generation_without_duplicates(c
 def local_ray():
     import ray
 
-    from mapper_pbt import remote
+    from mapper_pbt.population import remote
 
     os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
     os.environ.pop("RAY_ADDRESS", None)
@@ -122,7 +123,7 @@ def local_ray():
 
 def kill_member_mid_generation(ray, config, run_dir, wait_s):
     """Run generation 0, kill member 1 (Ray restarts it) ``wait_s`` into generation 1, run generation 2."""
-    from mapper_pbt import remote
+    from mapper_pbt.population import remote
 
     job = remote.launch(config, run_dir, run_dir.name)
     try:
@@ -156,8 +157,8 @@ def test_a_killed_member_restarts_from_its_checkpoint_and_loses_no_row(tmp_path,
 
 
 def test_a3c_with_remote_rollout_workers(tmp_path, local_ray):
-    from mapper_pbt import remote
     from mapper_pbt.config import load_config
+    from mapper_pbt.population import remote
 
     config = load_config(ROOT / "jobs" / "primal_star.yaml",
                          [*TINY, "population.size=1", "population.num_rollout_workers=2",

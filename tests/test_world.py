@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from mapper_pbt.actions import NE, NW, SE, SW, WAIT, E, N, S, W
 from mapper_pbt.config import env_config_from_kwargs
 from mapper_pbt.errors import MapError
-from mapper_pbt.maps import from_ascii
-from mapper_pbt.tasks import Task
-from mapper_pbt.world import BatchedWorld
+from mapper_pbt.world.actions import NE, NW, SE, SW, WAIT, E, N, S, W
+from mapper_pbt.world.batched import BatchedWorld
+from mapper_pbt.world.maps import from_ascii
+from mapper_pbt.world.tasks import Task
 
 QUIET = dict(oscillation=0.0, off_route_weight=0.0)  # isolate the term under test
 
@@ -478,7 +478,7 @@ def test_step_result_reports_the_episode_end_even_when_the_world_auto_resets():
 
 @pytest.mark.parametrize("seed", range(6))
 def test_an_unhindered_dynamic_obstacle_walks_an_optimal_astar_path_to_its_goal(seed):
-    from mapper_pbt.planners import astar_path
+    from mapper_pbt.world.planners import astar_path
 
     w = make("""
         Aa@.........
@@ -525,7 +525,7 @@ def test_done_fraction_ends_the_episode_early():
 @pytest.mark.parametrize("corner_cutting", [False, True])
 def test_reference_paths_are_optimal_a_star_paths(corner_cutting):
     """The reference A* uses ALT landmarks on top of the octile bound: still optimal (against the planners)."""
-    from mapper_pbt.planners import astar_path
+    from mapper_pbt.world.planners import astar_path
 
     config = env_config_from_kwargs(map="random", random_height=23, random_width=31, random_density=0.3,
                                     num_agents=30, num_dynamic=0, goal_range=None, corner_cutting=corner_cutting)

@@ -1,0 +1,588 @@
+"""``mapper-pbt eval``: every method on the same fixed, seeded test sets; one ``eval`` row per episode.
+
+    suite    = load_suite(FILE)                        (pydantic: frozen, unknown keys are errors)
+    methods  = --method ...                            ('random', 'lra_star', a shipped policy name such as
+                                                       'mapper', a checkpoint or run dir, NAME=SPEC)
+    check every method against every setting           (maps, task sizes, checkpoint compatibility) -- a
+                                                       MapperError listing every problem, before anything runs
+    tasks    = (method, setting, a few episodes)       (suite.episodes_per_task; the largest settings first)
+    run the tasks on Ray (embedded local, or --address / RAY_ADDRESS), or in this process (--workers 0),
+        with a progress bar on stderr; an episode that raises is recorded with status 'failed' and its
+        error, and the suite goes on
+    rows  -> <output>/<run_id>/eval/setting=<name>/     (results.EVAL)
+    print the mean success per method x setting, and the throughput in agent-steps/s
+
+Fixed test sets: episode e of setting s is played in a fresh one-world BatchedWorld seeded
+:func:`episode_seed` (suite seed, s, e), whatever the method. The world draws starts, goals, which
+obstacles are non-cooperative and every dynamic obstacle's goals from that seed alone, so every method
+meets the same episode. Evaluation seeds carry bit 46 (:data:`EVAL_SEED_DOMAIN`), which no training world
+seed has (training seeds are 32-bit draws plus a world index), so no evaluation episode is a training
+episode. Learned policies sample their actions, as the paper's stochastic policy does (``acting``
+'sampled'); ``--greedy`` takes the argmax instead ('greedy'). Both kinds of rows can share one run
+directory: a method is refused only when its rows of the same suite and acting are there already.
+
+The environment of a method in a setting (:func:`method_env`): the setting's world; the observation and
+guidance a trained policy was trained with (its run's config; the ablations differ exactly there), or the
+defaults for 'lra_star' and 'random'; then the suite's ``observation`` fields, which every method is held to
+(the paper's suites pin the 7-cell sensing range, so a policy trained with another view is refused).
+
+A suite file::
+
+    name: table1
+    seed: 0                       # base seed of every episode seed
+    episodes_per_task: 4          # episodes per Ray task
+    observation: {view_radius: 7} # optional: observation fields every method must match
+    settings:
+      - {name: 20x20-15-10, map: '20_20', num_agents: 15, num_dynamic: 10, goal_range: null, episodes: 100}
+      - {name: ..., ..., time_limit: 64}     # any other WorldConfig field, given flat
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .. import run_ids
+from ..config import EnvConfig, ObservationConfig, WorldConfig, validate
+from ..errors import ConfigError, MapperError
+from ..results.files import check_writable
+from ..results.storage import is_uri, location
+from ..results.tables import ResultWriter
+from ..seeds import EVAL_SEED_DOMAIN, evaluation_seed  # noqa: F401 - EVAL_SEED_DOMAIN: part of this API
+from ..world.preflight import check_world
+
+BUILTIN_METHODS = ("lra_star", "random")
+_METHOD_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+
+
+class EvaluationError(MapperError, ValueError):
+    """The evaluation cannot start: a method cannot run a setting, the run already holds these rows, ..."""
+
+
+# ---------------------------------------------------------------------- the suite file
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+_WORLD_FIELDS = frozenset(WorldConfig.model_fields)
+
+
+def _explain(error: ValidationError) -> str:
+    return "; ".join(f"{'.'.join(map(str, e['loc'])) or '(root)'} = {e.get('input')!r}: {e['msg']}"
+                     for e in error.errors())
+
+
+class SettingSpec(_Frozen):
+    """One cell of a suite: a world population on a map, and how many seeded episodes to play in it."""
+
+    name: str = Field(..., min_length=1, description="The setting's name: the `setting` column, partition.")
+    map: str = Field(..., description="Bundled map name, a .map path, or 'random' (see WorldConfig.map).")
+    num_agents: int = Field(..., ge=1, le=4096, description="Agents per episode.")
+    num_dynamic: int = Field(..., ge=0, le=4096, description="Dynamic obstacles per episode.")
+    goal_range: int | None = Field(None, ge=1, description="Starts within +/- goal_range cells of their "
+                                   "goal; None = anywhere on the map (the paper's Table I).")
+    episodes: int = Field(100, ge=1, description="Seeded episodes of this setting (the same for every "
+                          "method).")
+    world: dict[str, Any] = Field(default_factory=dict, description="Any other WorldConfig field "
+                                  "(time_limit, corner_cutting, random_height, ...); in YAML they may be "
+                                  "given flat.")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _gather_world_fields(cls, data: Any) -> Any:
+        if not isinstance(data, Mapping):
+            return data
+        data = dict(data)
+        if isinstance(data.get("map"), int | float) and not isinstance(data["map"], bool):
+            raise ValueError(f"map = {data['map']!r}: expected a map name; YAML reads 20_20 as the number "
+                             "2020, so quote map names: map: '20_20'")
+        extra = {key: data.pop(key) for key in list(data)
+                 if key not in cls.model_fields and key in _WORLD_FIELDS}
+        if extra:
+            data["world"] = {**dict(data.get("world") or {}), **extra}
+        return data
+
+    @model_validator(mode="after")
+    def _check_world(self) -> SettingSpec:
+        self.world_config()
+        return self
+
+    def world_config(self) -> WorldConfig:
+        """The WorldConfig of this setting (ValueError naming the field when it is invalid)."""
+        tree = {**self.world, "map": self.map, "num_agents": self.num_agents, "num_dynamic": self.num_dynamic,
+                "goal_range": self.goal_range}
+        try:
+            return WorldConfig.model_validate(tree)
+        except ValidationError as error:
+            raise ValueError(f"setting {self.name!r}: {_explain(error)}") from None
+
+
+class Suite(_Frozen):
+    """A fixed, seeded evaluation suite (module doc)."""
+
+    name: str = Field(..., min_length=1, description="The suite's name: the `suite` column.")
+    seed: int = Field(0, ge=0, description="Base seed: episode e of setting s is seeded "
+                      "episode_seed(seed, s, e).")
+    settings: tuple[SettingSpec, ...] = Field(..., min_length=1, description="The settings, in report order.")
+    observation: dict[str, Any] = Field(default_factory=dict, description="ObservationConfig fields every "
+                                        "method must match (a policy trained otherwise is refused).")
+    episodes_per_task: int = Field(4, ge=1, le=10_000, description="Episodes per Ray task: a few, so tasks "
+                                   "balance across workers and a lost worker loses little.")
+    description: str = Field("", description="Free text: what the suite reproduces.")
+
+    @model_validator(mode="after")
+    def _check(self) -> Suite:
+        names = [s.name for s in self.settings]
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated:
+            raise ValueError(f"settings: names {repeated} appear more than once; expected unique names")
+        try:
+            ObservationConfig.model_validate(self.observation)
+        except ValidationError as error:
+            raise ValueError(f"observation: {_explain(error)}") from None
+        return self
+
+    def with_episodes(self, episodes: int | None) -> Suite:
+        """The suite with every setting's episodes replaced (``--episodes``); None keeps it."""
+        if episodes is None:
+            return self
+        if episodes < 1:
+            raise ConfigError(f"--episodes {episodes}: expected >= 1")
+        return self.model_copy(update={"settings": tuple(s.model_copy(update={"episodes": episodes})
+                                                         for s in self.settings)})
+
+
+def load_suite(path: str | Path) -> Suite:
+    """Read and validate a suite YAML; ConfigError naming the file, the field and the value otherwise."""
+    path = Path(path)
+    try:
+        tree = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise ConfigError(f"suite file {str(path)!r}: cannot read ({error.strerror})") from None
+    except yaml.YAMLError as error:
+        raise ConfigError(f"suite file {str(path)!r}: not valid YAML ({error})") from None
+    if not isinstance(tree, dict):
+        raise ConfigError(f"suite file {str(path)!r}: expected a mapping with name, seed and settings, got "
+                          f"{type(tree).__name__}")
+    return validate(Suite, tree, f"suite file {str(path)!r}")
+
+
+#: The world seed of episode e of a setting (``seeds.evaluation_seed``).
+episode_seed = evaluation_seed
+
+
+# ---------------------------------------------------------------------- methods
+@dataclass(frozen=True)
+class Method:
+    """``name``: the `method` column; ``spec``: 'lra_star', 'random', a shipped policy name or a checkpoint
+    path."""
+
+    name: str
+    spec: str
+
+    @property
+    def builtin(self) -> bool:
+        return self.spec in BUILTIN_METHODS
+
+
+def parse_method(text: str) -> Method:
+    """'lra_star', 'random', a shipped policy name ('mapper', ...), a checkpoint file or run directory, or
+    NAME=SPEC (to name the column)."""
+    from ..learning.policies import is_name
+
+    if text in BUILTIN_METHODS:
+        return Method(text, text)
+    name, _, uri = ("", "", text) if is_uri(text) else text.partition("=")
+    if is_uri(uri):  # a run or checkpoint on object storage (NAME=URI names its column)
+        found = location(uri)
+        if not found.exists():
+            raise ConfigError(f"--method {text!r}: {uri!r} does not exist; expected a run directory or checkpoint "
+                              "file there")
+        return Method(name or (found.stem if found.is_file() else found.name), uri)
+    if not Path(text).exists() and is_name(text):
+        return Method(text, text)
+    if not Path(text).exists() and "=" in text:
+        name, spec = text.split("=", 1)
+        if _METHOD_NAME.fullmatch(name) and "/" not in name:
+            return Method(name, spec)
+    path = Path(text)
+    if not path.exists():
+        from ..learning.policies import known_names
+
+        raise ConfigError(f"--method {text!r}: expected {' or '.join(map(repr, BUILTIN_METHODS))}, a shipped "
+                          f"policy ({', '.join(known_names())}), an existing checkpoint file or run directory, "
+                          "or NAME=SPEC")
+    resolved = path.resolve()
+    name = resolved.stem if resolved.is_file() else resolved.name
+    return Method(name, text)
+
+
+def method_env(method: Method, setting: SettingSpec, suite: Suite,
+               trained: EnvConfig | None = None) -> EnvConfig:
+    """The environment ``method`` plays ``setting`` in (module doc); ``trained``: a policy's training env."""
+    base = trained if trained is not None else EnvConfig()
+    tree = {"world": setting.world_config().model_dump(),
+            "observation": {**base.observation.model_dump(), **suite.observation},
+            "guidance": base.guidance.model_dump(), "reward": base.reward.model_dump()}
+    return validate(EnvConfig, tree, f"setting {setting.name!r}, method {method.name!r}")
+
+
+# ---------------------------------------------------------------------- one task: a few episodes
+@dataclass(frozen=True)
+class EvalTask:
+    """A few episodes of one method in one setting; everything a worker needs, picklable."""
+
+    run_id: str
+    suite: str
+    method: str
+    spec: str  # 'lra_star', 'random', or the resolved member checkpoint file
+    setting: str
+    map: str
+    env: EnvConfig
+    episodes: tuple[tuple[int, int], ...]  # (episode index, world seed)
+    greedy: bool = False
+
+    @property
+    def checkpoint(self) -> str | None:
+        return None if self.spec in BUILTIN_METHODS else self.spec
+
+    @property
+    def acting(self) -> str | None:
+        """The `acting` column: 'sampled' or 'greedy' for a learned policy, None for a planner or random."""
+        return None if self.checkpoint is None else ("greedy" if self.greedy else "sampled")
+
+
+def make_world(env: EnvConfig, seed: int):
+    """The one-world BatchedWorld of an evaluation episode, reset (the same for every method)."""
+    from .episode import episode_world
+
+    return episode_world(env, seed)
+
+
+def _base_row(task: EvalTask, episode: int, seed: int) -> dict[str, Any]:
+    world = task.env.world
+    return {"run_id": task.run_id, "method": task.method, "suite": task.suite, "setting": task.setting,
+            "map": task.map, "num_agents": world.num_agents, "num_dynamic": world.num_dynamic, "seed": seed,
+            "episode": episode, "checkpoint": task.checkpoint, "acting": task.acting}
+
+
+def _failed_row(task: EvalTask, episode: int, seed: int, error: BaseException) -> dict[str, Any]:
+    message = f"{type(error).__name__}: {error}".strip()
+    last = traceback.extract_tb(error.__traceback__)[-1:] if error.__traceback__ else []
+    where = f" (at {Path(last[0].filename).name}:{last[0].lineno})" if last else ""
+    return {**_base_row(task, episode, seed), "status": "failed", "error": (message + where)[:2000],
+            "success_rate": None, "all_success": None, "collision_rate": None, "collisions_static": None,
+            "collisions_agent": None, "collisions_dynamic": None, "makespan": None, "sum_of_costs": None,
+            "extra_time_ratio": None, "step_time_ms": None, "steps": None}
+
+
+def play_episode(env: EnvConfig, controller: Callable[[Any], np.ndarray],
+                 seed: int) -> tuple[Any, float, float]:
+    """Play episode ``seed`` to its end (``episode.play``); returns (EpisodeMetrics, decision seconds, world
+    seconds)."""
+    from .episode import play
+
+    played = play(env, controller, seed)
+    return played.metrics, played.decide_s, played.world_s
+
+
+def run_task(task: EvalTask) -> dict[str, Any]:
+    """Play the task's episodes; returns ``rows`` (one per episode, failed ones included) and the seconds
+    spent deciding and stepping. Runs in a Ray worker or in the driver (``--workers 0``)."""
+    from .episode import load_controller
+
+    policy: Any = None  # a trained policy is loaded once per task; planners are built per episode
+    if task.checkpoint is not None:
+        import torch  # only policy tasks pay for torch
+
+        torch.set_num_threads(1)  # parallelism comes from the workers; one thread each on shared cores
+        try:
+            policy = load_controller(task.spec, task.env, greedy=task.greedy)
+        except Exception as error:  # recorded per episode; the suite goes on
+            return {"rows": [_failed_row(task, e, s, error) for e, s in task.episodes], "decide_s": 0.0,
+                    "world_s": 0.0}
+    rows: list[dict[str, Any]] = []
+    decide_s = world_s = 0.0
+    for episode, seed in task.episodes:
+        try:
+            if policy is not None:
+                policy.reseed(seed)
+                act = policy
+            else:
+                act = load_controller(task.spec, task.env, seed=seed, greedy=task.greedy)
+            metrics, decide, step = play_episode(task.env, act, seed)
+        except Exception as error:  # recorded as failed; the suite goes on
+            rows.append(_failed_row(task, episode, seed, error))
+            continue
+        decide_s += decide
+        world_s += step
+        rows.append({
+            **_base_row(task, episode, seed), "status": "ok", "error": None,
+            "success_rate": metrics.success_rate, "all_success": metrics.all_success,
+            "collision_rate": metrics.collision_rate, "collisions_static": metrics.collisions_static,
+            "collisions_agent": metrics.collisions_agent, "collisions_dynamic": metrics.collisions_dynamic,
+            "makespan": metrics.makespan if metrics.all_success else None,
+            "sum_of_costs": float(metrics.sum_of_costs), "extra_time_ratio": metrics.extra_time_ratio,
+            "step_time_ms": 1000.0 * decide / max(metrics.steps, 1), "steps": metrics.steps})
+    return {"rows": rows, "decide_s": decide_s, "world_s": world_s}
+
+
+# ---------------------------------------------------------------------- planning the run
+@dataclass(frozen=True)
+class Plan:
+    suite: Suite
+    methods: tuple[Method, ...]
+    tasks: tuple[EvalTask, ...]
+
+    @property
+    def episodes(self) -> int:
+        return sum(len(t.episodes) for t in self.tasks)
+
+
+def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = False) -> Plan:
+    """Check every method against every setting and cut the suite into tasks; EvaluationError listing
+    every problem found, before anything runs."""
+    from ..learning.policy_io import check_compatible, load_checkpoint, training_env
+    from ..world.maps import load_map
+
+    names = [m.name for m in methods]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise EvaluationError(f"--method: the name(s) {repeated} are given twice; name checkpoints apart "
+                              "with NAME=CHECKPOINT")
+    problems: list[str] = []
+    sizes: dict[str, int] = {}
+    for setting in suite.settings:
+        world = setting.world_config()
+        try:
+            grid = load_map(world.map, random_height=world.random_height, random_width=world.random_width,
+                            random_density=world.random_density, seed=world.random_map_seed or 0)
+        except MapperError as error:
+            problems.append(f"setting {setting.name!r}: {error}")
+            continue
+        if world.num_agents + world.num_dynamic > grid.num_free:
+            problems.append(f"setting {setting.name!r}: {world.num_agents} agents + {world.num_dynamic} "
+                            f"dynamic obstacles do not fit the {grid.num_free} free cells of map "
+                            f"{world.map!r}")
+        else:
+            try:  # the check train makes of its stages (mapper_pbt.preflight): a few seeded task draws
+                check_world(world, f"setting {setting.name!r}", suite.seed)
+            except MapperError as error:
+                problems.append(str(error))
+        sizes[setting.name] = world.num_agents * (grid.height + grid.width)
+    tasks: list[EvalTask] = []
+    for method in methods:
+        ckpt = trained = None
+        spec = method.spec
+        if not method.builtin:
+            try:
+                ckpt = load_checkpoint(method.spec)
+            except MapperError as error:
+                problems.append(f"method {method.name!r}: {error}")
+                continue
+            trained, spec = training_env(ckpt), str(ckpt.path)
+        for setting in suite.settings:
+            try:
+                env = method_env(method, setting, suite, trained)
+                if ckpt is not None:
+                    check_compatible(ckpt, env)
+            except MapperError as error:
+                problems.append(f"method {method.name!r}, setting {setting.name!r}: {error}")
+                continue
+            seeds = [(e, episode_seed(suite.seed, setting.name, e)) for e in range(setting.episodes)]
+            for start in range(0, len(seeds), suite.episodes_per_task):
+                tasks.append(EvalTask(run_id, suite.name, method.name, spec, setting.name, setting.map, env,
+                                      tuple(seeds[start : start + suite.episodes_per_task]), greedy))
+    if problems:
+        raise EvaluationError("the suite cannot start:\n  " + "\n  ".join(problems))
+    # Longest first, so the big settings do not straggle at the end.
+    tasks.sort(key=lambda t: -sizes.get(t.setting, 0) * len(t.episodes))
+    return Plan(suite, tuple(methods), tuple(tasks))
+
+
+# ---------------------------------------------------------------------- running
+class Progress:
+    """A progress bar on stderr: redrawn in place on a terminal, a line every 10 % (or 30 s) otherwise."""
+
+    def __init__(self, total: int, label: str = "episodes", stream: Any = None) -> None:
+        self.total, self.label, self.done, self.failed = max(total, 1), label, 0, 0
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.start = time.perf_counter()
+        self._last_line, self._last_decile = 0.0, -1
+
+    def update(self, done: int, failed: int = 0) -> None:
+        self.done += done
+        self.failed += failed
+        elapsed = time.perf_counter() - self.start
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        width = 30
+        filled = int(width * self.done / self.total)
+        text = (f"[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} {self.label}"
+                f"{f', {self.failed} failed' if self.failed else ''}  {60 * rate:.1f}/min  "
+                f"elapsed {elapsed:.0f} s" + (f", eta {eta:.0f} s" if math.isfinite(eta) else ""))
+        if self.tty:
+            print("\r" + text, end="", file=self.stream, flush=True)
+            return
+        decile = 10 * self.done // self.total
+        if decile != self._last_decile or elapsed - self._last_line > 30 or self.done == self.total:
+            print(text, file=self.stream, flush=True)
+            self._last_decile, self._last_line = decile, elapsed
+
+    def close(self) -> None:
+        if self.tty:
+            print(file=self.stream, flush=True)
+
+
+def _run_local(tasks: Sequence[EvalTask]) -> Iterator[tuple[EvalTask, dict[str, Any]]]:
+    for task in tasks:
+        yield task, run_task(task)
+
+
+def _run_ray(tasks: Sequence[EvalTask], address: str | None, workers: int | None
+             ) -> Iterator[tuple[EvalTask, dict[str, Any]]]:
+    """The tasks on Ray, at most ``workers`` in flight (default: the cluster's CPUs); results as they come.
+    A task whose worker died is returned as failed episodes."""
+    from ..population import remote
+
+    embedded = remote.connect(address, num_cpus=workers)
+    try:
+        for task, outcome in remote.map_unordered(run_task, tasks, limit=workers):
+            if isinstance(outcome, BaseException):
+                outcome = {"rows": [_failed_row(task, e, s, outcome) for e, s in task.episodes],
+                           "decide_s": 0.0, "world_s": 0.0}
+            yield task, outcome
+    finally:
+        if embedded:
+            remote.disconnect()
+
+
+def _check_fresh(run_dir: Any, suite: str, methods: Sequence[Method], greedy: bool = False) -> None:
+    """Refuse methods whose rows of ``suite`` with the same acting are there already (learned policies'
+    sampled and greedy rows may share a run directory; a planner's rows appear once)."""
+    from ..results.tables import read
+
+    existing = read(run_dir, "eval")
+    if not len(existing):
+        return
+    rows = existing[existing["suite"] == suite]
+    acting = rows["acting"].fillna("")
+    wanted = "greedy" if greedy else "sampled"
+    taken = sorted({m.name for m in methods if m.builtin and (rows["method"] == m.name).any()}
+                   | {m.name for m in methods if not m.builtin
+                      and ((rows["method"] == m.name) & acting.isin([wanted, ""])).any()})
+    if taken:
+        raise EvaluationError(f"run directory {str(run_dir)!r} already holds eval rows of suite {suite!r} "
+                              f"for method(s) {taken}" + ("" if all(m.builtin for m in methods if m.name in taken)
+                                                          else f" acting {wanted}")
+                              + "; expected a new --run-id (or another method name)")
+
+
+def summarize(rows: Sequence[Mapping[str, Any]], suite: Suite) -> str:
+    """The mean success per method (rows) x setting (columns), with failed episodes counted apart."""
+    import pandas as pd
+
+    frame = pd.DataFrame(list(rows))
+    if frame.empty:
+        return "no episodes"
+    ok = frame[frame["status"] == "ok"]
+    order = [s.name for s in suite.settings if s.name in set(frame["setting"])]
+    lines = []
+    if len(ok):
+        ok = ok.assign(method=[m if not isinstance(a, str) else f"{m} ({a})"
+                               for m, a in zip(ok["method"], ok["acting"], strict=True)])
+        table = ok.pivot_table(index="method", columns="setting", values="success_rate", aggfunc="mean")
+        table = table.reindex(columns=[s for s in order if s in table.columns])
+        lines.append("mean success rate (method x setting):")
+        lines.append(table.to_string(float_format=lambda v: f"{v:.3f}"))
+        step = ok.groupby("method")["step_time_ms"].mean()
+        lines.append("decision time per step (ms): " + ", ".join(f"{m} {v:.2f}" for m, v in step.items()))
+    failed = frame[frame["status"] != "ok"]
+    if len(failed):
+        lines.append(f"{len(failed)} episode(s) failed; first error: {failed['error'].iloc[0]}")
+    return "\n".join(lines)
+
+
+def run_plan(the_plan: Plan, writer: ResultWriter, *, address: str | None = None, workers: int | None = None,
+             progress: Progress | None = None, flush_every_s: float = 30.0) -> dict[str, Any]:
+    """Run every task of the plan, writing rows as tasks finish; returns rows and timing totals."""
+    tasks = the_plan.tasks
+    runner = _run_local(tasks) if workers == 0 else _run_ray(tasks, address, workers)
+    rows: list[dict[str, Any]] = []
+    decide_s = world_s = 0.0
+    start = last_flush = time.perf_counter()
+    try:
+        for _task, outcome in runner:
+            writer.append("eval", outcome["rows"])
+            rows.extend(outcome["rows"])
+            decide_s += outcome["decide_s"]
+            world_s += outcome["world_s"]
+            if progress is not None:
+                progress.update(len(outcome["rows"]), sum(r["status"] != "ok" for r in outcome["rows"]))
+            if time.perf_counter() - last_flush > flush_every_s:
+                writer.flush()
+                last_flush = time.perf_counter()
+    finally:
+        writer.flush()
+        if progress is not None:
+            progress.close()
+    wall = time.perf_counter() - start
+    agent_steps = sum(r["steps"] * r["num_agents"] for r in rows if r["status"] == "ok")
+    return {"rows": rows, "wall_s": wall, "agent_steps": agent_steps, "decide_s": decide_s,
+            "world_s": world_s}
+
+
+def _warm_kernels() -> None:
+    """Compile (or load from the on-disk cache) the world's and D* Lite's kernels once in the driver, so the
+    workers of this node find them cached instead of all compiling at once."""
+    from ..config import env_config_from_kwargs
+    from .lra_star import LRAStarController
+
+    env = env_config_from_kwargs(map="20_20", num_agents=2, num_dynamic=1, goal_range=3, time_limit=2)
+    play_episode(env, LRAStarController(env), seed=0)
+
+
+def main_eval(args: Any) -> int:
+    """The ``eval`` command (module doc); returns the exit status."""
+    suite = load_suite(args.suite).with_episodes(args.episodes)
+    methods = [parse_method(m) for m in args.method]
+    run_id = args.run_id or time.strftime("eval-%Y%m%d-%H%M%S")
+    if not run_ids.is_valid(run_id):
+        raise ConfigError(f"--run-id {run_id!r}: expected {run_ids.EXPECTED}")
+    if args.workers is not None and args.workers < 0:
+        raise ConfigError(f"--workers {args.workers}: expected >= 0 (0 = in this process, no Ray)")
+    run_dir = location(args.output) / run_id
+    if args.greedy and args.sample:
+        raise ConfigError("--greedy and --sample: expected one (learned policies sample by default)")
+    _check_fresh(run_dir, suite.name, methods, greedy=args.greedy)
+    the_plan = plan(suite, methods, run_id, greedy=args.greedy)
+    check_writable(run_dir)  # after the plan's checks (which write nothing), before Ray
+    where = "in this process" if args.workers == 0 else "on Ray"
+    print(f"eval {run_id}: suite {suite.name!r}, {len(suite.settings)} settings x {len(methods)} methods "
+          f"({', '.join(m.name for m in methods)}; learned policies {'greedy' if args.greedy else 'sampled'}), "
+          f"{the_plan.episodes} episodes in {len(the_plan.tasks)} "
+          f"tasks {where}; results in {run_dir / 'eval'}", flush=True)
+    _warm_kernels()
+    writer = ResultWriter(run_dir, run_id, "eval")
+    outcome = run_plan(the_plan, writer, address=args.address, workers=args.workers,
+                       progress=Progress(the_plan.episodes))
+    print(summarize(outcome["rows"], suite))
+    wall, steps = outcome["wall_s"], outcome["agent_steps"]
+    episodes = len(outcome["rows"])
+    wall = max(wall, 1e-9)
+    print(f"throughput: {steps / wall:,.0f} agent-steps/s ({steps:,} agent-steps, {episodes} episodes in "
+          f"{wall:.1f} s, {60 * episodes / wall:.1f} episodes/min); in the workers "
+          f"{outcome['decide_s']:.1f} s deciding, {outcome['world_s']:.1f} s stepping worlds")
+    return 0

@@ -1,0 +1,409 @@
+"""The learner side of one population member: batched inference (:class:`Policy`) and n-step A2C
+(:class:`A2CLearner`, paper III-B and Algorithm 1's inner loop).
+
+Call sequence of a member (the runner owns the worlds; this module never sees them)::
+
+    learner = A2CLearner(cfg.model, cfg.a2c, cfg.env.observation.image_shape, seed)
+    policy = learner.policy                       # shares the learner's network (in-process rollouts)
+    # or, in a rollout worker: policy = Policy(cfg.model, image_shape); policy.set_weights(w)
+    loop:
+        actions, values = policy.act(images, vectors, rng)        # one batched forward, all agents
+        ... step the worlds, fill a RolloutBatch of n_steps ...
+        stats = learner.update(batch)                             # one Adam step
+        weights = learner.get_weights()                           # numpy dict, for remote workers
+
+Imports torch, never ray.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..config import A2CConfig, ModelConfig
+from ..errors import MapperError
+from ..world.actions import NUM_ACTIONS
+from .model import ActorCritic
+from .returns import nstep_returns
+
+
+class LearnerError(MapperError, ValueError):
+    """A batch or a set of weights does not fit the learner (shape, dtype, keys)."""
+
+
+@dataclass
+class RolloutBatch:
+    """``n_steps`` x ``B`` agent-steps of one member, as numpy arrays (T = time, B = agents of all worlds).
+
+    ``dones[t, b]``: no return flows from step t + 1 into step t (agent b reached its goal at t, or its
+    episode ended at t and the world was reset). ``active[t, b]``: agent b acted at step t; agents already
+    sitting on their goal (and slots this member does not control) are inactive and take no part in any
+    loss term. ``bootstrap_*``: the observation after the last step, whose value closes the n-step return
+    (its value counts as 0 where ``bootstrap_active`` is False).
+    """
+
+    images: np.ndarray  # [T, B, C, H, W] float32
+    vectors: np.ndarray  # [T, B, D] float32
+    actions: np.ndarray  # [T, B] int64
+    rewards: np.ndarray  # [T, B] float32
+    dones: np.ndarray  # [T, B] bool
+    active: np.ndarray  # [T, B] bool
+    bootstrap_images: np.ndarray  # [B, C, H, W] float32
+    bootstrap_vectors: np.ndarray  # [B, D] float32
+    bootstrap_active: np.ndarray  # [B] bool
+
+    @property
+    def horizon(self) -> int:
+        return int(self.rewards.shape[0])
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.rewards.shape[1])
+
+    def validate(self, image_shape: Sequence[int] | None = None, num_actions: int | None = None) -> None:
+        """Raise :class:`LearnerError` naming the field, its shape or dtype, and what was expected."""
+        if self.rewards.ndim != 2:
+            raise LearnerError(f"RolloutBatch.rewards: expected shape [T, B], got {self.rewards.shape}")
+        horizon, batch = self.rewards.shape
+        channels = tuple(self.images.shape[2:])
+        if image_shape is not None and channels != tuple(image_shape):
+            raise LearnerError(f"RolloutBatch.images: expected [T, B, {', '.join(map(str, image_shape))}], "
+                               f"got {self.images.shape}")
+        expected = {
+            "images": ((horizon, batch, *channels), np.float32),
+            "vectors": ((horizon, batch, *self.vectors.shape[2:]), np.float32),
+            "actions": ((horizon, batch), np.int64),
+            "rewards": ((horizon, batch), np.float32),
+            "dones": ((horizon, batch), np.bool_),
+            "active": ((horizon, batch), np.bool_),
+            "bootstrap_images": ((batch, *channels), np.float32),
+            "bootstrap_vectors": ((batch, *self.vectors.shape[2:]), np.float32),
+            "bootstrap_active": ((batch,), np.bool_),
+        }
+        for name, (shape, dtype) in expected.items():
+            value = getattr(self, name)
+            if not isinstance(value, np.ndarray):
+                raise LearnerError(f"RolloutBatch.{name}: expected a numpy array, got {type(value).__name__}")
+            if value.shape != shape:
+                raise LearnerError(f"RolloutBatch.{name}: expected shape {shape}, got {value.shape}")
+            if value.dtype != dtype:
+                raise LearnerError(f"RolloutBatch.{name}: expected dtype {np.dtype(dtype)}, "
+                                   f"got {value.dtype}")
+        if self.images.ndim != 5 or self.vectors.ndim != 3:
+            raise LearnerError(f"RolloutBatch: images must be [T, B, C, H, W] and vectors [T, B, D], got "
+                               f"{self.images.shape} and {self.vectors.shape}")
+        if num_actions is not None and self.actions.size:
+            low, high = int(self.actions.min()), int(self.actions.max())
+            if low < 0 or high >= num_actions:
+                raise LearnerError(f"RolloutBatch.actions: values in {low}..{high}, "
+                                   f"expected 0..{num_actions - 1}")
+
+
+def bf16_supported() -> bool:
+    """Whether bf16 autocast on this CPU runs natively (AMX tiles or AVX512-BF16 instructions).
+
+    oneDNN also reports bf16 support on plain AVX-512 CPUs, where it emulates bf16: measured on a 2-core
+    Skylake Xeon, the batch-16 forward ran at 766 samples/s in emulated bf16 against 1,864 in fp32. There
+    the learner keeps fp32.
+    """
+    try:
+        if not torch.amp.is_autocast_available("cpu"):
+            return False
+        return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def _weights_of(model: torch.nn.Module) -> dict[str, np.ndarray]:
+    # Copies in C order: channels_last tensors give strided views, and a view would alias the live weights.
+    return {name: np.array(t.detach().cpu().numpy(), order="C", copy=True)
+            for name, t in model.state_dict().items()}
+
+
+def _load_weights(model: torch.nn.Module, weights: Mapping[str, np.ndarray]) -> None:
+    own = model.state_dict()
+    missing = sorted(set(own) - set(weights))
+    unexpected = sorted(set(weights) - set(own))
+    if missing or unexpected:
+        raise LearnerError(f"weights: missing keys {missing}, unexpected keys {unexpected}")
+    for name, value in weights.items():
+        if tuple(np.shape(value)) != tuple(own[name].shape):
+            raise LearnerError(f"weights[{name!r}]: expected shape {tuple(own[name].shape)}, "
+                               f"got {tuple(np.shape(value))}")
+    with torch.no_grad():
+        for name, tensor in own.items():
+            # copy_ keeps the parameter's own memory format (channels_last stays channels_last).
+            tensor.copy_(torch.as_tensor(np.asarray(weights[name])))
+
+
+def _seeded_model(model_cfg: ModelConfig, image_shape: Sequence[int], vector_dim: int, num_actions: int,
+                  seed: int) -> ActorCritic:
+    # A private RNG stream for the initial weights: the global torch RNG of the process stays untouched.
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return ActorCritic(model_cfg, image_shape, vector_dim, num_actions)
+
+
+def _image_tensor(images: np.ndarray, channels_last: bool) -> torch.Tensor:
+    tensor = torch.from_numpy(np.ascontiguousarray(images, dtype=np.float32))
+    return tensor.contiguous(memory_format=torch.channels_last) if channels_last else tensor
+
+
+class Policy:
+    """Batched inference of one network: ``act`` runs ONE forward for all agents of all worlds.
+
+    Sampling draws from the caller's numpy generator (inverse CDF of the softmax, one uniform draw per
+    agent and call), never from torch's global RNG, so a rollout is reproducible from the numpy seed
+    alone. Greedy acting draws nothing.
+
+    ``channels_last`` and ``bf16`` (autocast, used only where :func:`bf16_supported`) are speed options;
+    on a 1-thread Xeon with AMX, batch 80, bf16 makes the forward about 3x faster. The weights stay fp32.
+    """
+
+    def __init__(self, model_cfg: ModelConfig, image_shape: Sequence[int] = (3, 15, 15), vector_dim: int = 3,
+                 num_actions: int = NUM_ACTIONS, seed: int = 0, channels_last: bool = True,
+                 bf16: bool = False) -> None:
+        model = _seeded_model(model_cfg, image_shape, vector_dim, num_actions, seed)
+        if channels_last:
+            model = model.to(memory_format=torch.channels_last)
+        self._bind(model.eval(), channels_last, bf16)
+
+    @classmethod
+    def from_model(cls, model: ActorCritic, channels_last: bool = False, bf16: bool = False) -> Policy:
+        """A Policy over an existing network, sharing its parameters (no copy)."""
+        policy = cls.__new__(cls)
+        policy._bind(model, channels_last, bf16)
+        return policy
+
+    def _bind(self, model: ActorCritic, channels_last: bool, bf16: bool) -> None:
+        self.model = model
+        self.channels_last = channels_last
+        # The network's device (the learner's GPU for a member with population.member_gpus > 0): inputs go
+        # there, outputs come back to the CPU. bf16 autocast is native on a GPU.
+        self.device = next(model.parameters()).device
+        self.bf16 = bf16 and (self.device.type == "cuda" or bf16_supported())
+        self.image_shape = model.image_shape
+        self.num_actions = model.num_actions
+
+    def _forward(self, images: np.ndarray, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if images.ndim != 4 or tuple(images.shape[1:]) != self.image_shape:
+            raise LearnerError(f"images: expected [B, {', '.join(map(str, self.image_shape))}], "
+                               f"got {images.shape}")
+        if vectors.shape != (images.shape[0], self.model.vector_dim):
+            raise LearnerError(f"vectors: expected [{images.shape[0]}, {self.model.vector_dim}], "
+                               f"got {vectors.shape}")
+        with torch.inference_mode(), torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            logits, values = self.model(
+                _image_tensor(images, self.channels_last).to(self.device),
+                torch.from_numpy(np.ascontiguousarray(vectors, dtype=np.float32)).to(self.device))
+        return logits.float().cpu().numpy(), values.float().cpu().numpy()
+
+    def probabilities(self, images: np.ndarray, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(pi(. | o) [B, A] float64, values [B] float32)``."""
+        logits, values = self._forward(images, vectors)
+        return _softmax(logits.astype(np.float64)), values
+
+    def act(self, images: np.ndarray, vectors: np.ndarray, rng: np.random.Generator,
+            greedy: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """``images [B, C, H, W] float32``, ``vectors [B, D] float32`` -> ``(actions int64 [B], values
+        float32 [B])``. Stochastic acting consumes exactly B draws ``rng.random(B)``; greedy takes the
+        argmax (ties: lowest action) and draws nothing."""
+        logits, values = self._forward(images, vectors)
+        if greedy:
+            return logits.argmax(axis=1).astype(np.int64), values
+        cdf = np.cumsum(_softmax(logits.astype(np.float64)), axis=1)
+        threshold = rng.random(logits.shape[0]) * cdf[:, -1]
+        # The first action whose cumulative probability exceeds the draw; zero-probability ones are skipped.
+        actions = np.minimum((cdf <= threshold[:, None]).sum(axis=1), self.num_actions - 1)
+        return actions.astype(np.int64), values
+
+    def get_weights(self) -> dict[str, np.ndarray]:
+        """The network's state as ``{name: C-ordered numpy copy}`` (cheap through Ray's object store)."""
+        return _weights_of(self.model)
+
+    def set_weights(self, weights: Mapping[str, np.ndarray]) -> None:
+        """Load weights from :meth:`get_weights` of a Policy or A2CLearner with the same config."""
+        _load_weights(self.model, weights)
+
+
+def _softmax(logits: np.ndarray) -> np.ndarray:
+    shifted = np.exp(logits - logits.max(axis=1, keepdims=True))
+    return shifted / shifted.sum(axis=1, keepdims=True)
+
+
+class A2CLearner:
+    """n-step advantage actor-critic with one Adam optimiser (lr = ``a2c_cfg.lr``).
+
+    Loss over the active samples S of a batch (|S| = ``samples``)::
+
+        R      = n-step return, bootstrapped with V(bootstrap observation)   (numpy, no gradient)
+        A      = R - V(o)                        (detached: the policy term does not train the critic)
+        loss   = mean_S(-log pi(a | o) * A) + value_coef * mean_S((R - V(o))^2) - entropy_coef * mean_S(H)
+
+    The value term is the squared error (R - V)^2 with the gradient flowing into V (the authors' code
+    writes it as mean(A^2); with A not detached the two are the same). Returns flow from step t + 1 into
+    step t only when ``not dones[t]`` and step t + 1 is active (``bootstrap_active`` for the last step),
+    and inactive steps contribute no reward: an inactive sample can change nothing.
+
+    ``bf16``: forward under ``torch.autocast('cpu', torch.bfloat16)`` where :func:`bf16_supported`, else
+    fp32 (``self.bf16`` says which is in use; ``self.bf16_fallback`` that the config asked and the CPU
+    could not). Losses are computed in fp32 from the bf16 outputs. ``channels_last``: network and image
+    batches in ``torch.channels_last`` memory format.
+    """
+
+    def __init__(self, model_cfg: ModelConfig, a2c_cfg: A2CConfig, image_shape: Sequence[int] = (3, 15, 15),
+                 seed: int = 0, vector_dim: int = 3, num_actions: int = NUM_ACTIONS, device: str = "cpu") -> None:
+        self.model_cfg = model_cfg
+        self.a2c_cfg = a2c_cfg
+        self.channels_last = a2c_cfg.channels_last
+        self.device = torch.device(device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise LearnerError(f"device = {device!r}: this process sees no GPU (torch {torch.__version__}, "
+                               f"CUDA build: {torch.version.cuda is not None}); expected a CUDA build of torch on "
+                               "a node with a GPU, or population.member_gpus 0")
+        self.bf16 = a2c_cfg.bf16 and (self.device.type == "cuda" or bf16_supported())
+        self.bf16_fallback = a2c_cfg.bf16 and not self.bf16
+        # Initial weights drawn on the CPU (the same seeded network whatever the device), then moved.
+        model = _seeded_model(model_cfg, image_shape, vector_dim, num_actions, seed).to(self.device)
+        self.model = model.to(memory_format=torch.channels_last) if self.channels_last else model
+        self.image_shape = self.model.image_shape
+        self.num_actions = self.model.num_actions
+        self.optimizer = self._new_optimizer()
+        self.updates = 0
+        self.policy = Policy.from_model(self.model, self.channels_last, self.bf16)
+
+    def _new_optimizer(self) -> torch.optim.Adam:
+        return torch.optim.Adam(self.model.parameters(), lr=self.a2c_cfg.lr)
+
+    def _autocast(self) -> torch.autocast:
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16)
+
+    def _tensor(self, array: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(array).to(self.device)
+
+    def _bootstrap_values(self, batch: RolloutBatch) -> np.ndarray:
+        values = np.zeros(batch.batch_size, dtype=np.float64)
+        rows = np.flatnonzero(batch.bootstrap_active)
+        if rows.size:
+            with torch.no_grad(), self._autocast():
+                _, bootstrap = self.model(
+                    _image_tensor(batch.bootstrap_images[rows], self.channels_last).to(self.device),
+                    self._tensor(batch.bootstrap_vectors[rows]))
+            values[rows] = bootstrap.float().cpu().numpy()
+        return values
+
+    def compute_returns(self, batch: RolloutBatch) -> np.ndarray:
+        """The n-step returns [T, B] (float64) that :meth:`update` regresses on; see the class docstring."""
+        next_active = np.concatenate((batch.active[1:], batch.bootstrap_active[None]), axis=0)
+        rewards = np.where(batch.active, batch.rewards, 0.0) * self.a2c_cfg.reward_scale
+        return nstep_returns(rewards, batch.dones | ~next_active, self._bootstrap_values(batch),
+                             self.a2c_cfg.gamma)
+
+    def losses(self, batch: RolloutBatch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The total loss (with graph) and its detached terms; exposed for tests. Needs >= 1 active sample."""
+        returns = self.compute_returns(batch)
+        flat = np.flatnonzero(batch.active.reshape(-1))
+        images = batch.images.reshape(-1, *batch.images.shape[2:])[flat]
+        vectors = batch.vectors.reshape(-1, batch.vectors.shape[2])[flat]
+        actions = self._tensor(batch.actions.reshape(-1)[flat])
+        target = self._tensor(returns.reshape(-1)[flat].astype(np.float32))
+        with self._autocast():
+            logits, values = self.model(_image_tensor(images, self.channels_last).to(self.device),
+                                        self._tensor(vectors))
+        log_probs = F.log_softmax(logits.float(), dim=1)
+        values = values.float()
+        entropy = -(log_probs.exp() * log_probs).sum(dim=1).mean()
+        advantage = (target - values).detach()
+        if self.a2c_cfg.normalize_advantage and advantage.numel() > 1:
+            advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+        policy_loss = -(log_probs.gather(1, actions[:, None]).squeeze(1) * advantage).mean()
+        value_loss = (target - values).pow(2).mean()
+        loss = policy_loss + self.a2c_cfg.value_coef * value_loss - self.a2c_cfg.entropy_coef * entropy
+        terms = {"policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy,
+                 "return_mean": target.mean(), "value_mean": values.mean()}
+        return loss, {k: v.detach() for k, v in terms.items()}
+
+    def update(self, batch: RolloutBatch) -> dict[str, Any]:
+        """One Adam step on ``batch``; returns ``policy_loss, value_loss, entropy, grad_norm`` (before
+        clipping), ``samples`` (active agent-steps), ``samples_per_s``, plus ``return_mean, value_mean,
+        update_s, skipped``, named as the ``updates`` results table's columns (floats; ``samples`` int,
+        ``skipped`` bool). A batch without active samples, or whose gradient is not finite, leaves the
+        weights and optimiser untouched (``skipped`` True)."""
+        start = time.perf_counter()
+        batch.validate(self.image_shape, self.num_actions)
+        samples = int(batch.active.sum())
+        if samples == 0:
+            return self._stats({}, float("nan"), 0, start, skipped=True)
+        self.model.train()
+        loss, terms = self.losses(batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        parameters = [p for p in self.model.parameters() if p.grad is not None]
+        if self.a2c_cfg.max_grad_norm is not None:
+            grad_norm = torch.nn.utils.clip_grad_norm_(parameters, self.a2c_cfg.max_grad_norm)
+        else:
+            grad_norm = torch.nn.utils.get_total_norm([p.grad for p in parameters])
+        grad_norm = float(grad_norm)
+        skipped = not np.isfinite(grad_norm)
+        if skipped:
+            self.optimizer.zero_grad(set_to_none=True)
+        else:
+            self.optimizer.step()
+            self.updates += 1
+        return self._stats(terms, grad_norm, samples, start, skipped)
+
+    @staticmethod
+    def _stats(terms: Mapping[str, torch.Tensor], grad_norm: float, samples: int, start: float,
+               skipped: bool) -> dict[str, Any]:
+        elapsed = time.perf_counter() - start
+        nan = float("nan")
+        stats = {name: float(terms[name]) if name in terms else nan
+                 for name in ("policy_loss", "value_loss", "entropy", "return_mean", "value_mean")}
+        stats.update(grad_norm=grad_norm, samples=samples,
+                     samples_per_s=samples / elapsed if elapsed else nan, update_s=elapsed,
+                     skipped=skipped)
+        return stats
+
+    def get_weights(self) -> dict[str, np.ndarray]:
+        """Same format as :meth:`Policy.get_weights`."""
+        return _weights_of(self.model)
+
+    def set_weights(self, weights: Mapping[str, np.ndarray]) -> None:
+        """Replace the network's weights; Adam's moments stay as they are (use :meth:`load_state_dict` to
+        move weights and optimiser state together, :meth:`reset_optimizer` to clear them)."""
+        _load_weights(self.model, weights)
+
+    def state_dict(self) -> dict[str, Any]:
+        """A snapshot of network and optimiser state together: copies, so training on does not change it
+        (torch's own state dicts alias the live tensors). Tensors and plain Python values only, so it
+        saves and loads under ``torch.load(weights_only=True)``."""
+        return copy.deepcopy({"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                              "updates": self.updates})
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Load a :meth:`state_dict` of a learner with the same model config. The state is copied, so
+        one snapshot can seed several learners (the best member's state after selection)."""
+        state = copy.deepcopy(dict(state))
+        try:
+            self.model.load_state_dict(state["model"])
+            self.optimizer.load_state_dict(state["optimizer"])
+        except (KeyError, RuntimeError, ValueError) as error:
+            raise LearnerError(f"learner state: cannot load ({error})") from None
+        self.updates = int(state.get("updates", 0))
+        # Loaded moments come back contiguous; give them the parameter's layout (channels_last convs).
+        for parameter in self.model.parameters():
+            moments = self.optimizer.state.get(parameter, {})
+            for key, value in moments.items():
+                if isinstance(value, torch.Tensor) and value.shape == parameter.shape:
+                    moments[key] = torch.empty_like(parameter).copy_(value)
+
+    def reset_optimizer(self) -> None:
+        """Fresh Adam state (moments and step counts), same learning rate."""
+        self.optimizer = self._new_optimizer()

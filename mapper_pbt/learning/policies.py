@@ -1,0 +1,358 @@
+"""Shipped policies: trained networks under ``policies/<name>/``, found by name, exported from runs, and
+acting on the observation dicts of :func:`mapper_pbt.env.parallel_env`.
+
+Layout (one directory per policy, a few MB in all)::
+
+    policies/<name>/weights.pt       the network's state dict {parameter name: tensor}, nothing else
+                                     (``torch.load(path, weights_only=True)`` loads it)
+    policies/<name>/manifest.json    how it was trained: config, git revision, seeds, generation, member,
+                                     agent-steps, wall time, machine, where the run's weights came from
+
+The names of the paper's methods are reserved (:data:`SHIPPED`: ``mapper``, ``mapper-no-traj``,
+``mapper-no-guid``, ``primal-star``); any other ``policies/<name>/`` holding both files is found too.
+
+Where ``policies/`` is (:func:`policies_root`): ``$MAPPER_PBT_POLICIES`` when set, else the ``policies/``
+directory beside the package, i.e. the source checkout that ``pip install -e .`` (``make setup``) installs.
+A wheel does not carry the weights (the same choice as the ``analysis/`` notebooks): point
+``MAPPER_PBT_POLICIES`` at a copy of ``policies/``.
+
+Call sequence::
+
+    path = export(RUN_DIR, "mapper")               # mapper-pbt policy export RUN_DIR --name mapper
+    policy = load_policy("mapper", seed=0)         # a shipped name, a policy dir, a run dir or a checkpoint
+    actions = policy.act(observations)             # {agent: action}: one forward over every agent given
+
+A policy samples its actions by default, as the paper's stochastic policy does (acting greedily costs a
+lot of success here, see ``mapper-pbt eval --greedy``); ``greedy=True`` takes the argmax instead.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import json
+import os
+import re
+import shutil
+import uuid
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import Config, EnvConfig, validate
+from ..results import tables as results
+from ..seeds import action_rng
+from . import checkpoint
+from .policy_io import PolicyCheckpoint, PolicyError, check_compatible, load_checkpoint
+
+#: The paper's methods, by their shipped names: what each is and the presets that train it.
+SHIPPED: dict[str, str] = {
+    "mapper": "MAPPER: jobs/stage1.yaml, then jobs/stage2.yaml --init-from the stage-1 run",
+    "mapper-no-traj": "MAPPER w/o traj: jobs/ablation_no_traj.yaml, then jobs/ablation_no_traj_stage2.yaml",
+    "mapper-no-guid": "MAPPER w/o guid: jobs/ablation_no_guid.yaml, then jobs/ablation_no_guid_stage2.yaml",
+    "primal-star": "PRIMAL*: jobs/primal_star.yaml, then jobs/primal_star_stage2.yaml",
+}
+#: The paper's column of each shipped name (``mapper-pbt report`` labels other policies by their config).
+METHODS = {"mapper": "MAPPER", "mapper-no-traj": "MAPPER w/o traj", "mapper-no-guid": "MAPPER w/o guid",
+           "primal-star": "PRIMAL*"}
+WEIGHTS_FILE = "weights.pt"
+MANIFEST_FILE = "manifest.json"
+MANIFEST_VERSION = 1
+_NAME = re.compile(r"[a-z0-9][a-z0-9_.-]*")
+
+
+def policies_root() -> Path:
+    """The directory of shipped policies (module doc): ``$MAPPER_PBT_POLICIES`` or the checkout's
+    ``policies/``."""
+    return Path(os.environ.get("MAPPER_PBT_POLICIES") or Path(__file__).resolve().parents[2] / "policies")
+
+
+def is_policy_dir(path: str | os.PathLike[str]) -> bool:
+    path = Path(path)
+    return (path / WEIGHTS_FILE).is_file() and (path / MANIFEST_FILE).is_file()
+
+
+def available(root: str | os.PathLike[str] | None = None) -> dict[str, Path]:
+    """The policies present under ``root`` (default :func:`policies_root`), by name."""
+    root = Path(root) if root is not None else policies_root()
+    if not root.is_dir():
+        return {}
+    return {p.name: p for p in sorted(root.iterdir()) if p.is_dir() and _NAME.fullmatch(p.name) and is_policy_dir(p)}
+
+
+def known_names(root: str | os.PathLike[str] | None = None) -> list[str]:
+    """The shipped names and every other policy present, in that order."""
+    return list(SHIPPED) + [n for n in available(root) if n not in SHIPPED]
+
+
+def is_name(text: str) -> bool:
+    """Whether ``text`` is a policy name (shipped or present) rather than a path."""
+    return isinstance(text, str) and text in known_names()
+
+
+def find(spec: str | os.PathLike[str]) -> Path | None:
+    """The policy directory ``spec`` names: an existing policy directory, the ``weights.pt`` inside one, or
+    a policy name; None when ``spec`` is some other existing path (a run directory, a member checkpoint).
+    :class:`PolicyError` for a name that is not a path and not a policy present here. An object-store URI is
+    never a policy directory here (None: a run or checkpoint there, read by ``policy_io``)."""
+    from ..results.storage import is_uri
+
+    if is_uri(spec):
+        return None
+    path = Path(spec)
+    if path.exists():
+        if path.is_dir() and is_policy_dir(path):
+            return path
+        if path.is_file() and path.name == WEIGHTS_FILE and is_policy_dir(path.parent):
+            return path.parent
+        return None
+    name = str(spec)
+    present = available()
+    if name in present:
+        return present[name]
+    root = policies_root()
+    if name in SHIPPED:
+        raise PolicyError(f"policy {name!r}: not exported yet ({str(root / name)!r} holds no {WEIGHTS_FILE} and "
+                          f"{MANIFEST_FILE}); train it ({SHIPPED[name]}), then `mapper-pbt policy export RUN_DIR "
+                          f"--name {name}`, or set MAPPER_PBT_POLICIES to a policies directory")
+    raise PolicyError(f"policy {name!r}: unknown; expected one of {', '.join(known_names())} (in {str(root)!r}), "
+                      "a run directory or a member checkpoint file")
+
+
+def read_manifest(directory: str | os.PathLike[str]) -> dict[str, Any]:
+    path = Path(directory) / MANIFEST_FILE
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise PolicyError(f"policy manifest {str(path)!r}: unreadable ({error})") from None
+    if not isinstance(manifest, dict) or "config" not in manifest:
+        raise PolicyError(f"policy manifest {str(path)!r}: expected a JSON object with 'config'")
+    return manifest
+
+
+def load_policy_checkpoint(directory: str | os.PathLike[str]) -> PolicyCheckpoint:
+    """A policy directory as the :class:`~mapper_pbt.policy_io.PolicyCheckpoint` that evaluation runs."""
+    directory = Path(directory)
+    manifest = read_manifest(directory)
+    config = validate(Config, manifest["config"], f"policy manifest {str(directory / MANIFEST_FILE)!r}")
+    state = checkpoint.load_state(directory / WEIGHTS_FILE)
+    if not state or not all(hasattr(v, "shape") for v in state.values()):
+        raise PolicyError(f"policy {str(directory)!r}: {WEIGHTS_FILE} is not a state dict of tensors")
+    weights = {str(k): np.asarray(v.numpy() if hasattr(v, "numpy") else v) for k, v in state.items()}
+    source = manifest.get("source") or {}
+    return PolicyCheckpoint(directory / WEIGHTS_FILE, None, source.get("generation"), source.get("member_id"),
+                            config, weights)
+
+
+# ---------------------------------------------------------------------- export
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _run_manifest(run_dir: Path | None) -> dict[str, Any]:
+    if run_dir is None:
+        return {}
+    frame = results.read(run_dir, "run")
+    if not len(frame):
+        return {}
+    row = frame.iloc[0].to_dict()
+    out: dict[str, Any] = {"run_id": row.get("run_id"), "git_revision": row.get("git_revision"),
+                           "status": row.get("status"),
+                           "start_time": None if row.get("start_time") is None else str(row["start_time"]),
+                           "end_time": None if row.get("end_time") is None or str(row["end_time"]) == "NaT"
+                           else str(row["end_time"])}
+    for key in ("package_versions_json", "budget_json", "init_from_json"):
+        value = row.get(key)
+        if isinstance(value, str) and value:
+            out[key.removesuffix("_json")] = json.loads(value)
+    return out
+
+
+def policy_manifest(ckpt: PolicyCheckpoint, name: str) -> dict[str, Any]:
+    """What :func:`export` writes to ``manifest.json`` for ``ckpt`` (module doc)."""
+    from ..seeds import member_seed
+
+    state = checkpoint.load_state(ckpt.path)
+    counters = state.get("counters") or {}
+    run = _run_manifest(ckpt.run_dir)
+    budget = run.get("budget") or {}
+    wall_time_s = budget.get("wall_time_s")
+    generation = ckpt.generation
+    if ckpt.run_dir is not None and generation is not None:
+        coordinator = checkpoint.coordinator_path(ckpt.run_dir, generation)
+        if coordinator.is_file():  # the run's wall time when this checkpoint was written
+            wall_time_s = float(checkpoint.load_state(coordinator).get("elapsed_s", wall_time_s or 0.0))
+    config = json.loads(ckpt.config.model_dump_json())
+    member_id = ckpt.member_id
+    return {
+        "manifest_version": MANIFEST_VERSION,
+        "name": name,
+        "method": METHODS.get(name),
+        "image_shape": list(ckpt.image_shape),
+        "config": config,
+        "git_revision": run.get("git_revision"),
+        "seed": ckpt.config.run.seed,
+        "member_seed": None if member_id is None else member_seed(ckpt.config.run.seed, member_id),
+        "generation": generation,
+        "member_id": member_id,
+        "member_agent_steps": int(counters.get("env_steps", 0)),
+        "member_episodes": int(counters.get("episodes", 0)),
+        "agent_steps": budget.get("agent_steps"),
+        "generations": budget.get("generations"),
+        "wall_time_s": wall_time_s,
+        "machine": budget.get("machine"),
+        "sessions": budget.get("sessions"),
+        "package_versions": run.get("package_versions"),
+        "source": {"run_id": run.get("run_id"), "run_dir": None if ckpt.run_dir is None else str(ckpt.run_dir),
+                   "checkpoint": str(ckpt.path), "generation": generation, "member_id": member_id,
+                   "run_status": run.get("status"), "start_time": run.get("start_time"),
+                   "end_time": run.get("end_time"), "init_from": run.get("init_from")},
+        "exported_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+    }
+
+
+def export(spec: str | os.PathLike[str], name: str, root: str | os.PathLike[str] | None = None,
+           overwrite: bool = False) -> Path:
+    """Write the policy of ``spec`` (a run directory: its best member of the latest complete generation, see
+    :mod:`mapper_pbt.policy_io`; or a member checkpoint file) to ``root/name/``; returns that directory.
+    The directory appears whole or not at all (written beside it, then renamed)."""
+    import torch
+
+    if not _NAME.fullmatch(name):
+        raise PolicyError(f"--name {name!r}: expected lower-case letters, digits and '_', '.', '-', starting "
+                          "with a letter or digit")
+    if Path(spec).exists() and find(spec) is not None:
+        raise PolicyError(f"policy export {str(spec)!r}: that is a shipped policy already; expected a run "
+                          "directory or a member checkpoint")
+    ckpt = load_checkpoint(spec)
+    root = Path(root) if root is not None else policies_root()
+    target = root / name
+    if target.exists() and not overwrite:
+        raise PolicyError(f"policy {name!r}: {str(target)!r} exists; expected a new --name, or --force to replace it")
+    manifest = policy_manifest(ckpt, name)
+    root.mkdir(parents=True, exist_ok=True)
+    staging = root / f".{name}-{uuid.uuid4().hex}"
+    staging.mkdir()
+    try:
+        weights = {key: torch.from_numpy(np.array(value, order="C", copy=True)) for key, value in ckpt.weights.items()}
+        checkpoint.save_state(staging / WEIGHTS_FILE, weights)
+        manifest["weights_sha256"] = _sha256(staging / WEIGHTS_FILE)
+        manifest["parameters"] = int(sum(np.size(v) for v in ckpt.weights.values()))
+        (staging / MANIFEST_FILE).write_text(json.dumps(manifest, indent=2, sort_keys=False, default=str) + "\n")
+        load_policy_checkpoint(staging)  # what was written loads back
+        if target.exists():
+            old = root / f".{name}-old-{uuid.uuid4().hex}"
+            os.replace(target, old)
+            os.replace(staging, target)
+            shutil.rmtree(old)
+        else:
+            os.replace(staging, target)
+    finally:
+        if staging.exists():
+            shutil.rmtree(staging)
+    return target
+
+
+# ---------------------------------------------------------------------- acting on parallel_env observations
+@dataclass
+class TrainedPolicy:
+    """A trained policy acting on :func:`mapper_pbt.env.parallel_env` observation dicts (module doc).
+
+    ``act(observations) -> {agent: action}`` runs one forward over every agent given (``observations[agent]
+    = {"image": float32 [3, V, V], "vector": float32 [3]}``, as the env returns them); sampled from the
+    policy's own generator (``seed``) unless ``greedy``. ``env_config``: the observation layout and
+    guidance switch it was trained with; :meth:`parallel_env` builds a world that matches them."""
+
+    checkpoint: PolicyCheckpoint
+    policy: Any  # mapper_pbt.learner.Policy
+    greedy: bool = False
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        self.rng = action_rng(self.seed)
+
+    @property
+    def env_config(self) -> EnvConfig:
+        return self.checkpoint.config.env
+
+    def reseed(self, seed: int) -> None:
+        self.seed = int(seed)
+        self.rng = action_rng(self.seed)
+
+    def act(self, observations: Mapping[str, Mapping[str, np.ndarray]], greedy: bool | None = None) -> dict[str, int]:
+        if not observations:
+            return {}
+        agents = list(observations)
+        try:
+            images = np.stack([np.asarray(observations[a]["image"], dtype=np.float32) for a in agents])
+            vectors = np.stack([np.asarray(observations[a]["vector"], dtype=np.float32) for a in agents])
+        except (KeyError, TypeError, ValueError) as error:
+            raise PolicyError(f"observations: expected {{agent: {{'image': [3, V, V], 'vector': [3]}}}} as "
+                              f"parallel_env returns them ({type(error).__name__}: {error})") from None
+        if tuple(images.shape[1:]) != self.checkpoint.image_shape:
+            raise PolicyError(f"observations: images {'x'.join(map(str, images.shape[1:]))}, the policy was trained "
+                              f"on {'x'.join(map(str, self.checkpoint.image_shape))}; expected an env with "
+                              "its observation layout (TrainedPolicy.parallel_env)")
+        actions, _ = self.policy.act(images, vectors, self.rng, greedy=self.greedy if greedy is None else greedy)
+        return {agent: int(action) for agent, action in zip(agents, actions, strict=True)}
+
+    def parallel_env(self, seed: int = 0, render_mode: str | None = None, **world: Any):
+        """A :func:`~mapper_pbt.env.parallel_env` with ``world`` fields (map, num_agents, ...; the defaults
+        otherwise, not the training stage's) and this policy's training observation, guidance and reward
+        settings, so an ablation's policy sees what it was trained to see."""
+        from ..config import WorldConfig
+        from ..world.env import parallel_env
+
+        trained = self.env_config
+        world_config = validate(WorldConfig, dict(world), "parallel_env world options")
+        config = trained.model_copy(update={"world": world_config})
+        return parallel_env(seed=seed, render_mode=render_mode, config=config)
+
+
+def load_policy(spec: str | os.PathLike[str] = "mapper", seed: int = 0, greedy: bool = False) -> TrainedPolicy:
+    """A :class:`TrainedPolicy` from a shipped name (``mapper``, ...), a policy directory, a run directory
+    (its best member of the latest complete generation) or a member checkpoint file."""
+    from .learner import Policy
+
+    ckpt = load_checkpoint(spec)
+    check_compatible(ckpt, ckpt.config.env)  # the weights fit the network of its own config
+    policy = Policy(ckpt.config.model, ckpt.image_shape, vector_dim=ckpt.vector_dim, channels_last=False)
+    policy.set_weights(ckpt.weights)
+    return TrainedPolicy(ckpt, policy, greedy=bool(greedy), seed=int(seed))
+
+
+# ---------------------------------------------------------------------- the command
+def main_policy(args: Any) -> int:
+    """``mapper-pbt policy export RUN_DIR --name NAME`` and ``mapper-pbt policy list``."""
+    if args.policy_command == "export":
+        target = export(args.run_dir, args.name, root=args.to, overwrite=args.force)
+        manifest = read_manifest(target)
+        size = sum(p.stat().st_size for p in target.iterdir())
+        print(f"exported policy {args.name!r} to {target} ({size / 1e6:.2f} MB): run "
+              f"{manifest['source']['run_id']}, generation {manifest['generation']}, member {manifest['member_id']}, "
+              f"{manifest['member_agent_steps']:,} agent-steps of that member")
+        return 0
+    root = Path(args.root) if getattr(args, "root", None) else policies_root()
+    present = available(root)
+    rows = []
+    for name in list(SHIPPED) + [n for n in present if n not in SHIPPED]:
+        if name in present:
+            manifest = read_manifest(present[name])
+            rows.append({"name": name, "present": True, "method": manifest.get("method"),
+                         "generation": manifest.get("generation"), "agent_steps": manifest.get("agent_steps"),
+                         "run_id": (manifest.get("source") or {}).get("run_id"), "path": str(present[name])})
+        else:
+            rows.append({"name": name, "present": False, "how": SHIPPED[name]})
+    if args.json:
+        print(json.dumps({"root": str(root), "policies": rows}))
+        return 0
+    print(f"policies in {root}:")
+    for row in rows:
+        if row["present"]:
+            print(f"  {row['name']:16s} {row['method'] or ''} run {row['run_id']}, generation {row['generation']}")
+        else:
+            print(f"  {row['name']:16s} not exported yet: {row['how']}")
+    return 0

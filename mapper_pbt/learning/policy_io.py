@@ -1,0 +1,252 @@
+"""Trained policies as controllers: find a member checkpoint, read how it was trained, act with it.
+
+A *policy spec* is a member checkpoint file (``<run>/checkpoints/generation=<g>/member_<i>.pt``), a run
+directory, or a shipped policy (:mod:`mapper_pbt.policies`: a name such as ``mapper``, or a
+``policies/<name>/`` directory, whose ``manifest.json`` carries the training config).
+For a run directory the checkpoint is the one of the latest complete generation
+(``checkpoints/latest.json``) and, in it, the best member: the ``best_member_id`` of that generation's
+``selection`` rows (after selection the replaced members hold its weights anyway); without selection rows,
+the member with the highest mean success over its episodes of that generation; failing both, the lowest
+member id. Call sequence::
+
+    check_compatible(spec, env_config)          # before a suite starts: a clear MapperError if it cannot run
+    controller = policy_controller(spec, env_config, seed=0, greedy=True)
+    actions = controller(world)                 # [B*N], one batched forward over every agent of the world
+
+How the policy was trained (the :class:`~mapper_pbt.config.Config` of its run) comes from the checkpoint's
+own ``config`` entry when it has one (a Config as JSON or a mapping), else from the run's manifest
+(``<run>/run/manifest.parquet``, column ``config_json``). :func:`training_env` gives that run's
+environment: the observation layout (view radius, trajectory channel, trail length) and the guidance
+switch an evaluation must reproduce for the policy (the ablations differ exactly there).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import Config, EnvConfig, validate
+from ..errors import MapperError
+from ..results import tables as results
+from ..results.storage import Location, RemotePath, location
+from ..seeds import action_rng
+from . import checkpoint
+
+
+class PolicyError(MapperError, ValueError):
+    """A policy spec names no usable checkpoint, or the checkpoint cannot run the requested setting."""
+
+
+_MEMBER_FILE = re.compile(r"member_(\d+)\.pt")
+_GENERATION_DIR = re.compile(r"generation=(\d+)")
+
+
+@dataclass(frozen=True)
+class PolicyCheckpoint:
+    """A resolved member checkpoint: where it is, how it was trained and its network weights."""
+
+    path: Path  # the member file
+    run_dir: Path | None  # the run it belongs to (None for a file outside a run's layout)
+    generation: int | None
+    member_id: int | None
+    config: Config  # the training run's configuration
+    weights: dict[str, np.ndarray]  # the network's state (numpy), as Policy.set_weights takes it
+
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        return tuple(self.config.env.observation.image_shape)
+
+    @property
+    def vector_dim(self) -> int:
+        # The first layer of the vector branch reads the waypoint vector: its input width is the vector size.
+        first = self.weights.get("vector_fc.0.weight")
+        return int(np.shape(first)[1]) if first is not None and np.ndim(first) == 2 else 3
+
+    def describe(self) -> str:
+        where = f"generation {self.generation}, member {self.member_id}" if self.member_id is not None else ""
+        return f"{self.path}" + (f" ({where})" if where else "")
+
+
+# ---------------------------------------------------------------------- finding the checkpoint
+def _run_dir_of(path: Path) -> tuple[Path | None, int | None, int | None]:
+    """(run dir, generation, member id) of a file at <run>/checkpoints/generation=<g>/member_<i>.pt."""
+    member = _MEMBER_FILE.fullmatch(path.name)
+    generation = _GENERATION_DIR.fullmatch(path.parent.name)
+    if member and generation and path.parent.parent.name == "checkpoints":
+        return path.parent.parent.parent, int(generation.group(1)), int(member.group(1))
+    return None, None, int(member.group(1)) if member else None
+
+
+def best_member(run_dir: str | Path | RemotePath, generation: int, member_ids: list[int]) -> int:
+    """The member whose checkpoint of ``generation`` to evaluate (module doc)."""
+    run_dir = location(run_dir)
+    selection = results.read(run_dir, "selection")
+    rows = selection[selection["generation"] == generation]
+    if len(rows):
+        best = int(rows["best_member_id"].iloc[-1])
+        if best in member_ids:
+            return best
+    episodes = results.read(run_dir, "episodes")
+    rows = episodes[(episodes["generation"] == generation) & episodes["member_id"].isin(member_ids)]
+    if len(rows):
+        success = rows.groupby("member_id")["success_rate"].mean()
+        return int(success.sort_index().idxmax())
+    return min(member_ids)
+
+
+def resolve(spec: str | Path) -> tuple[Location, Location | None, int | None, int | None]:
+    """The member file a policy spec names (a path or an object-store URI), with its run dir, generation and
+    member id (module doc)."""
+    path = location(spec)
+    if path.is_file():
+        return (path, *_run_dir_of(path))
+    if not path.is_dir():
+        raise PolicyError(f"policy {str(spec)!r}: no such file or directory; expected a member checkpoint "
+                          "(.pt) or a run directory")
+    generation = checkpoint.latest_complete(path)
+    if generation is None:
+        latest = path / "checkpoints" / "latest.json"
+        raise PolicyError(f"policy {str(spec)!r}: no complete checkpoint ({latest} is missing); expected a "
+                          "run directory with at least one finished generation")
+    latest = json.loads((checkpoint.checkpoint_dir(path) / "latest.json").read_bytes().decode("utf-8"))
+    members = [int(m) for m in latest.get("member_ids", [])
+               if checkpoint.member_path(path, generation, int(m)).is_file()]
+    if not members:
+        raise PolicyError(f"policy {str(spec)!r}: generation {generation} is marked complete but holds no "
+                          f"member file in {checkpoint.generation_dir(path, generation)}")
+    member = best_member(path, generation, members)
+    return checkpoint.member_path(path, generation, member), path, generation, member
+
+
+def _training_config(state: Mapping[str, Any], path: Path, run_dir: Path | None) -> Config:
+    raw = state.get("config")
+    source = f"checkpoint {str(path)!r} (its 'config' entry)"
+    if raw is None and run_dir is not None:
+        manifest = results.read(run_dir, "run")
+        if len(manifest):
+            raw = manifest["config_json"].iloc[0]
+            source = f"run manifest {str(run_dir / 'run' / 'manifest.parquet')!r}"
+    if raw is None:
+        raise PolicyError(f"policy {str(path)!r}: cannot tell how it was trained: the checkpoint has no "
+                          "'config' entry and no run manifest (<run>/run/manifest.parquet) lies above it; "
+                          "expected the file inside its run directory "
+                          "(<run>/checkpoints/generation=<g>/member_<i>.pt)")
+    if isinstance(raw, str):
+        try:
+            raw = json.loads(raw)
+        except json.JSONDecodeError as error:
+            raise PolicyError(f"{source}: the config is not valid JSON ({error})") from None
+    if not isinstance(raw, Mapping):
+        raise PolicyError(f"{source}: expected the training Config as JSON or a mapping, got "
+                          f"{type(raw).__name__}")
+    return validate(Config, dict(raw), source)
+
+
+def _model_weights(state: Mapping[str, Any], path: Path) -> dict[str, np.ndarray]:
+    learner = state.get("learner")
+    model = learner.get("model") if isinstance(learner, Mapping) else None
+    if model is None:
+        model = state.get("model") or state.get("weights")
+    if not isinstance(model, Mapping) or not model:
+        raise PolicyError(f"checkpoint {str(path)!r}: no network weights; expected a member checkpoint with "
+                          f"'learner' -> 'model' (top-level keys: {sorted(state)})")
+    return {str(name): np.asarray(value.numpy() if hasattr(value, "numpy") else value)
+            for name, value in model.items()}
+
+
+def load_checkpoint(spec: str | Path) -> PolicyCheckpoint:
+    """Resolve ``spec`` and read its member file and training config (a shipped policy: its weights and
+    manifest)."""
+    from . import policies
+
+    shipped = policies.find(spec)
+    if shipped is not None:
+        return policies.load_policy_checkpoint(shipped)
+    path, run_dir, generation, member_id = resolve(spec)
+    state = checkpoint.load_state(path)
+    return PolicyCheckpoint(path, run_dir, generation, member_id, _training_config(state, path, run_dir),
+                            _model_weights(state, path))
+
+
+def training_env(spec: str | Path | PolicyCheckpoint) -> EnvConfig:
+    """The environment configuration the policy was trained with (its run's ``env``)."""
+    ckpt = spec if isinstance(spec, PolicyCheckpoint) else load_checkpoint(spec)
+    return ckpt.config.env
+
+
+# ---------------------------------------------------------------------- compatibility
+def _layout(env: EnvConfig) -> dict[str, Any]:
+    """What the network's inputs mean: change any of these and the policy sees something it never saw."""
+    o = env.observation
+    return {"observation.view_radius": o.view_radius, "observation.trajectory": o.trajectory,
+            "observation history (len agent_trail)": len(o.agent_trail),
+            "guidance.enabled": env.guidance.enabled}
+
+
+def check_compatible(spec: str | Path | PolicyCheckpoint, env_config: EnvConfig) -> PolicyCheckpoint:
+    """Raise :class:`PolicyError` unless the checkpoint's network can act in ``env_config``: the same image
+    shape and vector size, the same observation layout (view radius, trajectory channel, history length)
+    and the same guidance switch as in training. Returns the loaded checkpoint."""
+    ckpt = spec if isinstance(spec, PolicyCheckpoint) else load_checkpoint(spec)
+    trained, wanted = _layout(ckpt.config.env), _layout(env_config)
+    differences = [f"{key} {trained[key]!r} (needed: {wanted[key]!r})" for key in trained
+                   if trained[key] != wanted[key]]
+    image = tuple(env_config.observation.image_shape)
+    if ckpt.image_shape != image:
+        trained_image, needed_image = "x".join(map(str, ckpt.image_shape)), "x".join(map(str, image))
+        differences.insert(0, f"image {trained_image} (needed: {needed_image})")
+    if ckpt.vector_dim != 3:
+        differences.append(f"vector size {ckpt.vector_dim} (needed: 3)")
+    if differences:
+        raise PolicyError(f"policy {ckpt.describe()} cannot run this setting: it was trained with "
+                          + "; ".join(differences))
+    _build_policy(ckpt)  # the weights must also fit the network its model config builds
+    return ckpt
+
+
+def _build_policy(ckpt: PolicyCheckpoint):
+    from .learner import LearnerError, Policy
+
+    policy = Policy(ckpt.config.model, ckpt.image_shape, vector_dim=ckpt.vector_dim, channels_last=False)
+    try:
+        policy.set_weights(ckpt.weights)
+    except LearnerError as error:
+        raise PolicyError(f"policy {ckpt.describe()}: its weights do not fit the network of its own model "
+                          f"config ({error})") from None
+    return policy
+
+
+# ---------------------------------------------------------------------- acting
+class PolicyController:
+    """``controller(world) -> actions [B*N]``: one forward over the world's observations (greedy: argmax,
+    else sampled from the controller's own generator). Stateless across steps and episodes."""
+
+    def __init__(self, policy: Any, seed: int = 0, greedy: bool = True,
+                 checkpoint: PolicyCheckpoint | None = None) -> None:
+        self.policy = policy
+        self.greedy = bool(greedy)
+        self.rng = action_rng(seed)
+        self.checkpoint = checkpoint
+
+    def reseed(self, seed: int) -> None:
+        self.rng = action_rng(seed)
+
+    def __call__(self, world) -> np.ndarray:
+        actions, _ = self.policy.act(world.images, world.vectors, self.rng, greedy=self.greedy)
+        return actions
+
+    act = __call__
+
+
+def policy_controller(path: str | Path | PolicyCheckpoint, env_config: EnvConfig, seed: int = 0,
+                      greedy: bool = True) -> PolicyController:
+    """A controller acting with the policy of ``path`` (a member file or a run directory) in worlds of
+    ``env_config``; :class:`PolicyError` first when it cannot run them (:func:`check_compatible`)."""
+    ckpt = check_compatible(path, env_config)
+    return PolicyController(_build_policy(ckpt), seed=seed, greedy=greedy, checkpoint=ckpt)

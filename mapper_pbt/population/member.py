@@ -1,0 +1,578 @@
+"""One population member: an A2C learner, its rollouts, its result rows and its checkpoints.
+
+A plain class; ``remote.py`` turns it into a Ray actor. Call sequence (the coordinator's, one generation)::
+
+    member = Member(member_id, config, run_dir, run_id, seed)   # reloads its last complete checkpoint
+    member.set_opponent_weights(other.get_weights())            # interaction: mixed only
+    summary = member.run_generation(generation, stage_index)    # train until K episodes completed
+    # selection; for a replaced member: member.set_state(winner.get_state())
+    member.save_checkpoint(generation)
+
+Training loop of :meth:`Member.run_generation` (paper Algorithm 1, inner loop)::
+
+    while episodes completed this generation < K:
+        batch = one n-step rollout from every rollout worker (concatenated along the agents)
+        learner.update(batch); push the new weights to the workers
+        record finished episodes and the update
+
+With ``asynchronous=True`` (``run.algorithm: a3c``) each worker's batch is applied the moment it arrives and
+only that worker gets the fresh weights before it samples again (the A3C pattern, with batches instead
+of gradients); the other workers keep sampling meanwhile.
+
+R_i, the accumulated return, is the sum of the per-episode returns (mean over the member's agents) of the
+first K episodes completed in the generation. Episodes finishing in the same rollout as the K-th are still
+written to the ``episodes`` table (they happened) but do not count towards R_i, so every member is judged
+on exactly K episodes.
+
+A replaced member takes the winner's weights and Adam state together (``evolution.reset_optimizer``
+gives it fresh Adam state instead); its own counters (episodes, updates, agent-steps) continue.
+
+Rows are written with the member's own :class:`~mapper_pbt.results.ResultWriter` (``writer_id``
+``member-<id>``) and flushed when a generation ends, before :meth:`run_generation` returns. A generation
+that is run again (the same actor retried after a restart) first removes this member's own files of that
+generation, so a row is never written twice.
+
+Restarts at any moment. A member knows which generation its state belongs to (``generation_state``). After
+training generation g it writes ``checkpoint.trained_path(g)`` (before returning); :meth:`set_state`
+records whose state it took (``checkpoint.replaced_path(g)``); :meth:`save_checkpoint` (g) turns the
+trained file into the checkpoint. A restarted actor reloads the newest of its own files (a checkpoint or
+trained state of a generation after the latest complete one is its progress in this run; a resume deletes
+those first) and re-applies a recorded replacement from the winner's file, so it rejoins in the state the
+uninterrupted run would have. It refuses, with a :class:`MemberError` that the coordinator reports as
+"left out", to run a generation its state does not lead to (its rows there would be written twice), and to
+save a generation its state is not that of.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..config import Config
+from ..errors import MapperError
+from ..learning import checkpoint
+from ..learning.learner import A2CLearner, RolloutBatch
+from ..results.files import atomic_write, write_error
+from ..results.storage import Location, RemotePath, location, replace
+from ..results.tables import ResultWriter, writer_has_rows
+from ..seeds import member_seed, member_seeds  # noqa: F401 - member_seed: imported from here by callers
+from .rollout import LocalRollouts, RolloutWorker
+
+
+def _tensors_to_numpy(tree: Any) -> Any:
+    if isinstance(tree, torch.Tensor):
+        return tree.detach().cpu().numpy().copy()
+    if isinstance(tree, Mapping):
+        return {key: _tensors_to_numpy(value) for key, value in tree.items()}
+    if isinstance(tree, list | tuple):
+        return type(tree)(_tensors_to_numpy(value) for value in tree)
+    return copy.deepcopy(tree)
+
+
+def _numpy_to_tensors(tree: Any) -> Any:
+    if isinstance(tree, np.ndarray):
+        return torch.from_numpy(np.array(tree))  # a writable copy: object-store buffers are read-only
+    if isinstance(tree, Mapping):
+        return {key: _numpy_to_tensors(value) for key, value in tree.items()}
+    if isinstance(tree, list | tuple):
+        return type(tree)(_numpy_to_tensors(value) for value in tree)
+    return tree
+
+
+class MemberError(MapperError, ValueError):
+    """A member was given an unusable argument (stage index, state)."""
+
+
+UPDATE_COLUMNS = ("policy_loss", "value_loss", "entropy", "grad_norm", "samples_per_s", "samples",
+                  "return_mean", "value_mean", "update_s")
+
+
+def concat_batches(batches: list[RolloutBatch]) -> RolloutBatch:
+    """Several workers' batches of one horizon as one batch, side by side along the agent axis."""
+    if len(batches) == 1:
+        return batches[0]
+    return RolloutBatch(**{
+        name: np.concatenate([getattr(b, name) for b in batches], axis=0 if name.startswith("bootstrap") else 1)
+        for name in ("images", "vectors", "actions", "rewards", "dones", "active", "bootstrap_images",
+                     "bootstrap_vectors", "bootstrap_active")})
+
+
+def _copy_batch(batch: RolloutBatch) -> RolloutBatch:
+    # A worker's batch is its reusable buffer: the pieces handed to other members must own their arrays.
+    return RolloutBatch(**{name: np.array(getattr(batch, name)) for name in _BATCH_FIELDS})
+
+
+_BATCH_FIELDS = ("images", "vectors", "actions", "rewards", "dones", "active", "bootstrap_images",
+                 "bootstrap_vectors", "bootstrap_active")
+
+
+def initial_weights_path(run_dir: str | Path | RemotePath) -> Location:
+    """``<run>/init/weights.pt``: the weights ``train --init-from`` gives every member that has no checkpoint
+    yet (a state dict of tensors, as ``policies/<name>/weights.pt``). It lives in the run directory, so a
+    member restarted before the first checkpoint, and a copied run, start from it too."""
+    return location(run_dir) / "init" / "weights.pt"
+
+
+def find_state(run_dir: str | Path | RemotePath, member_id: int) -> tuple[int, str, Location] | None:
+    """``(generation, phase, path)`` of the newest state file of this member, or None.
+
+    A checkpoint (phase 'saved') or trained state ('trained') of a generation after the latest complete one is
+    this member's progress in the live run (a resume deletes those directories first, see
+    ``checkpoint.remove_after``); a checkpoint beats the trained state of the same generation. Else the
+    newest checkpoint at or before the latest complete one (:func:`find_checkpoint`)."""
+    latest = checkpoint.latest_complete(run_dir)
+    for generation in sorted(checkpoint.checkpoint_generations(run_dir), reverse=True):
+        if latest is not None and generation <= latest:
+            break
+        for phase, path in (("saved", checkpoint.member_path(run_dir, generation, member_id)),
+                            ("trained", checkpoint.trained_path(run_dir, generation, member_id))):
+            if path.is_file():
+                return generation, phase, path
+    generation = find_checkpoint(run_dir, member_id)
+    if generation is None:
+        return None
+    return generation, "saved", checkpoint.member_path(run_dir, generation, member_id)
+
+
+def find_checkpoint(run_dir: str | Path | RemotePath, member_id: int) -> int | None:
+    """The newest generation, at or before the latest complete one, holding this member's file.
+
+    A member that missed the last checkpoint (dead or late then) falls back to its previous one."""
+    latest = checkpoint.latest_complete(run_dir)
+    if latest is None:
+        return None
+    for generation in sorted(checkpoint.checkpoint_generations(run_dir), reverse=True):
+        if generation <= latest and checkpoint.member_path(run_dir, generation, member_id).is_file():
+            return generation
+    return None
+
+
+class Member:
+    """One population member (module doc). ``rollouts``: a rollout source (``rollout.LocalRollouts``
+    or ``remote.RemoteRollouts``); None builds an in-process worker sharing the learner's network, the
+    only choice when ``population.num_rollout_workers`` is 0. ``asynchronous``: A3C-style updates (default:
+    ``run.algorithm == 'a3c'``)."""
+
+    def __init__(self, member_id: int, config: Config, run_dir: str | Path, run_id: str, seed: int, *,
+                 rollouts: Any = None, asynchronous: bool | None = None) -> None:
+        if member_id < 0:
+            raise MemberError(f"member_id = {member_id!r}: expected an integer >= 0")
+        torch.set_num_threads(config.run.torch_threads)
+        self.member_id = int(member_id)
+        self.config = config
+        self.run_dir = location(run_dir)
+        self.run_id = run_id
+        self.seed = int(seed)
+        self.asynchronous = config.run.algorithm == "a3c" if asynchronous is None else bool(asynchronous)
+        learner_seed, rollout_seed = member_seeds(seed)
+        image_shape = config.env.observation.image_shape
+        # population.member_gpus > 0: the learner on the GPU Ray gave this actor (CUDA_VISIBLE_DEVICES).
+        device = "cuda" if config.population.member_gpus > 0 else "cpu"
+        try:
+            self.learner = A2CLearner(config.model, config.a2c, image_shape, seed=learner_seed, device=device)
+        except MapperError as error:
+            raise MemberError(f"member {member_id}: population.member_gpus = {config.population.member_gpus:g}: "
+                              f"{error}") from None
+        self.stage_index = 0
+        self.shared_interaction = config.population.interaction == "shared"
+        if rollouts is None:
+            mixed = config.population.mixed_share if config.population.interaction == "mixed" else 0.0
+            shared = (self.member_id, config.population.size) if self.shared_interaction else None
+            # rollout_device 'learner' (or a CPU learner): inference shares the learner's network; 'cpu' with
+            # a GPU learner: the worker keeps a CPU copy, refreshed after every update.
+            # (shared: a member's own slots always act with the learner's network, on its device.)
+            on_learner = config.population.rollout_device == "learner" or device == "cpu" or self.shared_interaction
+            worker = RolloutWorker(config.stage_env(0), config.population.worlds_per_worker, rollout_seed,
+                                   config.model, config.a2c, policy=self.learner.policy if on_learner else None,
+                                   mixed_share=mixed, torch_threads=config.run.torch_threads, shared=shared)
+            rollouts = LocalRollouts(worker, shared=on_learner)
+            if not on_learner:
+                rollouts.set_weights(self.learner.get_weights())
+        self.rollouts = rollouts
+        self.writer = ResultWriter(self.run_dir, run_id, f"member-{self.member_id}")
+        self.episodes = 0  # finished episodes over the run
+        self.updates = 0  # A2C updates over the run
+        self.env_steps = 0  # own agent-steps over the run
+        self.restored_generation: int | None = None
+        # (g, phase): the generation the state belongs to; phase 'trained' (after run_generation), 'selected'
+        # (took a winner's state), 'saved' (checkpointed), 'incomplete' (a replacement could not be re-applied).
+        self.generation_state: tuple[int, str] | None = None
+        self._stop = threading.Event()
+        self._submitted = False  # asynchronous mode: every worker has a rollout in flight
+        self._generation: dict[str, Any] | None = None  # shared: the generation in progress
+        self._restore()
+        # shared: what a rollback before the first checkpoint returns to (after --init-from's weights)
+        self._initial_state = self.checkpoint_state() if self.shared_interaction else None
+
+    # ------------------------------------------------------------------ checkpoints
+    def _restore(self) -> None:
+        found = find_state(self.run_dir, self.member_id)
+        if found is None:
+            self._load_initial_weights()
+            return
+        generation, phase, path = found
+        state = checkpoint.load_state(path)
+        self._load_checkpoint_state(state)
+        self.restored_generation = generation
+        self.generation_state = (generation, phase)
+        replaced = checkpoint.replaced_path(self.run_dir, generation, self.member_id)
+        if phase == "trained" and replaced.is_file():
+            self._replay_replacement(generation, replaced)
+
+    def _replay_replacement(self, generation: int, marker: Location) -> None:
+        # The lost process took the winner's state after training `generation`: the winner was not replaced,
+        # so its own file of that generation holds that state.
+        try:
+            record = json.loads(marker.read_bytes())
+            source = int(record["source_member_id"])
+            for path in (checkpoint.trained_path(self.run_dir, generation, source),
+                         checkpoint.member_path(self.run_dir, generation, source)):
+                if path.is_file():
+                    self.set_state(checkpoint.load_state(path), bool(record["reset_optimizer"]))
+                    return
+        except (OSError, ValueError, KeyError, TypeError, MapperError):
+            pass
+        self.generation_state = (generation, "incomplete")
+
+    def _load_checkpoint_state(self, state: Mapping[str, Any]) -> None:
+        self.learner.load_state_dict(state["learner"])
+        counters = state.get("counters", {})
+        self.episodes = int(counters.get("episodes", 0))
+        self.updates = int(counters.get("updates", 0))
+        self.env_steps = int(counters.get("env_steps", 0))
+        stage_index = int(state.get("stage_index", 0))
+        if stage_index != self.stage_index:
+            self._set_stage(stage_index)
+        if state.get("rollouts"):
+            try:
+                self.rollouts.load_state(list(state["rollouts"]))
+            except MapperError:
+                pass  # a different number of rollout workers now: they start from their own seeds
+        self._push_weights()
+
+    def _load_initial_weights(self) -> None:
+        # train --init-from: the network starts from these weights, Adam and the counters from scratch.
+        path = initial_weights_path(self.run_dir)
+        if path.is_file():
+            self.learner.set_weights({name: np.asarray(value) for name, value in checkpoint.load_state(path).items()})
+            self._push_weights()
+
+    def checkpoint_state(self) -> dict[str, Any]:
+        """Everything a restarted member needs: learner (weights + Adam), counters, stage, rollout RNGs."""
+        return {"member_id": self.member_id, "learner": self.learner.state_dict(),
+                "counters": {"episodes": self.episodes, "updates": self.updates, "env_steps": self.env_steps},
+                "stage_index": self.stage_index, "rollouts": self.rollouts.state()}
+
+    def save_checkpoint(self, generation: int) -> str:
+        """Write this member's checkpoint of ``generation``; returns its path. Refuses (MemberError) unless
+        the state is that of ``generation`` (module doc: a restarted member left out of this checkpoint)."""
+        done, phase = self.generation_state or (-1, "none")
+        if done != generation or phase == "incomplete":
+            what = "its state after selection was lost" if phase == "incomplete" else \
+                f"its state is that of generation {done}"
+            raise MemberError(f"member {self.member_id}: cannot save the checkpoint of generation {generation}: "
+                              f"{what} (restarted); left out of that checkpoint")
+        target = checkpoint.member_path(self.run_dir, generation, self.member_id)
+        trained = checkpoint.trained_path(self.run_dir, generation, self.member_id)
+        if phase == "trained" and trained.is_file():
+            try:  # the state is the trained one, already written and synced: a rename completes it
+                replace(trained, target)
+            except OSError as error:
+                raise write_error(target, error) from None
+        elif phase != "saved" or not target.is_file():
+            checkpoint.save_member(self.run_dir, generation, self.member_id, self.checkpoint_state())
+            trained.unlink(missing_ok=True)  # superseded; only a winner's trained state is read by others
+        self.generation_state = (generation, "saved")
+        return str(target)
+
+    # ------------------------------------------------------------------ state for selection
+    def get_weights(self) -> dict[str, np.ndarray]:
+        """The network's weights (numpy), e.g. as another member's opponent snapshot."""
+        return self.learner.get_weights()
+
+    def get_state(self) -> dict[str, Any]:
+        """Weights and optimiser state, as copied numpy arrays: an in-process receiver never aliases them, and
+        Ray's object store moves numpy buffers without pickling (a third of the time of torch tensors)."""
+        return {"learner": _tensors_to_numpy(self.learner.state_dict()), "member_id": self.member_id}
+
+    def set_state(self, state: Mapping[str, Any], reset_optimizer: bool | None = None) -> None:
+        """Take another member's :meth:`get_state` (selection: the winner's weights and Adam state)."""
+        if "learner" not in state:
+            raise MemberError(f"member state: expected a mapping with 'learner', got keys {sorted(state)}")
+        updates = self.learner.updates
+        self.learner.load_state_dict(_numpy_to_tensors(state["learner"]))
+        self.learner.updates = updates
+        reset = self.config.evolution.reset_optimizer if reset_optimizer is None else reset_optimizer
+        if reset:
+            self.learner.reset_optimizer()
+        self._push_weights()
+        if self.generation_state is not None and self.generation_state[1] in ("trained", "incomplete") \
+                and "member_id" in state:
+            generation = self.generation_state[0]
+            text = json.dumps({"source_member_id": int(state["member_id"]), "reset_optimizer": bool(reset)})
+            atomic_write(checkpoint.replaced_path(self.run_dir, generation, self.member_id),
+                         lambda handle: handle.write(text.encode()))
+            self.generation_state = (generation, "selected")
+
+    def set_opponent_weights(self, weights: Mapping[str, np.ndarray]) -> None:
+        """The snapshot that drives the other agents of this member's worlds (``interaction: mixed``)."""
+        self.rollouts.set_opponent_weights(weights)
+
+    def _push_weights(self, index: int | None = None) -> None:
+        if self.rollouts.needs_weights:
+            self.rollouts.set_weights(self.learner.get_weights(), index)
+
+    # ------------------------------------------------------------------ control
+    def request_stop(self) -> None:
+        """Ask a running :meth:`run_generation` to return early (after its current update). The request
+        stays until :meth:`clear_stop`, so one that arrives just before a generation starts still counts."""
+        self._stop.set()
+
+    def clear_stop(self) -> None:
+        self._stop.clear()
+
+    def _set_stage(self, stage_index: int) -> None:
+        if not 0 <= stage_index < len(self.config.curriculum):
+            raise MemberError(f"stage_index = {stage_index!r}: expected 0..{len(self.config.curriculum) - 1}")
+        self.rollouts.set_env(self.config.stage_env(stage_index))
+        self.stage_index = stage_index
+
+    def _check_can_run(self, generation: int) -> None:
+        done = -1 if self.generation_state is None else self.generation_state[0]
+        if done >= generation:
+            raise MemberError(f"member {self.member_id}: asked to run generation {generation}, but its state is "
+                              f"already that of generation {done}; left out of it so that no row is written twice")
+        if done < generation - 1:
+            # Generations it missed are fine (it was left out); rows of its own there are not: the process
+            # that wrote them is gone with its state, and its counters would repeat their ids.
+            stale = sorted({g for g in range(done + 1, generation) for table in ("episodes", "updates")
+                            if writer_has_rows(self.run_dir, self.writer.writer_id, table, g)})
+            if stale:
+                raise MemberError(f"member {self.member_id}: restarted with the state of generation {done}, but "
+                                  f"its rows of generation(s) {stale} come from the lost process; left out of "
+                                  f"generation {generation} so that no row is written twice")
+
+    def _remove_own_rows(self, generation: int) -> None:
+        # Files of this writer in this generation's partitions: left by an attempt that died or was stopped.
+        for table in ("episodes", "updates"):
+            directory = self.run_dir / table / f"generation={generation}"
+            if directory.is_dir():  # (a running generation is never compacted: its own part files suffice)
+                for path in directory.glob(f"part-{self.writer.writer_id}-*.parquet"):
+                    path.unlink(missing_ok=True)
+
+    # ------------------------------------------------------------------ training
+    def run_generation(self, generation: int, stage_index: int, wall_time_s: float = 0.0) -> dict[str, Any]:
+        """Train until K = ``evolution.interval_episodes`` episodes have completed; write their rows.
+
+        ``wall_time_s``: the run's wall time when the generation started (rows add the time since).
+        Returns ``member_id, generation, stage_index, accumulated_return`` (R_i), ``mean_return``,
+        ``mean_success`` (over the K episodes), ``episodes`` (all completed, may exceed K), ``updates``,
+        ``env_steps`` (agent-steps this generation), ``wall_s``, ``stopped`` (a stop request cut it
+        short), ``restored_generation`` (the checkpoint loaded at construction, None for a fresh actor),
+        ``timings``."""
+        self._check_can_run(generation)
+        if stage_index != self.stage_index:
+            self._set_stage(stage_index)
+        self._remove_own_rows(generation)
+        stage = self.config.curriculum[stage_index].name
+        interval = self.config.evolution.interval_episodes
+        n_steps = self.config.a2c.n_steps
+        start = time.perf_counter()
+        first_episode, first_update, first_steps = self.episodes, self.updates, self.env_steps
+        counted: list[tuple[float, float]] = []  # (return, success) of the first K episodes
+        timing = {"sample": 0.0, "update": 0.0, "write": 0.0}
+
+        def now() -> float:
+            return wall_time_s + time.perf_counter() - start
+
+        if self.asynchronous and not self._submitted:
+            # Every worker keeps one rollout in flight from now on, across generations.
+            for index in range(self.rollouts.num_workers):
+                self.rollouts.submit(index, n_steps)
+            self._submitted = True
+        while len(counted) < interval and not self._stop.is_set():
+            t0 = time.perf_counter()
+            if self.asynchronous:
+                index, batch, episodes = self.rollouts.next_ready()
+                results = [(batch, episodes)]
+            else:
+                index = None
+                results = self.rollouts.sample_all(n_steps)
+                batch = concat_batches([b for b, _ in results])
+            t1 = time.perf_counter()
+            stats = self.learner.update(batch)
+            self._push_weights(index)
+            if self.asynchronous:
+                self.rollouts.submit(index, n_steps)
+            t2 = time.perf_counter()
+            self.env_steps += batch.horizon * batch.batch_size
+            rows = []
+            for _, episodes in results:
+                for row in episodes:
+                    rows.append(self._episode_row(row, generation, stage, now()))
+                    if len(counted) < interval:
+                        counted.append((row["return"], row["success_rate"]))
+            if rows:
+                self.writer.append("episodes", rows)
+            self.writer.append("updates", [self._update_row(stats, generation, stage, now())])
+            self.updates += 1
+            timing["sample"] += t1 - t0
+            timing["update"] += t2 - t1
+            timing["write"] += time.perf_counter() - t2
+        t0 = time.perf_counter()
+        self.writer.flush()
+        if not self._stop.is_set():  # a stopped generation is run again after a resume, never saved
+            checkpoint.save_state(checkpoint.trained_path(self.run_dir, generation, self.member_id),
+                                  self.checkpoint_state())
+            self.generation_state = (generation, "trained")
+        timing["write"] += time.perf_counter() - t0
+        return self._summary(generation, stage_index, counted, first_episode, first_update, first_steps,
+                             time.perf_counter() - start, self._stop.is_set(), timing)
+
+    def _summary(self, generation: int, stage_index: int, counted: list[tuple[float, float]], first_episode: int,
+                 first_update: int, first_steps: int, wall_s: float, stopped: bool,
+                 timing: Mapping[str, float]) -> dict[str, Any]:
+        returns = [r for r, _ in counted]
+        return {
+            "member_id": self.member_id, "generation": generation, "stage_index": stage_index,
+            "accumulated_return": float(np.sum(returns)) if returns else float("nan"),
+            "mean_return": float(np.mean(returns)) if returns else float("nan"),
+            "mean_success": float(np.mean([s for _, s in counted])) if counted else float("nan"),
+            "episodes": self.episodes - first_episode, "counted_episodes": len(counted),
+            "updates": self.updates - first_update, "env_steps": self.env_steps - first_steps,
+            "wall_s": wall_s, "stopped": stopped,
+            "restored_generation": self.restored_generation, "timings": dict(timing),
+        }
+
+    def _episode_row(self, row: Mapping[str, Any], generation: int, stage: str, wall: float) -> dict[str, Any]:
+        out = {key: value for key, value in row.items() if key not in ("world", "world_episode")}
+        out.update(stage=stage, generation=generation, member_id=self.member_id, episode=self.episodes,
+                   env_steps=self.env_steps, wall_time_s=wall)
+        self.episodes += 1
+        return out
+
+    def _update_row(self, stats: Mapping[str, float], generation: int, stage: str, wall: float) -> dict[str, Any]:
+        row: dict[str, Any] = {name: stats[name] for name in UPDATE_COLUMNS if name in stats}
+        row["samples"] = int(stats.get("samples", 0))
+        row.update(generation=generation, member_id=self.member_id, update=self.updates, stage=stage,
+                   env_steps=self.env_steps, wall_time_s=wall)
+        return row
+
+    # ------------------------------------------------------------------ interaction: shared
+    # The coordinator drives a shared generation in rounds (coordinator module doc): every member's
+    # worlds hold every member's agents, so each round is: every member samples its worlds with all
+    # members' published weights (shared_sample, one piece per member), then every member learns from its
+    # pieces of all worlds (shared_learn) and publishes its new weights for the next round.
+
+    def publish(self) -> dict[str, Any]:
+        """This member's current weights and their version (its update count), for the others' worlds."""
+        return {"member_id": self.member_id, "version": self.learner.updates, "weights": self.get_weights()}
+
+    def shared_begin(self, generation: int, stage_index: int) -> None:
+        """Start shared generation ``generation``: its stage, no rows of an earlier attempt, fresh tallies."""
+        self._check_can_run(generation)
+        if stage_index != self.stage_index:
+            self._set_stage(stage_index)
+        self._remove_own_rows(generation)
+        self._generation = {"generation": generation, "stage": self.config.curriculum[stage_index].name,
+                            "stage_index": stage_index, "start": time.perf_counter(), "counted": [],
+                            "first": (self.episodes, self.updates, self.env_steps),
+                            "timing": {"sample": 0.0, "update": 0.0, "write": 0.0}}
+
+    def _in_generation(self, generation: int) -> dict[str, Any]:
+        state = self._generation
+        if state is None or state["generation"] != generation:
+            # A member restarted mid-generation lost its tallies: the coordinator rolls the generation back.
+            raise MemberError(f"member {self.member_id}: not in shared generation {generation} (restarted "
+                              "since it began?)")
+        return state
+
+    def shared_sample(self, generation: int, n_steps: int | None, *published: Mapping[str, Any]) -> list[Any]:
+        """One rollout of this member's worlds, every member's slots acting with its ``published``
+        weights; returns one piece ``(batch, episodes, versions)`` per member, in member order."""
+        state = self._in_generation(generation)
+        worker = self.rollouts.worker
+        t0 = time.perf_counter()
+        for item in published:
+            if item["member_id"] != self.member_id:
+                worker.set_member_weights(int(item["member_id"]), item["weights"], int(item["version"]))
+        worker.policy_versions[self.member_id] = self.learner.updates
+        versions = dict(worker.policy_versions)
+        pieces = [(_copy_batch(batch), rows, versions) for batch, rows in worker.sample_shared(n_steps)]
+        state["timing"]["sample"] += time.perf_counter() - t0
+        return pieces
+
+    def shared_learn(self, generation: int, wall_time_s: float, *pieces: Any) -> tuple[dict[str, Any], dict]:
+        """Learn from this member's pieces of every member's worlds (``pieces``: one per member, each
+        ``(batch, episodes, versions)``); record the rows; return ``(published weights, progress)``."""
+        state = self._in_generation(generation)
+        t0 = time.perf_counter()
+        batch = concat_batches([piece[0] for piece in pieces])
+        lag = max(self.learner.updates - int(piece[2][self.member_id]) for piece in pieces)
+        stats = self.learner.update(batch)
+        t1 = time.perf_counter()
+        self.env_steps += batch.horizon * batch.batch_size
+        wall = wall_time_s + time.perf_counter() - state["start"]
+        rows = []
+        interval = self.config.evolution.interval_episodes
+        for _, episodes, _ in pieces:
+            for row in episodes:
+                rows.append(self._episode_row(row, generation, state["stage"], wall))
+                if len(state["counted"]) < interval:
+                    state["counted"].append((row["return"], row["success_rate"]))
+        if rows:
+            self.writer.append("episodes", rows)
+        update_row = self._update_row(stats, generation, state["stage"], wall)
+        update_row["policy_lag"] = int(lag)
+        self.writer.append("updates", [update_row])
+        self.updates += 1
+        state["timing"]["update"] += t1 - t0
+        state["timing"]["write"] += time.perf_counter() - t1
+        return self.publish(), {"member_id": self.member_id, "counted": len(state["counted"]),
+                                "policy_lag": int(lag)}
+
+    def shared_end(self, generation: int, stopped: bool = False) -> dict[str, Any]:
+        """Close shared generation ``generation``: flush its rows; the summary of :meth:`run_generation`."""
+        state = self._in_generation(generation)
+        t0 = time.perf_counter()
+        self.writer.flush()
+        if not stopped:  # as run_generation: the trained state is written before the summary returns
+            checkpoint.save_state(checkpoint.trained_path(self.run_dir, generation, self.member_id),
+                                  self.checkpoint_state())
+            self.generation_state = (generation, "trained")
+        state["timing"]["write"] += time.perf_counter() - t0
+        self._generation = None
+        first_episode, first_update, first_steps = state["first"]
+        return self._summary(generation, state["stage_index"], state["counted"], first_episode, first_update,
+                             first_steps, time.perf_counter() - state["start"], stopped, state["timing"])
+
+    def shared_abort(self, generation: int) -> int | None:
+        """Roll back to the last complete checkpoint (or the initial state) and remove this generation's
+        rows, so the generation can run again as if it never started; returns the generation restored."""
+        self._generation = None
+        self.writer.discard()
+        self._remove_own_rows(generation)
+        checkpoint.trained_path(self.run_dir, generation, self.member_id).unlink(missing_ok=True)
+        restored = find_checkpoint(self.run_dir, self.member_id)
+        if restored is None:
+            self._load_checkpoint_state(self._initial_state)
+            self.generation_state = None
+        else:
+            self._load_checkpoint_state(checkpoint.load_member(self.run_dir, restored, self.member_id))
+            self.generation_state = (restored, "saved")
+        return restored
+
+    def close(self) -> None:
+        """Flush pending rows and release the rollout workers."""
+        self.writer.flush()
+        close = getattr(self.rollouts, "close", None)
+        if close is not None:
+            close()

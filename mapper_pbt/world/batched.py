@@ -1,0 +1,509 @@
+"""The batched grid world: many worlds stepped together, agents as the batch dimension.
+
+Call sequence::
+
+    world = BatchedWorld(env_config, num_worlds=B, seed=s)     # world b is seeded s + b
+    images, vectors = world.reset()                           # [B*N, 3, V, V] float32, [B*N, 3] float32
+    while training:
+        result = world.step(actions)                          # actions [B*N] ints in 0..8
+        result.reward, result.reached, result.done, result.acted   # [B*N]
+        for episode in world.pop_finished():                  # EpisodeMetrics of worlds that ended
+            ...
+        images, vectors = world.images, world.vectors         # rewritten in place every step
+
+A world's episode is a pure function of its seed and episode index: the same seed gives the same episode bit
+for bit, whatever other worlds are stepped beside it. With ``auto_reset`` an ended world starts its next
+episode inside the same ``step`` (the observations returned are then the new episode's first).
+
+Rules of one step (see ``_kernels`` for each phase): done agents wait for free; dynamic obstacles propose
+their moves (LRA*), conflicts are resolved obstacles first, then agents in a random priority order; a
+blocked agent stays and is penalised; rewards; waypoints advance; observations are built.
+
+The world allocates every array once, as one :class:`~mapper_pbt.state.WorldState` (``self.state``; each of
+its arrays is also an attribute of the world, the same object), and the rules as one
+:class:`~mapper_pbt.state.StepRules`; it resets worlds, calls the phases in order and collects metrics. A
+controller reads a world through :meth:`BatchedWorld.view` (read-only), not through these arrays.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import EnvConfig
+from ..errors import MapError
+from ..seeds import episode_rng, goal_pool_rng
+from .maps import GridMap, load_map
+from .planners.astar import HEURISTIC_EUCLIDEAN, HEURISTIC_OCTILE, search_scratch
+from .planners.connectivity import components
+from .state import StepRules, WorldState, phase_states
+from .tasks import Task, sample_task
+
+COLLISION_KINDS = ("static", "agent", "dynamic")
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    """What the world measures about one finished episode (code notes, 'Metrics')."""
+
+    world: int
+    seed: int
+    episode: int
+    steps: int
+    num_agents: int
+    success_rate: float  # fraction of agents on their goal at the end
+    all_success: bool  # every agent reached its goal (CSR)
+    collision_rate: float  # fraction of agents with at least one collision of any kind
+    collisions_static: int
+    collisions_agent: int
+    collisions_dynamic: int
+    makespan: int  # step at which the last agent arrived; the episode length if some never did
+    sum_of_costs: int  # sum over agents of arrival step (episode length for those that never arrived)
+    extra_time_ratio: float  # mean over arrived agents of (arrival - A* length) / A* length; NaN if none
+    mean_return: float  # shaped return, mean over agents
+    returns: np.ndarray = field(repr=False)  # per-agent shaped return
+    reached: int = 0  # agents that reached their goal (the sparse signal)
+    dynamic_replans: int = 0
+    dynamic_goal_draws: int = 0
+    done: np.ndarray | None = field(default=None, repr=False)  # per-agent: on its goal at the end
+    dynamic_stuck: int = 0  # dynamic obstacles that had not moved for STUCK_STEPS steps at the end
+
+
+@dataclass
+class StepResult:
+    """Views of the world's preallocated arrays, valid until the next step. Flat [B*N] unless noted."""
+
+    reward: np.ndarray  # shaped reward (float32)
+    reached: np.ndarray  # sparse signal: arrived at the goal in this step
+    done: np.ndarray  # no return flows past this step: arrived, or its episode ended
+    acted: np.ndarray  # was not done before this step (only these learn from it)
+    collision: np.ndarray  # 0 none, 1 static, 2 agent, 3 dynamic (int8)
+    moved: np.ndarray
+    episode_over: np.ndarray  # [B]
+
+
+#: A dynamic obstacle that has not moved for this many steps counts as stuck (EpisodeMetrics.dynamic_stuck).
+STUCK_STEPS = 50
+
+
+def _kernels():
+    from . import _kernels  # compiled on first use, cached on disk
+
+    return _kernels
+
+
+class _Phase:
+    """A phase kernel bound to its state view and the rules, called with further integers (or arrays) of the
+    same types every time. The first call goes through numba's dispatcher, which compiles or loads the kernel
+    and checks the types; later calls go straight to that compiled entry point. The dispatcher would otherwise
+    type the state tuple field by field in Python on every call, several times the cost of a small world's
+    step."""
+
+    def __init__(self, name: str, state: tuple, rules: StepRules) -> None:
+        self.name = name
+        self.bound = (state, rules)
+        self.entry = None
+
+    def __call__(self, *extra):
+        args = self.bound + extra
+        if self.entry is None:
+            kernel = getattr(_kernels(), self.name)
+            result = kernel(*args)
+            overload = kernel.overloads.get(tuple(kernel.typeof_pyval(a) for a in args))
+            self.entry = overload.entry_point if overload is not None else kernel
+            return result
+        return self.entry(*args)
+
+
+@dataclass(frozen=True)
+class WorldView:
+    """What a controller may read of one world, as read-only arrays (``BatchedWorld.view``)."""
+
+    world_id: int  # id() of the BatchedWorld: a controller keeps per-world memory keyed by it
+    seed: int
+    episode: int  # the world's episode index
+    step: int  # the time step of the episode (0 right after a reset)
+    corner_cutting: bool
+    obstacles: np.ndarray  # bool[H, W]
+    cost: np.ndarray  # float64[H, W]: cost of entering each cell (1 free, inf obstacle)
+    occupancy: np.ndarray  # int32[H, W]: 0 empty, i + 1 agent i, -(k + 1) dynamic obstacle k
+    agent_pos: np.ndarray  # int64[N, 2] (row, col)
+    agent_goal: np.ndarray  # int64[N, 2]
+    agent_done: np.ndarray  # bool[N]
+
+    @property
+    def num_agents(self) -> int:
+        return int(self.agent_pos.shape[0])
+
+    @property
+    def height(self) -> int:
+        return int(self.cost.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.cost.shape[1])
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
+class BatchedWorld:
+    """``num_worlds`` independent worlds of one configuration, stepped together."""
+
+    def __init__(self, config: EnvConfig, num_worlds: int = 1, seed: int | list[int] = 0, *,
+                 auto_reset: bool = True, maps: list[GridMap] | None = None) -> None:
+        if num_worlds < 1:
+            raise ValueError(f"num_worlds = {num_worlds}: expected >= 1")
+        self.config = config
+        wcfg, ocfg = config.world, config.observation
+        self.num_worlds = num_worlds
+        self.seeds = list(seed) if isinstance(seed, list | tuple) else [int(seed) + b for b in range(num_worlds)]
+        if len(self.seeds) != num_worlds:
+            raise ValueError(f"seed: {len(self.seeds)} seeds for {num_worlds} worlds")
+        self.auto_reset = auto_reset
+        if maps is None:
+            maps = [self._load_map(b) for b in range(num_worlds)]
+        shapes = {m.obstacles.shape for m in maps}
+        if len(maps) != num_worlds or len(shapes) != 1:
+            raise MapError(f"maps: expected {num_worlds} maps of one shape, got shapes {sorted(shapes)}")
+        self.maps = maps
+        self.height, self.width = maps[0].obstacles.shape
+        self.num_agents, self.num_dynamic = wcfg.num_agents, wcfg.num_dynamic
+        self.view_radius = ocfg.view_radius
+        self.pad = max(ocfg.view_radius, wcfg.dynamic_view_radius, 1)
+        self.history = len(ocfg.agent_trail)
+        self._build_static()
+        self._allocate()
+        self.episode_index = np.zeros(num_worlds, dtype=np.int64)
+        self._finished: list[EpisodeMetrics] = []
+        self.timings = {"dynamic": 0.0, "move": 0.0, "guidance": 0.0, "observation": 0.0, "reset": 0.0}
+        self._started = False
+
+    # ------------------------------------------------------------------ set-up
+    def _load_map(self, b: int) -> GridMap:
+        w = self.config.world
+        seed = w.random_map_seed if w.random_map_seed is not None else self.seeds[b]
+        return load_map(w.map, random_height=w.random_height, random_width=w.random_width,
+                        random_density=w.random_density, seed=seed)
+
+    def _build_static(self) -> None:
+        B, H, W, P = self.num_worlds, self.height, self.width, self.pad
+        corner = self.config.world.corner_cutting
+        self.static_pad = np.ones((B, H + 2 * P, W + 2 * P), dtype=np.uint8)
+        self.cost = np.empty((B, H, W), dtype=np.float64)
+        self.cost_pad = np.full((B, H + 2 * P, W + 2 * P), np.inf)
+        self.labels = np.empty((B, H, W), dtype=np.int64)
+        cells, offsets = [], []
+        for b, grid_map in enumerate(self.maps):
+            obstacles = grid_map.obstacles
+            self.static_pad[b, P : P + H, P : P + W] = obstacles
+            self.cost[b] = np.where(obstacles, np.inf, 1.0)
+            self.cost_pad[b, P : P + H, P : P + W] = self.cost[b]
+            labels = components(obstacles, corner_cutting=corner).astype(np.int64)
+            self.labels[b] = labels
+            flat = labels.reshape(-1)
+            free = np.flatnonzero(flat >= 0)
+            order = free[np.argsort(flat[free], kind="stable")]
+            counts = np.bincount(flat[free], minlength=int(flat.max()) + 1 if len(free) else 1)
+            cells.append(order)
+            offsets.append(np.concatenate([[0], np.cumsum(counts)]))
+        self._build_goal_pools()
+        self.comp_cells = np.zeros((B, max(len(c) for c in cells)), dtype=np.int64)
+        self.comp_offsets = np.zeros((B, max(len(o) for o in offsets)), dtype=np.int64)
+        for b in range(B):
+            self.comp_cells[b, : len(cells[b])] = cells[b]
+            self.comp_offsets[b, : len(offsets[b])] = offsets[b]
+            self.comp_offsets[b, len(offsets[b]) :] = offsets[b][-1]
+
+    def _build_goal_pools(self) -> None:
+        """Dynamic obstacles' goal cells per distinct map, with their cost-to-go fields (computed lazily in the
+        step kernel, then shared by every world and obstacle on that map)."""
+        B, H, W = self.num_worlds, self.height, self.width
+        limit = self.config.world.dynamic_goal_pool
+        keys: dict[bytes, int] = {}
+        self.map_of = np.zeros(B, dtype=np.int64)
+        pools = []
+        for b, grid_map in enumerate(self.maps):
+            key = grid_map.obstacles.tobytes()
+            if key not in keys:
+                keys[key] = len(pools)
+                free = np.flatnonzero(~grid_map.obstacles.reshape(-1))
+                if len(free) > limit:
+                    free = np.sort(goal_pool_rng(self.seeds[b]).choice(free, size=limit, replace=False))
+                pools.append(free)
+            self.map_of[b] = keys[key]
+        size = max(len(p) for p in pools)
+        self.pool_cells = np.zeros((len(pools), size), dtype=np.int64)
+        self.pool_count = np.array([len(p) for p in pools], dtype=np.int64)
+        for m, pool in enumerate(pools):
+            self.pool_cells[m, : len(pool)] = pool
+        # np.zeros maps pages lazily: only the fields of goals actually drawn take memory.
+        self.goal_fields = np.zeros((len(pools), size, H * W), dtype=np.float32)
+        self.field_ready = np.zeros((len(pools), size), dtype=np.bool_)
+
+    #: ALT landmarks per distinct map, for the agents' reference A* (2-3x fewer expansions on maze-like maps).
+    NUM_LANDMARKS = 8
+
+    def _landmarks_of(self, b: int) -> np.ndarray:
+        if self.landmarks is None:
+            from .planners.astar import landmark_fields
+
+            maps = len(self.pool_count)
+            self.landmarks = np.full((maps, self.NUM_LANDMARKS, self.height * self.width), np.inf, dtype=np.float32)
+            for m in range(maps):
+                world = int(np.flatnonzero(self.map_of == m)[0])
+                first = int(np.flatnonzero(np.isfinite(self.cost[world].reshape(-1)))[0])
+                landmark_fields(self.cost[world], first, self.NUM_LANDMARKS, self.config.world.corner_cutting,
+                                self.state.search, self.landmarks[m])
+        return self.landmarks[self.map_of[b]]
+
+    def _allocate(self) -> None:
+        B, N, D, H, W, P = self.num_worlds, self.num_agents, self.num_dynamic, self.height, self.width, self.pad
+        V = 2 * self.view_radius + 1
+        wcfg, ocfg, gcfg, rcfg = self.config.world, self.config.observation, self.config.guidance, self.config.reward
+        positions = lambda count: np.zeros((B, count, 2), dtype=np.int64)  # noqa: E731
+        cells = H * W
+        state = WorldState(
+            cost=self.cost, cost_pad=self.cost_pad, static_pad=self.static_pad, labels=self.labels,
+            map_of=self.map_of, pool_cells=self.pool_cells, pool_count=self.pool_count,
+            goal_fields=self.goal_fields, field_ready=self.field_ready,
+            occupancy=np.zeros((B, H + 2 * P, W + 2 * P), dtype=np.int32),
+            claim=np.zeros((B, H + 2 * P, W + 2 * P), dtype=np.int32), stamp=np.zeros(1, dtype=np.int64),
+            agent_pos=positions(N), agent_prev=positions(N), agent_target=positions(N), agent_goal=positions(N),
+            agent_done=np.zeros((B, N), dtype=np.bool_), agent_visible=np.ones((B, N), dtype=np.bool_),
+            agent_visible_prev=np.ones((B, N), dtype=np.bool_),
+            dyn_pos=positions(D), dyn_prev=positions(D), dyn_next=positions(D), dyn_target=positions(D),
+            dyn_goal=positions(D), dyn_cooperative=np.zeros((B, D), dtype=np.bool_),
+            dyn_slot=np.zeros((B, D), dtype=np.int64), dyn_wait=np.zeros((B, D), dtype=np.int64),
+            rng_state=np.zeros(B, dtype=np.uint64), dyn_rng=np.zeros((B, max(D, 1)), dtype=np.uint64),
+            actions=np.zeros((B, N), dtype=np.int64), reward=np.zeros((B, N), dtype=np.float32),
+            reached=np.zeros((B, N), dtype=np.bool_), acted=np.zeros((B, N), dtype=np.bool_),
+            collision=np.zeros((B, N), dtype=np.int8), moved=np.zeros((B, N), dtype=np.bool_),
+            episode_return=np.zeros((B, N), dtype=np.float64),
+            collision_counts=np.zeros((B, N, 3), dtype=np.int64),
+            reach_time=np.full((B, N), -1, dtype=np.int64), t=np.zeros(B, dtype=np.int64),
+            hist_agent=np.full((B, self.history, N, 2), -1, dtype=np.int64),
+            hist_dyn=np.zeros((B, self.history, D, 2), dtype=np.int64), hist_count=np.zeros(B, dtype=np.int64),
+            path=np.zeros((B, N, cells, 2), dtype=np.int64), path_len=np.ones((B, N), dtype=np.int64),
+            waypoint_index=np.ones((B, N), dtype=np.int64), waypoint=positions(N), work_cost=self.cost.copy(),
+            replans=np.zeros(B, dtype=np.int64), goal_draws=np.zeros(B, dtype=np.int64),
+            search=search_scratch(cells), path_buf=np.zeros((cells, 2), dtype=np.int64),
+            order_buf=np.zeros(max(N, D, 1), dtype=np.int64),
+            obj_buf=np.zeros((H + 2 * P, W + 2 * P), dtype=np.float32),
+            traj_buf=np.zeros((H + 2 * P, W + 2 * P), dtype=np.float32),
+            images=np.zeros((B * N, 3, V, V), dtype=np.float32), vectors=np.zeros((B * N, 3), dtype=np.float32))
+        self.state = state
+        for name in WorldState._fields:  # the same arrays, as attributes (read by tests, env and rollouts)
+            setattr(self, name, getattr(state, name))
+        patience = wcfg.dynamic_patience
+        order = slice(None, None, -1) if ocfg.trail_order == "paper" else slice(None)
+        self.rules = StepRules(
+            pad=P, view_radius=self.view_radius, dynamic_view_radius=wcfg.dynamic_view_radius,
+            corner_cutting=wcfg.corner_cutting,
+            # Budget of one local repair: a few times the cells an obstacle sees.
+            repair_expansions=4 * (2 * wcfg.dynamic_view_radius + 1) ** 2,
+            # None (never give up a goal) reaches the kernel as the int64 maximum.
+            patience=np.iinfo(np.int64).max if patience is None else int(patience),
+            disappear=wcfg.done_agents == "disappear", guidance=gcfg.enabled,
+            heuristic=HEURISTIC_OCTILE if wcfg.heuristic == "octile" else HEURISTIC_EUCLIDEAN,
+            waypoint_interval=gcfg.waypoint_interval, waypoint_reach=float(gcfg.waypoint_reach),
+            replan_interval=gcfg.replan_interval, carrot=gcfg.mode == "carrot",
+            carrot_lookahead=gcfg.carrot_lookahead, trajectory=ocfg.trajectory,
+            agent_trail=np.array(ocfg.agent_trail[order], dtype=np.float32),
+            dynamic_trail=np.array(ocfg.dynamic_trail[order], dtype=np.float32),
+            r_move=float(rcfg.move), r_wait=float(rcfg.wait),
+            r_collision=np.array([rcfg.collision_static, rcfg.collision_agent, rcfg.collision_dynamic],
+                                 dtype=np.float64),
+            r_oscillation=float(rcfg.oscillation), oscillation_on_wait=rcfg.oscillation_on_wait,
+            off_route_weight=float(rcfg.off_route_weight), r_goal=float(rcfg.goal))
+        self.agent_start = positions(N)
+        self.astar_len = np.ones((B, N), dtype=np.int64)
+        self.done = np.zeros((B, N), dtype=np.bool_)
+        self.episode_over = np.zeros(B, dtype=np.bool_)
+        self.time_limit = np.ones(B, dtype=np.int64)
+        self.landmarks: np.ndarray | None = None  # built on the first reset (needs the compiled kernels)
+        self._phases = {name: _Phase(name, view, self.rules) for name, view in phase_states(state).items()}
+
+    # ------------------------------------------------------------------ episodes
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        return self.config.observation.image_shape
+
+    def reset(self, tasks: list[Task | None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Start a new episode in every world; ``tasks[b]`` places world b by hand (None = sample)."""
+        for b in range(self.num_worlds):
+            self._reset_world(b, None if tasks is None else tasks[b])
+        self.episode_over[:] = False
+        self._started = True
+        self._observe()
+        return self.images, self.vectors
+
+    def reset_world(self, b: int, task: Task | None = None) -> None:
+        """Start a new episode in world ``b`` only (observations are rebuilt)."""
+        self._reset_world(b, task)
+        self.episode_over[b] = False
+        self._observe()
+
+    def _episode_rng(self, b: int) -> np.random.Generator:
+        return episode_rng(self.seeds[b], int(self.episode_index[b]))
+
+    def _reset_world(self, b: int, task: Task | None) -> None:
+        start_time = time.perf_counter()
+        wcfg = self.config.world
+        rng = self._episode_rng(b)
+        obstacles = self.maps[b].obstacles
+        if task is None:
+            task = sample_task(obstacles, self.labels[b], self.num_agents, self.num_dynamic, wcfg.goal_range, rng)
+        else:
+            if len(task.agent_starts) != self.num_agents or len(task.dynamic_starts) != self.num_dynamic:
+                raise MapError(f"task: {len(task.agent_starts)} agents and {len(task.dynamic_starts)} dynamic "
+                               f"obstacles, the world is configured for {self.num_agents} and {self.num_dynamic}")
+            task.validate(obstacles, self.labels[b])
+        N, D, P = self.num_agents, self.num_dynamic, self.pad
+        self.rng_state[b] = np.uint64(rng.integers(0, 2**63))
+        self.dyn_rng[b] = rng.integers(0, 2**63, size=self.dyn_rng.shape[1]).astype(np.uint64)
+        self.agent_pos[b] = task.agent_starts
+        self.agent_start[b] = task.agent_starts
+        self.agent_goal[b] = task.agent_goals
+        self.agent_done[b] = False
+        self.agent_visible[b] = True
+        self.dyn_pos[b] = task.dynamic_starts
+        if task.dynamic_cooperative is not None:
+            self.dyn_cooperative[b] = task.dynamic_cooperative
+        else:
+            num_blind = int(round(wcfg.non_cooperative_share * D))
+            coop = np.ones(D, dtype=bool)
+            coop[rng.permutation(D)[:num_blind]] = False
+            self.dyn_cooperative[b] = coop
+        # Obstacles draw their first goal in the first step (they start "arrived").
+        self.dyn_goal[b] = task.dynamic_starts
+        self.dyn_prev[b] = task.dynamic_starts
+        self.dyn_slot[b] = 0
+        self.dyn_wait[b] = 0
+        self.occupancy[b] = 0
+        self.occupancy[b, self.agent_pos[b, :, 0] + P, self.agent_pos[b, :, 1] + P] = np.arange(1, N + 1)
+        if D:
+            self.occupancy[b, self.dyn_pos[b, :, 0] + P, self.dyn_pos[b, :, 1] + P] = -np.arange(1, D + 1)
+        self.hist_agent[b] = -1
+        self.hist_dyn[b] = 0
+        self.hist_count[b] = 0
+        starts = np.ascontiguousarray(task.agent_starts, dtype=np.int64)
+        goals = np.ascontiguousarray(task.agent_goals, dtype=np.int64)
+        failed = self._phases["plan_reference_paths"](b, starts, goals, self._landmarks_of(b))
+        if failed >= 0:
+            (sr, sc), (gr, gc) = task.agent_starts[failed], task.agent_goals[failed]
+            raise MapError(f"task: agent {failed} has no path from (row {sr}, col {sc}) to (row {gr}, col {gc})")
+        self.astar_len[b] = np.maximum(self.path_len[b] - 1, 1)
+        self.waypoint_index[b] = 1
+        self.episode_return[b] = 0.0
+        self.collision_counts[b] = 0
+        self.reach_time[b] = -1
+        self.replans[b] = 0
+        self.goal_draws[b] = 0
+        self.t[b] = 0
+        if wcfg.time_limit is not None:
+            self.time_limit[b] = wcfg.time_limit
+        else:
+            self.time_limit[b] = max(1, math.ceil(wcfg.time_limit_factor * int(self.astar_len[b].max())))
+        self._update_guidance(b, b + 1)
+        self.timings["reset"] += time.perf_counter() - start_time
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Advance every world by one step. ``actions``: ints 0..8, shape [B*N] or [B, N]."""
+        if not self._started:
+            raise RuntimeError("step() before reset(): call reset() first")
+        acts = np.asarray(actions)
+        if acts.size != self.num_worlds * self.num_agents:
+            raise ValueError(f"actions: got {acts.size} values, expected {self.num_worlds * self.num_agents} "
+                             f"({self.num_worlds} worlds x {self.num_agents} agents)")
+        np.copyto(self.actions, acts.reshape(self.num_worlds, self.num_agents), casting="unsafe")
+        if self.actions.min() < 0 or self.actions.max() > 8:
+            raise ValueError(f"actions: values must lie in 0..8, got {self.actions.min()}..{self.actions.max()}")
+        wcfg = self.config.world
+        t0 = time.perf_counter()
+        self._phases["dynamic_obstacles_propose"]()
+        t1 = time.perf_counter()
+        self._phases["move_and_score"]()  # also advances t
+        needed = math.ceil(wcfg.done_fraction * self.num_agents - 1e-9)
+        self.episode_over[:] = (self.agent_done.sum(axis=1) >= needed) | (self.t >= self.time_limit)
+        np.logical_or(self.reached, self.episode_over[:, None] & self.acted, out=self.done)
+        t2 = time.perf_counter()
+        self.timings["dynamic"] += t1 - t0
+        self.timings["move"] += t2 - t1
+        ended = np.flatnonzero(self.episode_over)
+        for b in ended:
+            self._finished.append(self._metrics(int(b)))
+            self.episode_index[b] += 1
+            if self.auto_reset:
+                self._reset_world(int(b), None)
+        self._update_guidance(0, self.num_worlds)
+        self._observe()
+        return StepResult(self.reward.reshape(-1), self.reached.reshape(-1), self.done.reshape(-1),
+                          self.acted.reshape(-1), self.collision.reshape(-1), self.moved.reshape(-1),
+                          self.episode_over)
+
+    def _update_guidance(self, lo: int, hi: int) -> None:
+        t0 = time.perf_counter()
+        self._phases["update_guidance"](lo, hi)
+        self.timings["guidance"] += time.perf_counter() - t0
+
+    def _observe(self) -> None:
+        t0 = time.perf_counter()
+        self._phases["build_observations"]()
+        self.timings["observation"] += time.perf_counter() - t0
+
+    def _metrics(self, b: int) -> EpisodeMetrics:
+        steps = int(self.t[b])
+        done = self.agent_done[b]
+        arrival = np.where(done, self.reach_time[b], steps)
+        counts = self.collision_counts[b]
+        if done.any():
+            extra = float(np.mean((self.reach_time[b][done] - self.astar_len[b][done]) / self.astar_len[b][done]))
+        else:
+            extra = float("nan")
+        returns = self.episode_return[b].copy()
+        return EpisodeMetrics(
+            world=b, seed=self.seeds[b], episode=int(self.episode_index[b]), steps=steps,
+            num_agents=self.num_agents, success_rate=float(done.mean()), all_success=bool(done.all()),
+            collision_rate=float((counts.sum(axis=1) > 0).mean()), collisions_static=int(counts[:, 0].sum()),
+            collisions_agent=int(counts[:, 1].sum()), collisions_dynamic=int(counts[:, 2].sum()),
+            makespan=int(arrival.max()), sum_of_costs=int(arrival.sum()), extra_time_ratio=extra,
+            mean_return=float(returns.mean()), returns=returns, reached=int(done.sum()),
+            dynamic_replans=int(self.replans[b]), dynamic_goal_draws=int(self.goal_draws[b]),
+            done=done.copy(), dynamic_stuck=int((self.dyn_wait[b] >= STUCK_STEPS).sum()))
+
+    def pop_finished(self) -> list[EpisodeMetrics]:
+        """Metrics of the episodes that ended since the last call."""
+        finished, self._finished = self._finished, []
+        return finished
+
+    # ------------------------------------------------------------------ views
+    def frame_state(self, b: int = 0):
+        """A renderable snapshot of world ``b`` (see :mod:`mapper_pbt.render`)."""
+        from .render import FrameState
+
+        paths = [self.path[b, i, : self.path_len[b, i]].copy() for i in range(self.num_agents)]
+        return FrameState(
+            obstacles=self.maps[b].obstacles, agent_pos=self.agent_pos[b].copy(),
+            agent_goal=self.agent_goal[b].copy(), agent_done=self.agent_done[b].copy(),
+            dynamic_pos=self.dyn_pos[b].copy(), dynamic_cooperative=self.dyn_cooperative[b].copy(),
+            paths=paths if self.config.guidance.enabled else None, waypoints=self.waypoint[b].copy(),
+            step=int(self.t[b]), agent_visible=self.agent_visible[b].copy())
+
+    def view(self, b: int) -> WorldView:
+        """World ``b`` as a controller may read it: read-only views of its current arrays (valid until the next
+        step or reset)."""
+        P, H, W = self.pad, self.height, self.width
+        return WorldView(
+            world_id=id(self), seed=int(self.seeds[b]), episode=int(self.episode_index[b]), step=int(self.t[b]),
+            corner_cutting=self.config.world.corner_cutting, obstacles=_read_only(self.maps[b].obstacles),
+            cost=_read_only(self.cost[b]), occupancy=_read_only(self.occupancy[b, P : P + H, P : P + W]),
+            agent_pos=_read_only(self.agent_pos[b]), agent_goal=_read_only(self.agent_goal[b]),
+            agent_done=_read_only(self.agent_done[b]))
