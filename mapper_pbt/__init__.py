@@ -1,9 +1,12 @@
 """mapper-pbt: MAPPER multi-agent path planning trained by population-based evolutionary RL on Ray.
 
-The grid world (``world``, ``maps``, ``planners``, ``observation``, ``env``) imports neither torch nor ray;
-the learner side (``model``, ``learner``) imports torch; only ``remote`` imports ray.
+One subpackage per layer (docs/ARCHITECTURE.md, "Layers"; import-linter enforces the order): ``world``
+(the grid world, its planners, observations, the PettingZoo env) imports neither torch nor ray; ``learning``
+(the network, checkpoints, trained policies) imports torch; ``population`` (members, selection, training)
+holds the only module importing ray, ``population.remote``; ``evaluation``, ``analysis`` and ``results``
+(every table, ``results.read``) complete it, with ``config``, ``seeds`` and the ``cli`` at the top level.
 
-The public entry point for trained policies is :func:`load_policy` (from :mod:`mapper_pbt.policies`,
+The public entry point for trained policies is :func:`load_policy` (from :mod:`mapper_pbt.learning.policies`,
 imported on first use so that ``import mapper_pbt`` stays free of torch)::
 
     from mapper_pbt import load_policy
