@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
 
             return main_policy(args)
         if args.command == "report":
-            from .analysis.frames import main_report
+            from .report import main_report
 
             return main_report(args)
         if args.command == "maps":

@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mapper_pbt.analysis import frames as report
+from mapper_pbt import report
+from mapper_pbt.analysis import frames
 from mapper_pbt.cli import main as cli_main
 from mapper_pbt.config import load_config
 from mapper_pbt.results import tables as results
@@ -169,7 +170,7 @@ def test_table1_output_has_the_papers_numbers_beside_ours(produced):
     for number in PAPER_NUMBERS:
         assert number in text, number
     assert "Liu" in text and "Table I" in text
-    for column in report.PAPER_METHODS:
+    for column in frames.PAPER_METHODS:
         assert column in text
     table = (produced.out / "table1.md").read_text()
     row = next(line for line in table.splitlines() if "20x20_a15_d10" in line)
@@ -218,9 +219,9 @@ def test_report_defaults_to_run_dir_report_and_skips_what_does_not_apply(produce
     assert summary == (produced.runs / "ev" / "report" / "summary.md").resolve() and jobs == []
     text = summary.read_text()
     assert "## Evaluation `ev`" in text and "## Run" not in text
-    planned = {job.name for job in report.plan_notebooks(report.find_runs(produced.runs / "ev"), Path("x"))}
+    planned = {job.name for job in report.plan_notebooks(frames.find_runs(produced.runs / "ev"), Path("x"))}
     assert planned == {"table1", "goal_range"}  # no episodes, selection or checkpoint there
-    planned = {job.name for job in report.plan_notebooks(report.find_runs(produced.runs / "notraj"), Path("x"))}
+    planned = {job.name for job in report.plan_notebooks(frames.find_runs(produced.runs / "notraj"), Path("x"))}
     assert planned == {"learning_curves", "lineage"}
 
 
@@ -229,35 +230,35 @@ def test_report_defaults_to_run_dir_report_and_skips_what_does_not_apply(produce
     ("jobs/smoke.yaml", "MAPPER"), ("jobs/ablation_no_traj.yaml", "MAPPER w/o traj"),
     ("jobs/ablation_no_guid.yaml", "MAPPER w/o guid"), ("jobs/primal_star.yaml", "PRIMAL*")])
 def test_method_label_from_a_jobs_config(config, label):
-    assert report.method_label(json.loads(load_config(ROOT / config).model_dump_json())) == label
+    assert frames.method_label(json.loads(load_config(ROOT / config).model_dump_json())) == label
 
 
 def test_generation_table_and_curve_stats(tmp_path):
     synthetic_run(tmp_path / "a", "a", str(ROOT / "jobs/ablation_no_guid.yaml"), generations=2, members=3, k=2)
     episodes, selection = results.read(tmp_path / "a", "episodes"), results.read(tmp_path / "a", "selection")
-    table = report.generation_table(episodes, selection)
+    table = frames.generation_table(episodes, selection)
     assert list(table["generation"]) == [0, 1] and list(table["episodes"]) == [6, 6]
     member_means = episodes.groupby(["generation", "member_id"])["success_rate"].mean()
     assert table["best_success"].iloc[0] == pytest.approx(member_means[0].max())
     assert table["mean_success"].iloc[1] == pytest.approx(member_means[1].mean())
     assert list(table["replaced"]) == list(selection.groupby("generation")["replaced"].sum())
-    runs = report.runs_of([tmp_path])
+    runs = frames.runs_of([tmp_path])
     assert [r.label for r in runs] == ["MAPPER w/o guid"]
-    stats = report.curve_stats(report.member_generations(report.read_runs(runs, "episodes")), "success_rate")
+    stats = frames.curve_stats(frames.member_generations(frames.read_runs(runs, "episodes")), "success_rate")
     assert list(stats["members"]) == [3, 3] and list(stats["runs"]) == [1, 1]
     assert (stats["min"] <= stats["q25"]).all() and (stats["q75"] <= stats["max"]).all()
 
 
 def test_goal_ranges_from_setting_names_and_paper_matching():
     frame = results.empty_frame("eval").iloc[:0]
-    assert report.setting_goal_ranges(frame) == {}
+    assert frames.setting_goal_ranges(frame) == {}
     import pandas as pd
 
     frame = pd.DataFrame({"suite": ["s"] * 4, "setting": ["65x65_gr5", "goal_range_20", "range60", "20x20_a15_d10"]})
-    assert report.setting_goal_ranges(frame, search_dirs=[ROOT / "nowhere"]) == {
+    assert frames.setting_goal_ranges(frame, search_dirs=[ROOT / "nowhere"]) == {
         ("s", "65x65_gr5"): 5, ("s", "goal_range_20"): 20, ("s", "range60"): 60, ("s", "20x20_a15_d10"): None}
-    assert report.map_size("60_65_hard") == "60x65" and report.map_size("random") is None
-    paper = report.paper_table1().set_index(["map_size", "num_agents", "num_dynamic"])
+    assert frames.map_size("60_65_hard") == "60x65" and frames.map_size("random") is None
+    paper = frames.paper_table1().set_index(["map_size", "num_agents", "num_dynamic"])
     assert paper.loc[("120x130", 150, 40), "PRIMAL*"] == 0.389
 
 
