@@ -392,6 +392,9 @@ class Config(_Section):
                 raise ValueError(f"curriculum[{index}] ({stage.name}) never ends: set generations or "
                                  "success_threshold")
         pop = self.population
+        if self.run.algorithm == "a3c" and pop.size != 1:
+            raise ValueError(f"population.size = {pop.size}: run.algorithm 'a3c' trains one shared network; "
+                             "expected 1")
         if pop.interaction == "shared":
             if self.run.algorithm == "a3c":
                 raise ValueError("population.interaction = 'shared': run.algorithm 'a3c' trains one network; "
@@ -410,6 +413,29 @@ class Config(_Section):
                              f"(num_rollout_workers = {pop.num_rollout_workers}) run on their own CPUs; expected "
                              "num_rollout_workers 0 (in-process rollouts) or rollout_device 'cpu'")
         return self
+
+    # The one owner of what run.algorithm means for the population: 'a3c' trains one shared network with
+    # asynchronous workers, so no selection and no other member's agents in its worlds.
+    @property
+    def asynchronous(self) -> bool:
+        """Each rollout worker's batch is applied when it arrives (run.algorithm 'a3c')."""
+        return self.run.algorithm == "a3c"
+
+    @property
+    def evolves(self) -> bool:
+        """Selection runs at the end of each generation (evolution.enabled, and not 'a3c')."""
+        return self.evolution.enabled and not self.asynchronous
+
+    @property
+    def effective_interaction(self) -> str:
+        """How members meet in their worlds: population.interaction, 'self' for 'a3c' (one member, no
+        other member to mix with; 'shared' with 'a3c' is refused at load)."""
+        return "self" if self.asynchronous else self.population.interaction
+
+    @property
+    def effective_mixed_share(self) -> float:
+        """The share of each world's agents that follow another member's snapshot (0 unless 'mixed')."""
+        return self.population.mixed_share if self.effective_interaction == "mixed" else 0.0
 
     def stage_env(self, index: int) -> EnvConfig:
         """The EnvConfig of curriculum stage ``index`` (base env with the stage's world overrides)."""

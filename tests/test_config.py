@@ -133,3 +133,18 @@ def test_binary_and_empty_config_files_are_one_line_errors(tmp_path):
     explicit = tmp_path / "defaults.yaml"
     explicit.write_text("{}\n")
     assert load_config(explicit) == load_config(None)
+
+
+def test_what_a3c_means_for_the_population_is_derived_once_on_the_config():
+    # every entry point that loads a config (train, check, eval of a training config, bench train) gets the rule
+    with pytest.raises(ConfigError, match=r"population.size = 2: run.algorithm 'a3c' trains one shared network"):
+        load_config(None, ["run.algorithm=a3c", "population.size=2"])
+    a3c = load_config(None, ["run.algorithm=a3c", "population.size=1", "population.interaction=mixed",
+                             "population.mixed_share=0.5"])
+    assert a3c.asynchronous and not a3c.evolves
+    assert a3c.effective_interaction == "self" and a3c.effective_mixed_share == 0.0
+    mixed = load_config(None, ["population.interaction=mixed", "population.mixed_share=0.5"])
+    assert not mixed.asynchronous and mixed.evolves == mixed.evolution.enabled
+    assert mixed.effective_interaction == "mixed" and mixed.effective_mixed_share == 0.5
+    frozen = load_config(None, ["evolution.enabled=false"])
+    assert not frozen.evolves and frozen.effective_interaction == frozen.population.interaction

@@ -304,11 +304,11 @@ class Coordinator:
         stage = self.config.curriculum[stage_index]
         start = time.perf_counter()
         member_ids = sorted(self.members)
-        if self.config.population.interaction == "shared":
+        if self.config.effective_interaction == "shared":
             reports, failures = self._run_shared(generation, stage_index, member_ids)
             self.late = set()
         else:
-            if self.config.population.interaction == "mixed" and self.config.run.algorithm != "a3c":
+            if self.config.effective_interaction == "mixed":
                 self._exchange_opponents(member_ids)
             futures = self._call_all("run_generation", member_ids, generation, stage_index, self.elapsed_s)
             hook = self.hooks.get("after_dispatch")
@@ -350,7 +350,7 @@ class Coordinator:
 
         # Selection: the pure rule on the returns of the members that reported.
         t0 = time.perf_counter()
-        evolve = self.config.evolution.enabled and self.config.run.algorithm != "a3c"
+        evolve = self.config.evolves
         eta = self.config.evolution.eta if evolve else 0.0
         selection = select(returns, eta, self.rng)
         selection_s = time.perf_counter() - t0

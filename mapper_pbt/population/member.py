@@ -171,7 +171,7 @@ class Member:
         self.run_dir = location(run_dir)
         self.run_id = run_id
         self.seed = int(seed)
-        self.asynchronous = config.run.algorithm == "a3c" if asynchronous is None else bool(asynchronous)
+        self.asynchronous = config.asynchronous if asynchronous is None else bool(asynchronous)
         learner_seed, rollout_seed = member_seeds(seed)
         image_shape = config.env.observation.image_shape
         # population.member_gpus > 0: the learner on the GPU Ray gave this actor (CUDA_VISIBLE_DEVICES).
@@ -182,9 +182,9 @@ class Member:
             raise MemberError(f"member {member_id}: population.member_gpus = {config.population.member_gpus:g}: "
                               f"{error}") from None
         self.stage_index = 0
-        self.shared_interaction = config.population.interaction == "shared"
+        self.shared_interaction = config.effective_interaction == "shared"
         if rollouts is None:
-            mixed = config.population.mixed_share if config.population.interaction == "mixed" else 0.0
+            mixed = config.effective_mixed_share
             shared = (self.member_id, config.population.size) if self.shared_interaction else None
             # rollout_device 'learner' (or a CPU learner): inference shares the learner's network; 'cpu' with
             # a GPU learner: the worker keeps a CPU copy, refreshed after every update.

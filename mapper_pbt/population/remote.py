@@ -276,7 +276,7 @@ def make_rollout_workers(config: Config, member_seed: int, stage_index: int = 0,
     which owns them), in the member's bundle when it runs in the run's placement group. Their tasks are
     not retried by Ray: :class:`RemoteRollouts` resends the state a restarted worker lacks and asks again."""
     pop = config.population
-    mixed = pop.mixed_share if pop.interaction == "mixed" and config.run.algorithm != "a3c" else 0.0
+    mixed = config.effective_mixed_share
     options: dict[str, Any] = {}
     group = ray.util.get_current_placement_group()
     if group is not None and bundle_index is not None:

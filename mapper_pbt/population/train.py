@@ -66,13 +66,6 @@ class TrainError(MapperError, RuntimeError):
     """The run cannot start or continue (run directory taken, nothing to resume, run id unusable)."""
 
 
-def check_config(config: Config) -> None:
-    """Cross-field rules of a training run that the config tree alone does not state (preflight.check_run)."""
-    from ..world.preflight import check_run
-
-    check_run(config)
-
-
 def submission_id(environ: Mapping[str, str]) -> str | None:
     """The ``ray job submit`` submission id of this driver, if it runs under one.
 

@@ -67,11 +67,11 @@ def network_bound(config: Config, seconds: float, seed: int = 0) -> dict[str, An
     stage = config.stage_env(0)
     agents = stage.world.num_agents
     pop = config.population
-    if pop.interaction == "shared":
+    if config.effective_interaction == "shared":
         # A member's batch: its own slots of every member's worlds (slot k belongs to member k mod N).
         own = len([k for k in range(agents) if k % pop.size == 0]) * pop.size
     else:
-        own = agents - (opponent_count(agents, pop.mixed_share) if pop.interaction == "mixed" else 0)
+        own = agents - (opponent_count(agents, config.effective_mixed_share) if config.effective_mixed_share else 0)
     batch = pop.worlds_per_worker * own
     horizon = config.a2c.n_steps
     rng = np.random.default_rng(seed)
@@ -135,7 +135,7 @@ def end_to_end_shared(config: Config, seconds: float, seed: int = 0) -> dict[str
 
 def end_to_end(config: Config, seconds: float, seed: int = 0) -> dict[str, Any]:
     """Agent-steps/s of one in-process member training on the real worlds (module doc, 2)."""
-    if config.population.interaction == "shared":
+    if config.effective_interaction == "shared":
         return end_to_end_shared(config, seconds, seed)
     config = config.model_copy(update={
         "evolution": config.evolution.model_copy(update={"interval_episodes": 10**9}),

@@ -1,8 +1,8 @@
 """Checks of a run's configuration before anything starts: ``mapper-pbt check CFG [--set ...]``, and the
 first thing ``train`` and ``eval`` do (before the run directory, the lease or Ray).
 
-    config = load_config(CFG, overrides)   every field, every cross-field rule, override shadowing (config.py)
-    check_run(config)                      the training rules the tree does not state (a3c: one member)
+    config = load_config(CFG, overrides)   every field, every cross-field rule (a3c: one member), override
+                                           shadowing (config.py)
     for each stage: check_world(stage_env.world, where)
         the map loads (bundled name, .map file, random)
         a task of the stage's world can be placed on it: a few seeded tasks.sample_task draws
@@ -24,13 +24,6 @@ from ..errors import ConfigError, MapError
 #: Seeded task draws per stage: a world that places these is very unlikely to fail later (a sampler that
 #: fails sometimes would still be caught by the run itself, with the same MapError).
 TASK_TRIES = 3
-
-
-def check_run(config: Config) -> None:
-    """Cross-field rules of a training run that the config tree alone does not state."""
-    if config.run.algorithm == "a3c" and config.population.size != 1:
-        raise ConfigError(f"population.size = {config.population.size}: run.algorithm 'a3c' trains one "
-                          "shared network; expected 1")
 
 
 def check_world(world: WorldConfig, where: str, seed: int = 0) -> None:
@@ -59,7 +52,6 @@ def check_world(world: WorldConfig, where: str, seed: int = 0) -> None:
 
 def check_config(config: Config) -> None:
     """Every check of the module doc on a loaded config; the first failure as a ConfigError."""
-    check_run(config)
     for index, stage in enumerate(config.curriculum):
         check_world(config.stage_env(index).world, f"curriculum[{index}] ({stage.name}).world", config.run.seed)
 
