@@ -34,7 +34,7 @@ test-fast: lint
 # docs/results.md, its figures and executed notebooks, from the compact eval rows committed in docs/results/
 # (packed there with `mapper-pbt report <eval run> --pack docs/results`).
 results: setup
-	$(BIN)/mapper-pbt report docs/results --out docs/results --markdown docs/results.md
+	$(BIN)/mapper-pbt report docs/results --output docs/results --markdown docs/results.md
 
 bench: setup
 	$(BIN)/mapper-pbt bench env --map 32_32 --agents 20 --dynamic 30 --seconds 10

@@ -70,7 +70,8 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
 
 def _add_render(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="render one episode as an animated GIF or SVG (headless)")
-    p.add_argument("--out", default="episode.gif", help="output file: .gif or .svg")
+    p.add_argument("--output", "--out", dest="output", default="episode.gif",
+                   help="output file: .gif or .svg (--out: the old name, still accepted)")
     p.add_argument("--config", default=None, help="config YAML whose env (first stage) to use")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--map", help="map name or .map path (overrides the config)")
@@ -124,8 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_policy(sub)
     r = sub.add_parser("report", help="execute the analysis notebooks on a run and write figures and a summary")
     r.add_argument("run_dir")
-    r.add_argument("--out", help="output directory (default: <run_dir>/report)")
-    r.add_argument("--markdown", help="write the summary here instead of <out>/summary.md (make results: "
+    r.add_argument("--output", "--out", dest="output",
+                   help="output directory (default: <run_dir>/report; --out: the old name, still accepted)")
+    r.add_argument("--markdown", help="write the summary here instead of <output>/summary.md (make results: "
                    "docs/results.md)")
     r.add_argument("--pack", metavar="DIR", help="instead: copy run_dir's eval rows into DIR/<suite>/ as one "
                    "Parquet file per setting (the compact form kept in docs/results/)")

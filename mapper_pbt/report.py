@@ -1,4 +1,4 @@
-"""``mapper-pbt report RUN_DIR [--out DIR]``: execute the analysis notebooks on a run, save their figures and
+"""``mapper-pbt report RUN_DIR [--output DIR]``: execute the analysis notebooks on a run, save their figures and
 write a markdown summary. The data shaping the notebooks share is
 :mod:`mapper_pbt.analysis.frames`.
 
@@ -372,7 +372,7 @@ def make_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | N
     """Run the applicable notebooks on ``run_dir`` and write ``summary.md``; returns its path and the jobs."""
     root = location(run_dir)
     runs = find_runs(root)
-    # A run on object storage gets its report on local disk: ./report/<run id> unless --out says where.
+    # A run on object storage gets its report on local disk: ./report/<run id> unless --output says where.
     out_dir = Path(out) if out else (root / "report" if isinstance(root, Path) else Path("report") / root.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     out_dir = out_dir.resolve()
@@ -428,7 +428,7 @@ def main_report(args: Any) -> int:
         for target in pack_eval(args.run_dir, args.pack):
             print(f"packed {target}")
         return 0
-    _, jobs = make_report(args.run_dir, getattr(args, "out", None), markdown=getattr(args, "markdown", None))
+    _, jobs = make_report(args.run_dir, getattr(args, "output", None), markdown=getattr(args, "markdown", None))
     failed = [j for j in jobs if j.status != "ok"]
     for job in failed:
         print(f"error: notebook {job.name} failed: {job.error}", file=sys.stderr)

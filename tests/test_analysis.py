@@ -102,7 +102,7 @@ def produced(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
     assert code == 0, "`mapper-pbt eval` failed in the analysis fixture"
     synthetic_run(runs / "notraj", "notraj", "jobs/ablation_no_traj.yaml")
     out = root / "report"
-    made = cli("report", runs, "--out", out)
+    made = cli("report", runs, "--output", out)
     return SimpleNamespace(root=root, runs=runs, out=out, report=made)
 
 

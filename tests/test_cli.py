@@ -30,17 +30,17 @@ def test_bench_env_prints_figures_and_a_json_last_line():
 
 def test_render_writes_an_animated_gif(tmp_path):
     path = tmp_path / "episode.gif"
-    out = cli("render", "--out", str(path), "--map", "20_20", "--agents", "3", "--dynamic", "2", "--steps", "6")
+    out = cli("render", "--output", str(path), "--map", "20_20", "--agents", "3", "--dynamic", "2", "--steps", "6")
     assert "wrote" in out.stdout
     with Image.open(path) as gif:
         assert gif.size == (160, 160) and gif.n_frames >= 2
 
 
 def test_bad_input_is_one_clear_line_and_exit_status_2(tmp_path):
-    out = cli("render", "--out", str(tmp_path / "x.gif"), "--map", "atlantis", check=False)
+    out = cli("render", "--output", str(tmp_path / "x.gif"), "--map", "atlantis", check=False)
     assert out.returncode == 2
     assert out.stderr.startswith("error: ") and "atlantis" in out.stderr and "Traceback" not in out.stderr
-    out = cli("render", "--out", str(tmp_path / "x.gif"), "--set", "env.world.num_agents=-3", check=False)
+    out = cli("render", "--output", str(tmp_path / "x.gif"), "--set", "env.world.num_agents=-3", check=False)
     assert out.returncode == 2 and "num_agents" in out.stderr and "Traceback" not in out.stderr
 
 

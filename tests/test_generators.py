@@ -145,7 +145,7 @@ def test_the_cli_writes_a_map_the_world_loads_and_render_draws(tmp_path):
     assert np.array_equal(load_map(str(out)).obstacles, expected.obstacles)
     svg = tmp_path / "site.svg"
     done = subprocess.run([*cli, "render", "--map", str(out), "--agents", "8", "--dynamic", "4", "--steps", "3",
-                           "--out", str(svg)], capture_output=True, text=True, check=False)
+                           "--output", str(svg)], capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     assert svg.read_text().startswith("<svg") or "<svg" in svg.read_text()[:500]
     bad = subprocess.run([*cli, "maps", "generate", "random", "--param", "density=lots"], capture_output=True,

@@ -25,3 +25,14 @@ def test_the_public_entry_points_users_write_still_resolve():
     assert parallel_env is importlib.import_module("mapper_pbt.world.env").parallel_env
     assert BatchedWorld is importlib.import_module("mapper_pbt.world.batched").BatchedWorld
     assert load_policy is importlib.import_module("mapper_pbt.learning.policies").load_policy
+
+
+def test_every_results_path_option_is_output_and_the_old_out_still_parses():
+    from mapper_pbt.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["render", "--output", "a.gif"]).output == "a.gif"
+    assert parser.parse_args(["render", "--out", "a.svg"]).output == "a.svg"
+    assert parser.parse_args(["report", "runs", "--output", "rep"]).output == "rep"
+    assert parser.parse_args(["report", "runs", "--out", "rep"]).output == "rep"
+    assert parser.parse_args(["train", "jobs/smoke.yaml", "--output", "r"]).output == "r"

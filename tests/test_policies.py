@@ -120,12 +120,12 @@ def test_export_writes_weights_only_and_a_manifest_of_how_it_was_trained(shipped
 
 def test_an_unknown_or_unexported_name_is_one_line_listing_the_known_ones(policies_env, capsys, tmp_path):
     for args in (["eval", "--suite", "jobs/eval/table1_small.yaml", "--method", "nope", "--workers", "0"],
-                 ["render", "--policy", "nope", "--out", str(tmp_path / "x.gif")]):
+                 ["render", "--policy", "nope", "--output", str(tmp_path / "x.gif")]):
         assert cli.main(args) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and err.startswith("error: ")
         assert "'nope'" in err and all(name in err for name in policies.SHIPPED)
-    assert cli.main(["render", "--policy", "primal-star", "--out", str(tmp_path / "x.gif")]) == 2
+    assert cli.main(["render", "--policy", "primal-star", "--output", str(tmp_path / "x.gif")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "not exported yet" in err and "policy export" in err
 
@@ -210,7 +210,7 @@ def test_make_results_regenerates_the_markdown_from_packed_rows(policies_env, tm
                      "tiny/eval/setting=small/part-packed-000000.parquet"]
     assert len(results.read(packed / "tiny", "eval")) == len(results.read(base / "eval" / "t1", "eval"))
     markdown = tmp_path / "docs" / "results.md"
-    made = mapper_pbt("report", packed, "--out", packed, "--markdown", markdown, timeout=600)
+    made = mapper_pbt("report", packed, "--output", packed, "--markdown", markdown, timeout=600)
     assert made.returncode == 0, made.stdout + made.stderr
     text = markdown.read_text()
     assert "](results/table1.png)" in text and (packed / "table1.png").is_file()
@@ -222,7 +222,7 @@ def test_make_results_regenerates_the_markdown_from_packed_rows(policies_env, tm
 def test_render_by_name(policies_env, tmp_path, capsys):
     out = tmp_path / "mapper.gif"
     assert cli.main(["render", "--policy", "mapper", "--map", "20_20", "--agents", "4", "--dynamic", "2",
-                     "--steps", "6", "--out", str(out)]) == 0
+                     "--steps", "6", "--output", str(out)]) == 0
     assert out.stat().st_size > 0 and "7 frames" in capsys.readouterr().out
 
 

@@ -86,7 +86,7 @@ def test_cli_train_on_embedded_ray_writes_every_generation_once(cli_run):
     assert '"interval_episodes":2' in manifest.config_json[0]
     assert checkpoint.latest_complete(run_dir) == 1
     lines = [line for line in done.stdout.splitlines() if line.startswith("gen ")]
-    assert len(lines) == 2 and all("agent-steps/s" in line and "ETA" in line for line in lines)
+    assert len(lines) == 2 and all("agent-steps/s" in line and "| left " in line for line in lines)
 
 
 def test_resume_continues_from_the_last_complete_generation_without_duplicates(cli_run, tmp_path):

@@ -125,9 +125,9 @@ def main_render(args: Any) -> int:
 
         world = validate(WorldConfig, {**env.world.model_dump(), **world_update}, "render options")
         env = env.model_copy(update={"world": world})
-    out = Path(args.out)
+    out = Path(args.output)
     if out.suffix.lower() not in (".gif", ".svg"):
-        raise ConfigError(f"--out {args.out!r}: expected a .gif or .svg file name")
+        raise ConfigError(f"--output {args.output!r}: expected a .gif or .svg file name")
     controller = load_controller(args.policy, env, seed=args.seed, greedy=getattr(args, "greedy", False))
     metrics, frames = run_episode(env, controller, seed=args.seed, max_steps=args.steps, record=True)
     from ..world.render import save_gif, save_svg

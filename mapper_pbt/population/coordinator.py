@@ -556,7 +556,7 @@ class Coordinator:
             bounds.append(sum(s.generations for s in stages) - self.stage_generations)
         return max(0, min(bounds)) if bounds else None
 
-    def eta_s(self) -> float | None:
+    def time_left_s(self) -> float | None:
         """Estimated seconds left: remaining generations x mean generation time, capped by the wall limit."""
         timed = [h["wall_s"] for h in self.history if "wall_s" in h and not h.get("stopped")]
         estimates = []
@@ -568,7 +568,8 @@ class Coordinator:
         return min(estimates) if estimates else None
 
     def progress_line(self, summary: Mapping[str, Any]) -> str:
-        """One line per generation: stage, best and mean success, mean return, agent-steps/s, ETA."""
+        """One line per generation: stage, best and mean success, mean return, agent-steps/s, the time left
+        (``left``; ``eta`` is the evolution rate only)."""
         generation = summary.get("generation", self.generation - 1)
         if summary.get("done") and "reports" not in summary:
             return f"gen {generation:4d} | done: {summary.get('done_reason', '')}"
@@ -580,12 +581,12 @@ class Coordinator:
         stage_total = f"/{stage.generations}" if stage.generations else ""
         done_in_stage = self.stage_generations if self.stage_index == summary["stage_index"] else stage_total[1:]
         rate = summary["agent_steps"] / summary["wall_s"] if summary["wall_s"] > 0 else float("nan")
-        eta = self.eta_s()
-        eta_text = "?" if eta is None else time.strftime("%H:%M:%S", time.gmtime(eta))
+        time_left = self.time_left_s()
+        left_text = "?" if time_left is None else time.strftime("%H:%M:%S", time.gmtime(time_left))
         line = (f"gen {generation:4d} | stage {stage.name} {done_in_stage}{stage_total} | success best "
                 f"{summary['best_success']:.2f} mean {summary['mean_success']:.2f} | return "
                 f"{summary['mean_return']:8.2f} | {rate:8.0f} agent-steps/s | {summary['wall_s']:6.1f} s "
-                f"| replaced {sorted(summary['replaced'])} | ETA {eta_text}")
+                f"| replaced {sorted(summary['replaced'])} | left {left_text}")
         if summary.get("failures"):
             line += f" | left out {sorted(summary['failures'])}"
         for alert in summary.get("alerts", ()):
