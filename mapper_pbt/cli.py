@@ -77,7 +77,8 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
 
 def _add_render(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="render one episode as an animated GIF or SVG (headless)")
-    p.add_argument("--out", default="episode.gif", help="output file: .gif or .svg")
+    p.add_argument("--output", "--out", dest="output", default="episode.gif",
+                   help="output file: .gif or .svg (--out: the old name, still accepted)")
     p.add_argument("--config", default=None, help="config YAML whose env (first stage) to use")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--map", help="map name or .map path (overrides the config)")
@@ -131,8 +132,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_policy(sub)
     r = sub.add_parser("report", help="execute the analysis notebooks on a run and write figures and a summary")
     r.add_argument("run_dir")
-    r.add_argument("--out", help="output directory (default: <run_dir>/report)")
-    r.add_argument("--markdown", help="write the summary here instead of <out>/summary.md (make results: "
+    r.add_argument("--output", "--out", dest="output",
+                   help="output directory (default: <run_dir>/report; --out: the old name, still accepted)")
+    r.add_argument("--markdown", help="write the summary here instead of <output>/summary.md (make results: "
                    "docs/results.md)")
     r.add_argument("--pack", metavar="DIR", help="instead: copy run_dir's eval rows into DIR/<suite>/ as one "
                    "Parquet file per setting (the compact form kept in docs/results/)")
@@ -161,15 +163,15 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "train":
-            from .train import main_train
+            from .population.train import main_train
 
             return main_train(args)
         if args.command == "check":
-            from .preflight import main_check
+            from .world.preflight import main_check
 
             return main_check(args)
         if args.command == "eval":
-            from .evaluation import main_eval
+            from .evaluation.suite import main_eval
 
             return main_eval(args)
         if args.command == "bench":
@@ -177,11 +179,11 @@ def main(argv: list[str] | None = None) -> int:
 
             return bench.main_env(args) if args.bench == "env" else bench.main_train(args)
         if args.command == "render":
-            from .episode import main_render
+            from .evaluation.episode import main_render
 
             return main_render(args)
         if args.command == "policy":
-            from .policies import main_policy
+            from .learning.policies import main_policy
 
             return main_policy(args)
         if args.command == "report":
@@ -189,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
 
             return main_report(args)
         if args.command == "maps":
-            from .generators import main_maps
+            from .world.generators import main_maps
 
             return main_maps(args)
     except MapperError as error:

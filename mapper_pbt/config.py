@@ -69,7 +69,7 @@ class WorldConfig(_Section):
                                              "(repeat one to weight it) per world or per episode (map_draw). "
                                              "Maps of different sizes may be mixed: the world is as large as "
                                              "the largest map the pool can give, the cells beyond a smaller map "
-                                             "are obstacles (mapper_pbt.map_source).")
+                                             "are obstacles (mapper_pbt.world.map_source).")
     map_draw: Literal["per_world", "per_episode"] = Field("per_world", description="'per_world' (default, as "
                                                           "before): each world keeps one map for the run (a "
                                                           "pool entry drawn from its seed; 'random' and "
@@ -133,7 +133,7 @@ class WorldConfig(_Section):
         if self.map == "random" and self.random_height * self.random_width < 2:
             raise ValueError("random map needs at least 2 cells")
         from .errors import MapError
-        from .generators import parse_spec
+        from .world.generators import parse_spec
 
         for where, spec in [("map", self.map)] + [(f"map_pool[{i}]", e) for i, e in enumerate(self.map_pool or ())]:
             if spec.startswith("generate:"):  # a generated map's spec: checked now, not when a world starts
@@ -147,7 +147,7 @@ class WorldConfig(_Section):
             if self.random_map_seed is not None:
                 raise ValueError(f"random_map_seed = {self.random_map_seed}: it fixes the map seed, but map_draw "
                                  "= 'per_episode' draws one per episode; expected random_map_seed null")
-            from .map_source import varies_with_seed
+            from .world.map_source import varies_with_seed
 
             if self.map_pool is None and not varies_with_seed(self.map):
                 raise ValueError(f"map_draw = 'per_episode': map = {self.map!r} is one fixed map; expected a "
@@ -432,6 +432,9 @@ class Config(_Section):
                 raise ValueError(f"curriculum[{index}] ({stage.name}) never ends: set generations or "
                                  "success_threshold")
         pop = self.population
+        if self.run.algorithm == "a3c" and pop.size != 1:
+            raise ValueError(f"population.size = {pop.size}: run.algorithm 'a3c' trains one shared network; "
+                             "expected 1")
         if pop.interaction == "shared":
             if self.run.algorithm == "a3c":
                 raise ValueError("population.interaction = 'shared': run.algorithm 'a3c' trains one network; "
@@ -450,6 +453,29 @@ class Config(_Section):
                              f"(num_rollout_workers = {pop.num_rollout_workers}) run on their own CPUs; expected "
                              "num_rollout_workers 0 (in-process rollouts) or rollout_device 'cpu'")
         return self
+
+    # The one owner of what run.algorithm means for the population: 'a3c' trains one shared network with
+    # asynchronous workers, so no selection and no other member's agents in its worlds.
+    @property
+    def asynchronous(self) -> bool:
+        """Each rollout worker's batch is applied when it arrives (run.algorithm 'a3c')."""
+        return self.run.algorithm == "a3c"
+
+    @property
+    def evolves(self) -> bool:
+        """Selection runs at the end of each generation (evolution.enabled, and not 'a3c')."""
+        return self.evolution.enabled and not self.asynchronous
+
+    @property
+    def effective_interaction(self) -> str:
+        """How members meet in their worlds: population.interaction, 'self' for 'a3c' (one member, no
+        other member to mix with; 'shared' with 'a3c' is refused at load)."""
+        return "self" if self.asynchronous else self.population.interaction
+
+    @property
+    def effective_mixed_share(self) -> float:
+        """The share of each world's agents that follow another member's snapshot (0 unless 'mixed')."""
+        return self.population.mixed_share if self.effective_interaction == "mixed" else 0.0
 
     def stage_env(self, index: int) -> EnvConfig:
         """The EnvConfig of curriculum stage ``index`` (base env with the stage's world overrides)."""

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from mapper_pbt import results
-from mapper_pbt.maps import load_map
+from mapper_pbt.world.maps import load_map
 
 pytestmark = pytest.mark.ray
 

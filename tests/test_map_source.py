@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import yaml
 
-from mapper_pbt import generators, results, seeds
+from mapper_pbt import results, seeds
 from mapper_pbt.config import ConfigError, env_config_from_kwargs, load_config
 from mapper_pbt.env import parallel_env
-from mapper_pbt.map_source import MapSource, with_seed
-from mapper_pbt.maps import load_map, random_map
-from mapper_pbt.world import BatchedWorld
+from mapper_pbt.world import BatchedWorld, generators
+from mapper_pbt.world.map_source import MapSource, with_seed
+from mapper_pbt.world.maps import load_map, random_map
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -129,8 +129,8 @@ def test_a_world_that_changes_maps_plays_the_episode_of_a_world_built_on_that_ma
 
 
 def test_lra_star_plays_a_drawn_map_as_it_plays_that_map():
-    from mapper_pbt.baselines.lra_star import LRAStarController
-    from mapper_pbt.episode import play
+    from mapper_pbt.evaluation.episode import play
+    from mapper_pbt.evaluation.lra_star import LRAStarController
 
     config = drawn_config(num_agents=3, num_dynamic=3)
     fixed = env_config_from_kwargs(**{**WORLD, "num_agents": 3, "num_dynamic": 3})
@@ -151,7 +151,7 @@ def test_lra_star_plays_a_drawn_map_as_it_plays_that_map():
 
 def test_episode_rows_name_the_map_the_episode_was_played_on():
     from mapper_pbt.config import A2CConfig, ModelConfig
-    from mapper_pbt.rollout import RolloutWorker
+    from mapper_pbt.population.rollout import RolloutWorker
 
     config = drawn_config(time_limit=12)
     worker = RolloutWorker(config, 2, seed=3, model_cfg=ModelConfig(), a2c_cfg=A2CConfig(n_steps=8))
@@ -234,7 +234,7 @@ def test_bad_pool_settings_are_one_line_errors_naming_the_field(world, message):
 
 
 def test_check_names_the_pool_entry_that_cannot_be_loaded_or_hold_the_task():
-    from mapper_pbt.preflight import check_config
+    from mapper_pbt.world.preflight import check_config
 
     bad = load_config(None, ['curriculum=[{name: s, world: {map_pool: ["20_20", "nowhere"], map_draw: per_episode}}]'])
     with pytest.raises(ConfigError, match=r"curriculum\[0\] \(s\).world.map_pool\[1\] = 'nowhere'"):
@@ -250,7 +250,7 @@ def test_map_seeds_drawn_in_training_never_meet_an_evaluation_suites():
     (a training world seed) neither; every map seed of the generated-layouts suite has bit 46. Checked on the
     real seed tree of jobs/general.yaml (every member's worlds, their first 200 episodes) against every episode
     of jobs/eval/generated.yaml, generator by generator."""
-    from mapper_pbt.evaluation import load_suite
+    from mapper_pbt.evaluation.suite import load_suite
 
     suite = load_suite(ROOT / "jobs" / "eval" / "generated.yaml")
     evaluation: dict[str, set[int]] = {}
@@ -295,8 +295,8 @@ def test_episode_map_draws_cover_the_pool_and_keep_their_domains():
 def test_a_short_training_run_moves_from_a_fixed_map_onto_a_drawn_pool(tmp_path):
     """Real members in process: stage 0 on 20_20, stage 1 on a tiny pool drawn per episode; every episode row
     names its map, and each one of the pool stage rebuilds from its name alone."""
-    from mapper_pbt.coordinator import Coordinator, LocalHandle
-    from mapper_pbt.member import Member, member_seed
+    from mapper_pbt.population.coordinator import Coordinator, LocalHandle
+    from mapper_pbt.population.member import Member, member_seed
 
     pool = '["generate:rooms?height=9..11&width=9..13&room=3", "generate:random?height=8&width=10..12"]'
     config = load_config(None, [
@@ -322,7 +322,7 @@ def test_a_short_training_run_moves_from_a_fixed_map_onto_a_drawn_pool(tmp_path)
 def test_an_evaluation_setting_can_draw_from_a_pool(tmp_path):
     """Evaluation plays each episode in its own world (seeded with bit 46): a pool setting gives every episode
     a pool entry and a layout of its own, in the evaluation domain, and every method meets the same one."""
-    from mapper_pbt.evaluation import Method, load_suite, plan, run_task
+    from mapper_pbt.evaluation.suite import Method, load_suite, plan, run_task
 
     suite_file = tmp_path / "pool.yaml"
     suite_file.write_text(yaml.safe_dump({"name": "pool", "seed": 0, "episodes_per_task": 3, "settings": [
