@@ -10,7 +10,8 @@ carries over):
 2. End to end: one in-process Member (rollout worker, real worlds, A2C updates, result rows) training for
    the remaining time; agent-steps/s = the rollouts' agent-steps over the wall time. Agents resting on
    their goal are stepped but not trained on (``active_share`` says how many were), so where many arrive
-   the ratio can exceed 1.
+   the ratio can exceed 1. ``cpu_us_per_agent_step``: this process's CPU time (all its threads) over the
+   same agent-steps, the figure that carries over between a busy and an idle machine better than wall time.
 
 The last line (with ``--json``) is one JSON object with ``learner_bound_samples_per_s``,
 ``end_to_end_agent_steps_per_s`` and ``ratio`` (end to end / bound), plus the phase split.
@@ -116,10 +117,11 @@ def end_to_end_shared(config: Config, seconds: float, seed: int = 0) -> dict[str
         while time.perf_counter() < warm_until:
             one_round()
         before = [dict(m._generation["timing"]) for m in members]
-        steps, start = 0, time.perf_counter()
+        steps, start, cpu = 0, time.perf_counter(), time.process_time()
         while time.perf_counter() - start < seconds:
             steps += one_round()
         wall = time.perf_counter() - start
+        cpu = time.process_time() - cpu
         timing = {k: sum(m._generation["timing"][k] - b[k] for m, b in zip(members, before, strict=True))
                   for k in ("sample", "update", "write")}
         summaries = [member.shared_end(0) for member in members]
@@ -128,7 +130,8 @@ def end_to_end_shared(config: Config, seconds: float, seed: int = 0) -> dict[str
     phases["other"] = max(0.0, 1.0 - sum(phases.values()))
     episodes = sum(s["episodes"] for s in summaries)
     return {"end_to_end_agent_steps_per_s": steps / wall, "updates": int(len(updates)), "episodes": episodes,
-            "seconds": wall, "time_share": phases,
+            "seconds": wall, "cpu_seconds": cpu, "cpu_us_per_agent_step": 1e6 * cpu / max(1, steps),
+            "time_share": phases,
             "active_share": float(updates.samples.sum()) / max(1, sum(s["env_steps"] for s in summaries)),
             "mean_success": float(np.mean([s["mean_success"] for s in summaries]))}
 
@@ -150,18 +153,23 @@ def end_to_end(config: Config, seconds: float, seed: int = 0) -> dict[str, Any]:
         member.clear_stop()
         before = member.rollouts.timings()
         timer = threading.Timer(seconds, member.request_stop)
+        cpu = time.process_time()
         timer.start()
-        summary = member.run_generation(1, 0)
+        # Generation 0 again: a stopped generation is never saved, so the member runs it once more (its
+        # warm-up rows are removed first) where a generation 1 would be refused as not following its state.
+        summary = member.run_generation(0, 0)
         timer.join()
+        cpu = time.process_time() - cpu
         after = member.rollouts.timings()
         updates = results.read(run_dir, "updates")
-        trained = int(updates.loc[updates.generation == 1, "samples"].sum())
+        trained = int(updates.loc[updates.generation == 0, "samples"].sum())
     wall = summary["wall_s"]
     phases = {f"rollout_{k}": (after[k] - before.get(k, 0.0)) / wall for k in after}
     phases.update({k: v / wall for k, v in summary["timings"].items() if k != "sample"})
     phases["other"] = max(0.0, 1.0 - sum(phases.values()))
     return {"end_to_end_agent_steps_per_s": summary["env_steps"] / wall, "updates": summary["updates"],
-            "episodes": summary["episodes"], "seconds": wall, "time_share": phases,
+            "episodes": summary["episodes"], "seconds": wall, "cpu_seconds": cpu,
+            "cpu_us_per_agent_step": 1e6 * cpu / max(1, summary["env_steps"]), "time_share": phases,
             # Agents resting on their goal are stepped but not trained on: the learner's share of the work.
             "active_share": trained / summary["env_steps"] if summary["env_steps"] else float("nan"),
             "mean_success": summary["mean_success"]}
@@ -190,7 +198,8 @@ def main_train(args: argparse.Namespace) -> int:
           f"{result['learner_bound_samples_per_s']:9.0f} samples/s")
     shares = ", ".join(f"{k} {100 * v:.0f}%" for k, v in result["time_share"].items())
     print(f"end to end:    {result['end_to_end_agent_steps_per_s']:9.0f} agent-steps/s over "
-          f"{result['seconds']:.1f} s ({result['updates']} updates, {100 * result['active_share']:.0f}% of "
+          f"{result['seconds']:.1f} s, {result['cpu_us_per_agent_step']:.0f} CPU-us per agent-step "
+          f"({result['updates']} updates, {100 * result['active_share']:.0f}% of "
           f"agent-steps active; time: {shares})")
     print(f"ratio end-to-end / bound: {100 * result['ratio']:.0f}%")
     if args.json:
