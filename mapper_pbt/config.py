@@ -273,6 +273,11 @@ class A2CConfig(_Section):
                        "has native bf16 (AMX or AVX512-BF16; elsewhere fp32 is kept, as emulated bf16 is slower: "
                        "docs/experiments/recipe.md).")
     channels_last: bool = Field(True, description="channels_last memory format for the convolutions.")
+    infer_resting: bool = Field(False, description="Rollouts run the policy forward for agents resting on "
+                                "their goal too (the code before issue 7's speed work). Default False: only the "
+                                "agents that act are evaluated; the world ignores a resting agent's action and "
+                                "the loss its sample, and the action draws are the same, so what is learned is "
+                                "unchanged (docs/experiments/speed.md).")
     greedy_eval: bool = Field(True, description="Evaluation acts greedily (argmax).")
 
     @model_validator(mode="before")

@@ -211,18 +211,43 @@ class Policy:
         return _softmax(logits.astype(np.float64)), values
 
     def act(self, images: np.ndarray, vectors: np.ndarray, rng: np.random.Generator,
-            greedy: bool = False) -> tuple[np.ndarray, np.ndarray]:
+            greedy: bool = False, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``images [B, C, H, W] float32``, ``vectors [B, D] float32`` -> ``(actions int64 [B], values
         float32 [B])``. Stochastic acting consumes exactly B draws ``rng.random(B)``; greedy takes the
-        argmax (ties: lowest action) and draws nothing."""
+        argmax (ties: lowest action) and draws nothing.
+
+        ``rows`` (bool [B]): only these agents need an action (the others rest on their goal, and the world
+        ignores what they are given): the forward runs over these rows alone, the others get action 0 and
+        value 0. The draws are the same B, so the acting rows' actions are those of a call without ``rows``
+        (equal up to the rounding of a smaller batch)."""
+        if rows is not None:
+            rows = np.asarray(rows, dtype=bool)
+            if rows.shape != (images.shape[0],):
+                raise LearnerError(f"rows: expected a bool mask of shape ({images.shape[0]},), got {rows.shape}")
+            if not rows.all():
+                return self._act_rows(images, vectors, rng, greedy, np.flatnonzero(rows))
         logits, values = self._forward(images, vectors)
         if greedy:
             return logits.argmax(axis=1).astype(np.int64), values
+        return self._sample(logits, rng.random(logits.shape[0])), values
+
+    def _act_rows(self, images: np.ndarray, vectors: np.ndarray, rng: np.random.Generator, greedy: bool,
+                  index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        size = images.shape[0]
+        draws = None if greedy else rng.random(size)
+        actions = np.zeros(size, dtype=np.int64)
+        values = np.zeros(size, dtype=np.float32)
+        if index.size:
+            logits, values[index] = self._forward(images[index], vectors[index])
+            actions[index] = logits.argmax(axis=1) if greedy else self._sample(logits, draws[index])
+        return actions, values
+
+    def _sample(self, logits: np.ndarray, draws: np.ndarray) -> np.ndarray:
         cdf = np.cumsum(_softmax(logits.astype(np.float64)), axis=1)
-        threshold = rng.random(logits.shape[0]) * cdf[:, -1]
+        threshold = draws * cdf[:, -1]
         # The first action whose cumulative probability exceeds the draw; zero-probability ones are skipped.
         actions = np.minimum((cdf <= threshold[:, None]).sum(axis=1), self.num_actions - 1)
-        return actions.astype(np.int64), values
+        return actions.astype(np.int64)
 
     def get_weights(self) -> dict[str, np.ndarray]:
         """The network's state as ``{name: C-ordered numpy copy}`` (cheap through Ray's object store)."""

@@ -291,7 +291,10 @@ class RolloutWorker:
                 else:
                     images, vectors = world.images[group.index], world.vectors[group.index]
                 t1 = clock()
-                group_actions, _ = self._driver(group).act(images, vectors, self.rng)
+                # Agents resting on their goal get no forward: the world ignores their action and the loss
+                # their sample (the same draws are taken, so the acting agents' actions do not change).
+                acting = None if self.a2c_cfg.infer_resting else ~world.agent_done.reshape(-1)[group.index]
+                group_actions, _ = self._driver(group).act(images, vectors, self.rng, rows=acting)
                 if batch is not None:
                     batch.actions[t] = group_actions
                 actions[group.index] = group_actions

@@ -391,3 +391,23 @@ def test_normalised_advantages_are_standardised_over_the_active_samples():
     advantage = ((advantage - advantage.mean()) / (advantage.std() + 1e-8)).numpy()
     chosen = np.log(probs[np.arange(len(flat)), batch.actions.reshape(-1)[flat]])
     assert float(terms["policy_loss"]) == pytest.approx(-(chosen * advantage).mean(), abs=1e-4)
+
+
+def test_act_on_rows_gives_those_rows_the_full_calls_actions_and_takes_the_same_draws():
+    policy = Policy(ModelConfig(), seed=3)
+    data = np.random.default_rng(0)
+    images = data.uniform(-1, 1, (7, 3, 15, 15)).astype(np.float32)
+    vectors = data.uniform(-1, 1, (7, 3)).astype(np.float32)
+    rows = np.array([True, False, True, True, False, False, True])
+    for greedy in (False, True):
+        full_rng, rows_rng = np.random.default_rng(5), np.random.default_rng(5)
+        full, full_values = policy.act(images, vectors, full_rng, greedy=greedy)
+        some, some_values = policy.act(images, vectors, rows_rng, greedy=greedy, rows=rows)
+        np.testing.assert_array_equal(some[rows], full[rows])
+        np.testing.assert_allclose(some_values[rows], full_values[rows], rtol=1e-5, atol=1e-6)
+        assert (some[~rows] == 0).all() and (some_values[~rows] == 0).all()
+        assert full_rng.random() == rows_rng.random()
+    none, _ = policy.act(images, vectors, np.random.default_rng(5), rows=np.zeros(7, dtype=bool))
+    assert (none == 0).all()
+    with pytest.raises(LearnerError, match=r"rows: expected a bool mask of shape \(7,\)"):
+        policy.act(images, vectors, np.random.default_rng(5), rows=np.ones(6, dtype=bool))

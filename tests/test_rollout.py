@@ -132,3 +132,44 @@ def test_bad_arguments_name_the_field():
         worker(config, mixed_share=1.5)
     with pytest.raises(RolloutError, match="next_ready"):
         LocalRollouts(w).next_ready()
+
+
+@pytest.mark.parametrize("interaction", ["self", "mixed", "shared"])
+def test_resting_agents_get_no_forward_and_nothing_learned_changes(interaction):
+    # The oracle: the same seeded worker evaluating every agent (a2c.infer_resting, the code before issue 7).
+    # Agents arrive (goal range 2), so resting agents occur and the two paths' forwards differ in size.
+    world = ["env.world.time_limit=30",
+             'curriculum=[{name: tiny, world: {map: "20_20", num_agents: 4, num_dynamic: 2, goal_range: 2}}]']
+    kwargs = {"mixed": {"mixed_share": 0.5}, "shared": {"shared": (0, 2)}}.get(interaction, {})
+    runs = {}
+    for infer_resting in (False, True):
+        config = load_config(None, [*world, f"a2c.infer_resting={infer_resting}"])
+        w = worker(config, num_worlds=3, seed=2, **kwargs)
+        if interaction == "shared":
+            w.set_member_weights(1, w.policy.get_weights(), 0)
+        forwards = []
+        for policy in {id(p): p for p in (w.policy, *w.policies.values())}.values():
+            original = policy._forward
+            def counted(images, vectors, original=original, forwards=forwards):
+                forwards.append(len(images))
+                return original(images, vectors)
+
+            policy._forward = counted
+        pieces = []
+        for _ in range(4):
+            out = w.sample_shared(15) if interaction == "shared" else [w.sample(15)]
+            pieces.append([(RolloutBatch(**{k: np.array(v) for k, v in vars(b).items()}), rows) for b, rows in out])
+        runs[infer_resting] = pieces, forwards, w.rng.random()
+    (fast, fast_forwards, fast_next), (full, full_forwards, full_next) = runs[False], runs[True]
+    inactive = 0
+    for fast_round, full_round in zip(fast, full, strict=True):
+        for (a, rows_a), (b, rows_b) in zip(fast_round, full_round, strict=True):
+            for name in ("images", "vectors", "rewards", "dones", "active", "bootstrap_images",
+                         "bootstrap_vectors", "bootstrap_active"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+            np.testing.assert_array_equal(a.actions[a.active], b.actions[b.active])
+            assert rows_a == rows_b
+            inactive += int((~a.active).sum())
+    assert fast_next == full_next  # the same draws were taken
+    assert inactive > 0, "the test needs resting agents to mean anything"
+    assert sum(fast_forwards) < sum(full_forwards)  # ... and the fast path evaluated fewer agents
