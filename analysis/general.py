@@ -1,0 +1,95 @@
+"""Compact results and figure of the drawn-layout training runs (issue 12, docs/experiments/general.md).
+
+    python analysis/general.py RUNS_DIR [RUN ...]   # compact RUNS_DIR/RUN (default: every run) into general.parquet
+    python analysis/general.py --redraw             # docs/experiments/general.png and general_summary.md from it
+
+One row per (run, generation, map family): the mean success rate, static-obstacle collisions per agent and
+return of the generation's episodes on that family (the family is a map's identity up to its `?`: `32_32`,
+`generate:warehouse`, ...), with the run's cumulative agent-steps and wall time at the generation's end.
+Reads the runs through mapper_pbt.results (the schemas' owner).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+
+from mapper_pbt import results
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "docs" / "experiments"
+COMPACT = OUT / "general.parquet"
+
+
+def compact_run(run_dir: Path) -> pd.DataFrame:
+    episodes = results.read(run_dir, "episodes")
+    updates = results.read(run_dir, "updates")
+    if episodes.empty:
+        return pd.DataFrame()
+    episodes = episodes.assign(family=episodes["map"].astype(str).str.split("?").str[0],
+                               static_per_agent=episodes.collisions_static / episodes.num_agents)
+    rows = (episodes.groupby(["generation", "family"])
+            .agg(success=("success_rate", "mean"), static_per_agent=("static_per_agent", "mean"),
+                 ret=("return", "mean"), episodes=("episode", "size")).reset_index())
+    totals = (episodes.groupby("generation")
+              .agg(success_all=("success_rate", "mean"), wall_time_s=("wall_time_s", "max")).reset_index())
+    steps = updates.groupby("generation").samples.sum().cumsum().rename("agent_steps").reset_index()
+    entropy = updates.groupby("generation").entropy.mean().rename("entropy").reset_index()
+    rows = rows.merge(totals, on="generation").merge(steps, on="generation", how="left")
+    rows = rows.merge(entropy, on="generation", how="left")
+    return rows.assign(run=run_dir.name)
+
+
+def redraw() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    table = pd.read_parquet(COMPACT)
+    runs = list(dict.fromkeys(table.run))
+    fig, axes = plt.subplots(1, len(runs), figsize=(5.5 * len(runs), 4), sharey=True, squeeze=False)
+    for ax, run in zip(axes[0], runs, strict=True):
+        own = table[table.run == run]
+        for family, rows in own.groupby("family"):
+            ax.plot(rows.agent_steps / 1e6, rows.success, marker=".", label=family)
+        overall = own.drop_duplicates("generation")
+        ax.plot(overall.agent_steps / 1e6, overall.success_all, color="black", lw=2, label="all episodes")
+        ax.set_title(run)
+        ax.set_xlabel("agent-steps (millions)")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("training success rate")
+    axes[0][-1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(OUT / "general.png", dpi=110)
+    lines = ["| run | generations | agent-steps | first gen success | last gen success | entropy first / last |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for run in runs:
+        overall = table[table.run == run].drop_duplicates("generation").sort_values("generation")
+        first, last = overall.iloc[0], overall.iloc[-1]
+        lines.append(f"| {run} | {len(overall)} | {last.agent_steps:,.0f} | {first.success_all:.3f} | "
+                     f"{last.success_all:.3f} | {first.entropy:.2f} / {last.entropy:.2f} |")
+    (OUT / "general_summary.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs_dir", nargs="?", type=Path)
+    parser.add_argument("runs", nargs="*")
+    parser.add_argument("--redraw", action="store_true")
+    args = parser.parse_args()
+    if args.runs_dir is not None:
+        names = args.runs or sorted(p.name for p in args.runs_dir.iterdir() if (p / "episodes").is_dir())
+        frames = [compact_run(args.runs_dir / name) for name in names]
+        table = pd.concat([f for f in frames if not f.empty], ignore_index=True)
+        table.to_parquet(COMPACT, index=False)
+        print(f"{COMPACT}: {len(table)} rows from {len(frames)} runs")
+    if args.redraw or args.runs_dir is None:
+        redraw()
+
+
+if __name__ == "__main__":
+    main()
