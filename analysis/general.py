@@ -3,7 +3,7 @@
     python analysis/general.py RUNS_DIR [RUN ...]   # compact RUNS_DIR/RUN (default: every run) into general.parquet
     python analysis/general.py --redraw             # docs/experiments/general.png and general_summary.md from it
 
-One row per (run, generation, map family): the mean success rate, static-obstacle collisions per agent and
+One row per (run, complete generation, map family): the mean success rate, static-obstacle collisions per agent and
 return of the generation's episodes on that family (the family is a map's identity up to its `?`: `32_32`,
 `generate:warehouse`, ...), with the run's cumulative agent-steps and wall time at the generation's end.
 Reads the runs through mapper_pbt.results (the schemas' owner).
@@ -26,6 +26,9 @@ COMPACT = OUT / "general.parquet"
 def compact_run(run_dir: Path) -> pd.DataFrame:
     episodes = results.read(run_dir, "episodes")
     updates = results.read(run_dir, "updates")
+    complete = set(results.read(run_dir, "selection").generation)  # a stopped run's last one may be partial
+    episodes = episodes[episodes.generation.isin(complete)]
+    updates = updates[updates.generation.isin(complete)]
     if episodes.empty:
         return pd.DataFrame()
     episodes = episodes.assign(family=episodes["map"].astype(str).str.split("?").str[0],
