@@ -105,13 +105,6 @@ class RunInfo:
         return "episodes" in self.tables or "selection" in self.tables
 
 
-def _has_files(directory: Path) -> bool:
-    # What a Parquet reader would see: no hidden (temporary, removed) part in the path.
-    return directory.is_dir() and any(
-        not any(part.startswith((".", "_")) for part in p.relative_to(directory).parts)
-        for p in directory.rglob("*.parquet"))
-
-
 def tables_present(run_dir: str | os.PathLike[str]) -> list[str]:
     """The results tables with at least one written file under ``run_dir`` (a path or an object-store URI;
     cheap: no file is read)."""
@@ -121,7 +114,7 @@ def tables_present(run_dir: str | os.PathLike[str]) -> list[str]:
         if name in results.GENERATION_TABLES:
             found = bool(results.generations(run_dir, name)) if (run_dir / name).is_dir() else False
         else:
-            found = _has_files(run_dir / name)
+            found = results.has_files(run_dir, name)
         if found:
             present.append(name)
     return present

@@ -5,8 +5,8 @@
                                                        'mapper', a checkpoint or run dir, NAME=SPEC)
     check every method against every setting           (maps, task sizes, checkpoint compatibility) -- a
                                                        MapperError listing every problem, before anything runs
-    tasks    = (method, setting, a few episodes)       (suite.episodes_per_task; the largest settings first)
-    run the tasks on Ray (embedded local, or --address / RAY_ADDRESS), or in this process (--workers 0),
+    chunks   = (method, setting, a few episodes)       (suite.episodes_per_chunk; the largest settings first)
+    run the chunks on Ray (embedded local, or --address / RAY_ADDRESS), or in this process (--workers 0),
         with a progress bar on stderr; an episode that raises is recorded with status 'failed' and its
         error, and the suite goes on
     rows  -> <output>/<run_id>/eval/setting=<name>/     (results.EVAL)
@@ -30,7 +30,7 @@ A suite file::
 
     name: table1
     seed: 0                       # base seed of every episode seed
-    episodes_per_task: 4          # episodes per Ray task
+    episodes_per_chunk: 4         # episodes per chunk (one remote call on Ray)
     observation: {view_radius: 7} # optional: observation fields every method must match
     settings:
       - {name: 20x20-15-10, map: '20_20', num_agents: 15, num_dynamic: 10, goal_range: null, episodes: 100}
@@ -44,6 +44,7 @@ import re
 import sys
 import time
 import traceback
+import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,7 +59,7 @@ from ..config import EnvConfig, ObservationConfig, WorldConfig, validate
 from ..errors import ConfigError, MapperError
 from ..results.files import check_writable
 from ..results.storage import is_uri, location
-from ..results.tables import ResultWriter
+from ..results.tables import ResultWriter, failed_eval_row
 from ..seeds import EVAL_SEED_DOMAIN, evaluation_seed  # noqa: F401 - EVAL_SEED_DOMAIN: part of this API
 from ..world.preflight import check_world
 
@@ -137,9 +138,28 @@ class Suite(_Frozen):
     settings: tuple[SettingSpec, ...] = Field(..., min_length=1, description="The settings, in report order.")
     observation: dict[str, Any] = Field(default_factory=dict, description="ObservationConfig fields every "
                                         "method must match (a policy trained otherwise is refused).")
-    episodes_per_task: int = Field(4, ge=1, le=10_000, description="Episodes per Ray task: a few, so tasks "
-                                   "balance across workers and a lost worker loses little.")
+    episodes_per_chunk: int = Field(4, ge=1, le=10_000, description="Episodes per chunk (one remote call on "
+                                    "Ray, one progress step): a few, so chunks balance across workers and a "
+                                    "lost worker loses little. Formerly episodes_per_task (still read, with a "
+                                    "warning).")
     description: str = Field("", description="Free text: what the suite reproduces.")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _renamed_keys(cls, data: Any) -> Any:
+        if not isinstance(data, Mapping) or "episodes_per_task" not in data:
+            return data
+        data = dict(data)
+        old = data.pop("episodes_per_task")
+        if "episodes_per_chunk" in data:
+            raise ValueError(f"episodes_per_task = {old!r} and episodes_per_chunk = {data['episodes_per_chunk']!r}: "
+                             "episodes_per_task is the old name of episodes_per_chunk; expected only "
+                             "episodes_per_chunk")
+        warnings.warn(f"suite key episodes_per_task = {old!r} is renamed episodes_per_chunk (a chunk: the "
+                      "episodes of one remote call); read as episodes_per_chunk, rename the key",
+                      FutureWarning, stacklevel=2)
+        data["episodes_per_chunk"] = old
+        return data
 
     @model_validator(mode="after")
     def _check(self) -> Suite:
@@ -238,9 +258,9 @@ def method_env(method: Method, setting: SettingSpec, suite: Suite,
     return validate(EnvConfig, tree, f"setting {setting.name!r}, method {method.name!r}")
 
 
-# ---------------------------------------------------------------------- one task: a few episodes
+# ---------------------------------------------------------------------- one chunk: a few episodes
 @dataclass(frozen=True)
-class EvalTask:
+class EvalChunk:
     """A few episodes of one method in one setting; everything a worker needs, picklable."""
 
     run_id: str
@@ -270,21 +290,18 @@ def make_world(env: EnvConfig, seed: int):
     return episode_world(env, seed)
 
 
-def _base_row(task: EvalTask, episode: int, seed: int) -> dict[str, Any]:
-    world = task.env.world
-    return {"run_id": task.run_id, "method": task.method, "suite": task.suite, "setting": task.setting,
-            "map": task.map, "num_agents": world.num_agents, "num_dynamic": world.num_dynamic, "seed": seed,
-            "episode": episode, "checkpoint": task.checkpoint, "acting": task.acting}
+def _base_row(chunk: EvalChunk, episode: int, seed: int) -> dict[str, Any]:
+    world = chunk.env.world
+    return {"run_id": chunk.run_id, "method": chunk.method, "suite": chunk.suite, "setting": chunk.setting,
+            "map": chunk.map, "num_agents": world.num_agents, "num_dynamic": world.num_dynamic, "seed": seed,
+            "episode": episode, "checkpoint": chunk.checkpoint, "acting": chunk.acting}
 
 
-def _failed_row(task: EvalTask, episode: int, seed: int, error: BaseException) -> dict[str, Any]:
+def _failed_row(chunk: EvalChunk, episode: int, seed: int, error: BaseException) -> dict[str, Any]:
     message = f"{type(error).__name__}: {error}".strip()
     last = traceback.extract_tb(error.__traceback__)[-1:] if error.__traceback__ else []
     where = f" (at {Path(last[0].filename).name}:{last[0].lineno})" if last else ""
-    return {**_base_row(task, episode, seed), "status": "failed", "error": (message + where)[:2000],
-            "success_rate": None, "all_success": None, "collision_rate": None, "collisions_static": None,
-            "collisions_agent": None, "collisions_dynamic": None, "makespan": None, "sum_of_costs": None,
-            "extra_time_ratio": None, "step_time_ms": None, "steps": None}
+    return failed_eval_row(_base_row(chunk, episode, seed), message + where)
 
 
 def play_episode(env: EnvConfig, controller: Callable[[Any], np.ndarray],
@@ -297,38 +314,38 @@ def play_episode(env: EnvConfig, controller: Callable[[Any], np.ndarray],
     return played.metrics, played.decide_s, played.world_s
 
 
-def run_task(task: EvalTask) -> dict[str, Any]:
-    """Play the task's episodes; returns ``rows`` (one per episode, failed ones included) and the seconds
+def run_chunk(chunk: EvalChunk) -> dict[str, Any]:
+    """Play the chunk's episodes; returns ``rows`` (one per episode, failed ones included) and the seconds
     spent deciding and stepping. Runs in a Ray worker or in the driver (``--workers 0``)."""
     from .episode import load_controller
 
-    policy: Any = None  # a trained policy is loaded once per task; planners are built per episode
-    if task.checkpoint is not None:
-        import torch  # only policy tasks pay for torch
+    policy: Any = None  # a trained policy is loaded once per chunk; planners are built per episode
+    if chunk.checkpoint is not None:
+        import torch  # only policy chunks pay for torch
 
         torch.set_num_threads(1)  # parallelism comes from the workers; one thread each on shared cores
         try:
-            policy = load_controller(task.spec, task.env, greedy=task.greedy)
+            policy = load_controller(chunk.spec, chunk.env, greedy=chunk.greedy)
         except Exception as error:  # recorded per episode; the suite goes on
-            return {"rows": [_failed_row(task, e, s, error) for e, s in task.episodes], "decide_s": 0.0,
+            return {"rows": [_failed_row(chunk, e, s, error) for e, s in chunk.episodes], "decide_s": 0.0,
                     "world_s": 0.0}
     rows: list[dict[str, Any]] = []
     decide_s = world_s = 0.0
-    for episode, seed in task.episodes:
+    for episode, seed in chunk.episodes:
         try:
             if policy is not None:
                 policy.reseed(seed)
                 act = policy
             else:
-                act = load_controller(task.spec, task.env, seed=seed, greedy=task.greedy)
-            metrics, decide, step = play_episode(task.env, act, seed)
+                act = load_controller(chunk.spec, chunk.env, seed=seed, greedy=chunk.greedy)
+            metrics, decide, step = play_episode(chunk.env, act, seed)
         except Exception as error:  # recorded as failed; the suite goes on
-            rows.append(_failed_row(task, episode, seed, error))
+            rows.append(_failed_row(chunk, episode, seed, error))
             continue
         decide_s += decide
         world_s += step
         rows.append({
-            **_base_row(task, episode, seed), "status": "ok", "error": None,
+            **_base_row(chunk, episode, seed), "status": "ok", "error": None,
             "success_rate": metrics.success_rate, "all_success": metrics.all_success,
             "collision_rate": metrics.collision_rate, "collisions_static": metrics.collisions_static,
             "collisions_agent": metrics.collisions_agent, "collisions_dynamic": metrics.collisions_dynamic,
@@ -343,15 +360,15 @@ def run_task(task: EvalTask) -> dict[str, Any]:
 class Plan:
     suite: Suite
     methods: tuple[Method, ...]
-    tasks: tuple[EvalTask, ...]
+    chunks: tuple[EvalChunk, ...]
 
     @property
     def episodes(self) -> int:
-        return sum(len(t.episodes) for t in self.tasks)
+        return sum(len(t.episodes) for t in self.chunks)
 
 
 def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = False) -> Plan:
-    """Check every method against every setting and cut the suite into tasks; EvaluationError listing
+    """Check every method against every setting and cut the suite into chunks; EvaluationError listing
     every problem found, before anything runs."""
     from ..learning.policy_io import check_compatible, load_checkpoint, training_env
     from ..world.map_source import MapSource
@@ -380,7 +397,7 @@ def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = Fa
             except MapperError as error:
                 problems.append(str(error))
         sizes[setting.name] = world.num_agents * (grid.height + grid.width)
-    tasks: list[EvalTask] = []
+    chunks: list[EvalChunk] = []
     for method in methods:
         ckpt = trained = None
         spec = method.spec
@@ -400,14 +417,14 @@ def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = Fa
                 problems.append(f"method {method.name!r}, setting {setting.name!r}: {error}")
                 continue
             seeds = [(e, episode_seed(suite.seed, setting.name, e)) for e in range(setting.episodes)]
-            for start in range(0, len(seeds), suite.episodes_per_task):
-                tasks.append(EvalTask(run_id, suite.name, method.name, spec, setting.name, setting.map, env,
-                                      tuple(seeds[start : start + suite.episodes_per_task]), greedy))
+            for start in range(0, len(seeds), suite.episodes_per_chunk):
+                chunks.append(EvalChunk(run_id, suite.name, method.name, spec, setting.name, setting.map, env,
+                                       tuple(seeds[start : start + suite.episodes_per_chunk]), greedy))
     if problems:
         raise EvaluationError("the suite cannot start:\n  " + "\n  ".join(problems))
     # Longest first, so the big settings do not straggle at the end.
-    tasks.sort(key=lambda t: -sizes.get(t.setting, 0) * len(t.episodes))
-    return Plan(suite, tuple(methods), tuple(tasks))
+    chunks.sort(key=lambda t: -sizes.get(t.setting, 0) * len(t.episodes))
+    return Plan(suite, tuple(methods), tuple(chunks))
 
 
 # ---------------------------------------------------------------------- running
@@ -445,24 +462,24 @@ class Progress:
             print(file=self.stream, flush=True)
 
 
-def _run_local(tasks: Sequence[EvalTask]) -> Iterator[tuple[EvalTask, dict[str, Any]]]:
-    for task in tasks:
-        yield task, run_task(task)
+def _run_local(chunks: Sequence[EvalChunk]) -> Iterator[tuple[EvalChunk, dict[str, Any]]]:
+    for chunk in chunks:
+        yield chunk, run_chunk(chunk)
 
 
-def _run_ray(tasks: Sequence[EvalTask], address: str | None, workers: int | None
-             ) -> Iterator[tuple[EvalTask, dict[str, Any]]]:
-    """The tasks on Ray, at most ``workers`` in flight (default: the cluster's CPUs); results as they come.
-    A task whose worker died is returned as failed episodes."""
+def _run_ray(chunks: Sequence[EvalChunk], address: str | None, workers: int | None
+             ) -> Iterator[tuple[EvalChunk, dict[str, Any]]]:
+    """The chunks on Ray, at most ``workers`` in flight (default: the cluster's CPUs); results as they come.
+    A chunk whose worker died is returned as failed episodes."""
     from ..population import remote
 
     embedded = remote.connect(address, num_cpus=workers)
     try:
-        for task, outcome in remote.map_unordered(run_task, tasks, limit=workers):
+        for chunk, outcome in remote.map_unordered(run_chunk, chunks, limit=workers):
             if isinstance(outcome, BaseException):
-                outcome = {"rows": [_failed_row(task, e, s, outcome) for e, s in task.episodes],
+                outcome = {"rows": [_failed_row(chunk, e, s, outcome) for e, s in chunk.episodes],
                            "decide_s": 0.0, "world_s": 0.0}
-            yield task, outcome
+            yield chunk, outcome
     finally:
         if embedded:
             remote.disconnect()
@@ -516,14 +533,14 @@ def summarize(rows: Sequence[Mapping[str, Any]], suite: Suite) -> str:
 
 def run_plan(the_plan: Plan, writer: ResultWriter, *, address: str | None = None, workers: int | None = None,
              progress: Progress | None = None, flush_every_s: float = 30.0) -> dict[str, Any]:
-    """Run every task of the plan, writing rows as tasks finish; returns rows and timing totals."""
-    tasks = the_plan.tasks
-    runner = _run_local(tasks) if workers == 0 else _run_ray(tasks, address, workers)
+    """Run every chunk of the plan, writing rows as chunks finish; returns rows and timing totals."""
+    chunks = the_plan.chunks
+    runner = _run_local(chunks) if workers == 0 else _run_ray(chunks, address, workers)
     rows: list[dict[str, Any]] = []
     decide_s = world_s = 0.0
     start = last_flush = time.perf_counter()
     try:
-        for _task, outcome in runner:
+        for _chunk, outcome in runner:
             writer.append("eval", outcome["rows"])
             rows.extend(outcome["rows"])
             decide_s += outcome["decide_s"]
@@ -571,8 +588,8 @@ def main_eval(args: Any) -> int:
     where = "in this process" if args.workers == 0 else "on Ray"
     print(f"eval {run_id}: suite {suite.name!r}, {len(suite.settings)} settings x {len(methods)} methods "
           f"({', '.join(m.name for m in methods)}; learned policies {'greedy' if args.greedy else 'sampled'}), "
-          f"{the_plan.episodes} episodes in {len(the_plan.tasks)} "
-          f"tasks {where}; results in {run_dir / 'eval'}", flush=True)
+          f"{the_plan.episodes} episodes in {len(the_plan.chunks)} "
+          f"chunks {where}; results in {run_dir / 'eval'}", flush=True)
     _warm_kernels()
     writer = ResultWriter(run_dir, run_id, "eval")
     outcome = run_plan(the_plan, writer, address=args.address, workers=args.workers,

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Config, EnvConfig, validate
+from ..config import Config, EnvConfig, load_stored
 from ..errors import MapperError
 from ..results import tables as results
 from ..results.storage import Location, RemotePath, location
@@ -131,7 +131,7 @@ def _training_config(state: Mapping[str, Any], path: Path, run_dir: Path | None)
         manifest = results.read(run_dir, "run")
         if len(manifest):
             raw = manifest["config_json"].iloc[0]
-            source = f"run manifest {str(run_dir / 'run' / 'manifest.parquet')!r}"
+            source = f"run manifest {str(results.manifest_path(run_dir))!r}"
     if raw is None:
         raise PolicyError(f"policy {str(path)!r}: cannot tell how it was trained: the checkpoint has no "
                           "'config' entry and no run manifest (<run>/run/manifest.parquet) lies above it; "
@@ -145,7 +145,7 @@ def _training_config(state: Mapping[str, Any], path: Path, run_dir: Path | None)
     if not isinstance(raw, Mapping):
         raise PolicyError(f"{source}: expected the training Config as JSON or a mapping, got "
                           f"{type(raw).__name__}")
-    return validate(Config, dict(raw), source)
+    return load_stored(raw, source)
 
 
 def _model_weights(state: Mapping[str, Any], path: Path) -> dict[str, np.ndarray]:

@@ -62,7 +62,7 @@ from ..learning import checkpoint
 from ..learning.learner import A2CLearner, RolloutBatch
 from ..results.files import atomic_write, write_error
 from ..results.storage import Location, RemotePath, location, replace
-from ..results.tables import ResultWriter, writer_has_rows
+from ..results.tables import ResultWriter, row_values, writer_has_rows
 from ..seeds import member_seed, member_seeds  # noqa: F401 - member_seed: imported from here by callers
 from .rollout import LocalRollouts, RolloutWorker
 
@@ -89,10 +89,6 @@ def _numpy_to_tensors(tree: Any) -> Any:
 
 class MemberError(MapperError, ValueError):
     """A member was given an unusable argument (stage index, state)."""
-
-
-UPDATE_COLUMNS = ("policy_loss", "value_loss", "entropy", "grad_norm", "samples_per_s", "samples",
-                  "return_mean", "value_mean", "update_s")
 
 
 def concat_batches(batches: list[RolloutBatch]) -> RolloutBatch:
@@ -361,12 +357,8 @@ class Member:
                                   f"generation {generation} so that no row is written twice")
 
     def _remove_own_rows(self, generation: int) -> None:
-        # Files of this writer in this generation's partitions: left by an attempt that died or was stopped.
-        for table in ("episodes", "updates"):
-            directory = self.run_dir / table / f"generation={generation}"
-            if directory.is_dir():  # (a running generation is never compacted: its own part files suffice)
-                for path in directory.glob(f"part-{self.writer.writer_id}-*.parquet"):
-                    path.unlink(missing_ok=True)
+        # This writer's rows of this generation: left by an attempt that died or was stopped.
+        self.writer.remove_generation(generation, ("episodes", "updates"))
 
     # ------------------------------------------------------------------ training
     def run_generation(self, generation: int, stage_index: int, wall_time_s: float = 0.0) -> dict[str, Any]:
@@ -460,7 +452,7 @@ class Member:
         return out
 
     def _update_row(self, stats: Mapping[str, float], generation: int, stage: str, wall: float) -> dict[str, Any]:
-        row: dict[str, Any] = {name: stats[name] for name in UPDATE_COLUMNS if name in stats}
+        row: dict[str, Any] = row_values("updates", stats)  # the learner's statistics the table keeps
         row["samples"] = int(stats.get("samples", 0))
         row.update(generation=generation, member_id=self.member_id, update=self.updates, stage=stage,
                    env_steps=self.env_steps, wall_time_s=wall)

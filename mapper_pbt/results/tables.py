@@ -25,6 +25,17 @@ reads every row once, and the next compaction or :func:`remove_writer_rows` dele
 then keeps about one file per table and generation (``jobs/cluster.yaml``: ~1,800 instead of ~77,000).
 Raw readers (``pandas.read_parquet``) are exact except in that moment between the write and the deletes.
 
+Reading a live run: the driver compacts a generation (and a resume removes files) while a notebook reads.
+:func:`read` lists the files and reads them; a listed file that vanished before it was read (compacted,
+then deleted), or a compacted file read beside parts and rewritten since it was listed (it may hold them
+now), makes it wait a moment, list and read again (at most :data:`READ_ATTEMPTS` times), so a read returns
+every row exactly once. A file that vanishes after it was read is harmless: its rows were read once.
+
+This module is the only one that names a column list or a file path of a table: callers use
+:func:`row_values` (a mapping's entries that are columns), :func:`failed_eval_row`, :func:`manifest_path`,
+:meth:`ResultWriter.remove_generation`, :func:`remove_writer_rows`, :func:`writer_has_rows`,
+:func:`has_files` and :func:`generations`.
+
 Every location may be a local path or an object-store URI (``s3://bucket/prefix/run``, see
 :mod:`mapper_pbt.storage`): ``read("s3://bucket/runs/<run_id>", "episodes")``.
 
@@ -43,6 +54,7 @@ import json
 import math
 import os
 import re
+import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from importlib import metadata
@@ -229,8 +241,8 @@ EVAL = TableSpec("eval", (
     _c("sum_of_costs", "float64", nullable=True),
     _c("extra_time_ratio", "float64", nullable=True),
     _c("step_time_ms", "float64", "mean decision time per step", nullable=True),
-    _c("status", "string", "ok, timeout, error"),
-    _c("error", "string", "the error message when status != ok", nullable=True),
+    _c("status", "string", "ok, or failed (the episode raised; see error)"),
+    _c("error", "string", "the error message when status is failed", nullable=True),
     _o("checkpoint", "string"),
     _o("steps", "int64"),
     _o("acting", "string", "a learned policy's actions: sampled (the default) or greedy; null for planners"),
@@ -475,10 +487,25 @@ class ResultWriter:
             "run_id": self.run_id, "config_json": config_json, "git_revision": git_revision,
             "package_versions_json": package_versions_json, "start_time": start_time, "end_time": end_time,
             "status": status, **optional}])
-        directory = make_dirs(self.run_dir / "run")
-        path = directory / "manifest.parquet"
+        path = manifest_path(self.run_dir)
+        make_dirs(path.parent)
         _write_atomically(_arrow_table(RUN.file_schema, rows), path)
         return path
+
+    def remove_generation(self, generation: int, tables: Iterable[str] = GENERATION_TABLES) -> list[Location]:
+        """Drop this writer's buffered rows of ``generation`` and delete its written ones (its own files and
+        its rows inside a compacted file) from ``tables``: a generation that is run again after an attempt
+        that died or was rolled back writes no row twice. Returns the files removed or rewritten."""
+        tables = tuple(tables)
+        for name in tables:
+            if name not in GENERATION_TABLES:
+                raise ResultsError(f"results table {name!r}: not partitioned by generation; expected one of "
+                                   f"{list(GENERATION_TABLES)}")
+        for key in [k for k in self._buffers if k[0] in tables and k[1] == generation]:
+            del self._buffers[key]
+        for name in tables:
+            self._next_sequence.pop(self.run_dir / name / _partition_dir(TABLES[name], generation), None)
+        return remove_writer_rows(self.run_dir, self.writer_id, [generation], tables)
 
     def truncate_after(self, generation: int) -> list[Location]:
         """Drop buffered rows and written partitions of generations > ``generation`` (see module doc)."""
@@ -490,6 +517,31 @@ class ResultWriter:
 
 _RECORDED_PACKAGES = ("mapper-pbt", "numpy", "numba", "torch", "ray", "pyarrow", "pandas", "pydantic",
                       "gymnasium", "pettingzoo")
+
+
+def manifest_path(run_dir: str | os.PathLike[str] | RemotePath) -> Location:
+    """``<run_dir>/run/manifest.parquet``: the one file of the ``run`` table."""
+    return location(run_dir) / RUN.name / "manifest.parquet"
+
+
+def row_values(table: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    """The entries of ``values`` that are columns of ``table`` (a learner's statistics, say, of which the
+    ``updates`` table keeps its own columns); other keys are left out."""
+    spec = _spec(table)
+    return {name: values[name] for name in spec.column_names if name in values}
+
+
+def failed_eval_row(identity: Mapping[str, Any], error: str) -> dict[str, Any]:
+    """An ``eval`` row for an episode that raised: ``identity`` (which episode: run, method, suite, setting,
+    map, agents, seed, episode, ...) with status 'failed', the error message (at most 2,000 characters) and
+    every measured column null."""
+    known = set(EVAL.column_names)
+    unknown = sorted(set(identity) - known)
+    if unknown:
+        raise ResultsError(f"results table 'eval': failed row: unknown column(s) {unknown}; expected columns of "
+                           f"{EVAL.column_names}")
+    measured = {c.name: None for c in EVAL.columns if c.nullable and c.name not in identity}
+    return {**measured, **identity, "status": "failed", "error": str(error)[:2000]}
 
 
 def package_versions(names: Iterable[str] = _RECORDED_PACKAGES) -> dict[str, str]:
@@ -540,25 +592,27 @@ def _writer_pattern(writer_id: str) -> re.Pattern[str]:
 
 
 def remove_writer_rows(run_dir: str | os.PathLike[str] | RemotePath, writer_id: str,
-                       generations: Iterable[int]) -> list[Location]:
-    """Delete one writer's rows of ``generations`` from every generation table: its files
-    (``part-<writer_id>-*``), and its rows inside a compacted file (rewritten without them). A resume does
-    it for a member that restarts from an older checkpoint, so its counters match its rows. Returns the
-    files removed or rewritten."""
+                       generations: Iterable[int], tables: Iterable[str] = GENERATION_TABLES) -> list[Location]:
+    """Delete one writer's rows of ``generations`` from ``tables`` (default: every generation table): its
+    files (``part-<writer_id>-*``), and its rows inside a compacted file (rewritten without them). A resume
+    does it for a member that restarts from an older checkpoint, so its counters match its rows; a member
+    does it (:meth:`ResultWriter.remove_generation`) before it runs a generation again. Returns the files
+    removed or rewritten."""
     removed: list[Location] = []
-    wanted = set(generations)
     pattern = _writer_pattern(writer_id)
-    for table in GENERATION_TABLES:
-        for value, path in _partition_values(location(run_dir), table).items():
-            if value not in wanted:
-                continue
-            for part in path.iterdir():
+    run_dir = location(run_dir)
+    for table in tables:
+        spec = _spec(table)
+        for value in sorted(set(generations)):
+            path = run_dir / table / _partition_dir(spec, value)
+            children = _children(path)
+            for part in children:
                 if pattern.fullmatch(part.name):
-                    part.unlink()
+                    part.unlink(missing_ok=True)
                     removed.append(part)
-            compacted = path / COMPACTED_NAME
-            if not compacted.is_file():
+            if not any(p.name == COMPACTED_NAME for p in children):
                 continue
+            compacted = path / COMPACTED_NAME
             sources = _compacted_sources(compacted)
             if not any(pattern.fullmatch(name) and rows for name, rows in sources):
                 continue
@@ -628,16 +682,6 @@ def _visible_files(directory: Location) -> list[Location]:
                   if not any(part.startswith((".", "_")) for part in path.relative_to(directory).parts))
 
 
-def _readable_files(directory: Location) -> list[Location]:
-    """The visible files, less those a compacted file beside them already holds."""
-    files = _visible_files(directory)
-    compacted = [path for path in files if path.name == COMPACTED_NAME]
-    if not compacted:
-        return files
-    held = {path.parent / name for path in compacted for name, _ in _compacted_sources(path)}
-    return [path for path in files if path not in held]
-
-
 def _unreadable(path: Location) -> str | None:
     try:
         _read_metadata(path)
@@ -675,6 +719,12 @@ def check_files(run_dir: str | os.PathLike[str] | RemotePath, up_to: int | None 
                 raise _corrupt_file_error([path], RuntimeError(reason), directory)
             checked += 1
     return checked
+
+
+def has_files(run_dir: str | os.PathLike[str] | RemotePath, table: str) -> bool:
+    """Whether ``table`` has at least one written (visible) file under ``run_dir``; no file is read."""
+    directory = location(run_dir) / _spec(table).name
+    return directory.is_dir() and _has_data(directory)
 
 
 def _has_data(directory: Location) -> bool:
@@ -716,30 +766,88 @@ def _to_pandas(spec: TableSpec, table: pa.Table) -> pd.DataFrame:
     return frame
 
 
+#: How many times :func:`read` lists a table again when its files changed under it (module doc, "Reading a
+#: live run"); each retry follows a compaction or a resume's deletes, which are seconds apart.
+READ_ATTEMPTS = 20
+
+
+@dataclass(frozen=True)
+class _Listing:
+    """The files :func:`read` is about to read, and what each compacted file among them held then."""
+
+    files: tuple[Location, ...]
+    held: Mapping[Location, tuple[tuple[str, int], ...]]
+
+
+def _list_readable(directory: Location) -> _Listing:
+    files = _visible_files(directory)
+    held = {path: tuple(_compacted_sources(path)) for path in files if path.name == COMPACTED_NAME}
+    taken = {path.parent / name for path, sources in held.items() for name, _ in sources}
+    return _Listing(tuple(path for path in files if path not in taken), held)
+
+
+def _read_twice(listing: _Listing) -> bool:
+    """Whether rows read through ``listing`` may include some twice: a compacted file that was read beside
+    part files was rewritten since it was listed (a compaction that ran again), so it may hold them too. A
+    file that vanished after it was read is harmless: its rows were read once."""
+    parents = {path.parent for path in listing.files if path.name != COMPACTED_NAME}
+    return any(tuple(_compacted_sources(path)) != sources for path, sources in listing.held.items()
+               if path.parent in parents)
+
+
+def _changed(directory: Location, listing: _Listing) -> bool:
+    """Whether the table's files changed since ``listing``: one of its files vanished (compacted then deleted,
+    or removed by a resume), or a compacted file among them was rewritten."""
+    try:
+        now = _list_readable(directory)
+    except (pa.ArrowException, OSError):
+        return True
+    return not set(listing.files) <= set(now.files) or any(now.held.get(path) != sources
+                                                         for path, sources in listing.held.items())
+
+
 def read(run_dir: str | os.PathLike[str] | RemotePath, table: str) -> pd.DataFrame:
     """All rows of ``table`` under ``run_dir`` (a path or an object-store URI) as a DataFrame with the
     schema's columns and dtypes, sorted by the table's keys. Files written before an optional column existed
-    read it as null; a file that a compacted file holds is read once (module doc)."""
+    read it as null; a file that a compacted file holds is read once (module doc).
+
+    Safe on a live run: when the table's files change between the listing and the reading (the driver
+    compacted a generation, or a resume removed files), it lists and reads again, up to
+    :data:`READ_ATTEMPTS` times, so every row is returned exactly once."""
     spec = _spec(table)
     directory = location(run_dir) / table
-    try:
-        files = _readable_files(directory)
-    except (pa.ArrowException, OSError) as error:
-        raise _corrupt_file_error(_visible_files(directory), error, directory) from None
-    if not files:
-        return empty_frame(table)
     partitioning = None
     if spec.partition is not None:
         field = spec.schema.field(spec.partition)
         partitioning = ds.partitioning(pa.schema([field]), flavor="hive")
-    base, filesystem = arrow_source(directory)
-    try:
-        dataset = ds.dataset([arrow_source(path)[0] for path in files], format="parquet", filesystem=filesystem,
-                             partitioning=partitioning, partition_base_dir=base, schema=spec.schema)
-        arrow = dataset.to_table()
-    except (pa.ArrowException, OSError) as error:
-        raise _corrupt_file_error(files, error, directory) from None
-    frame = _to_pandas(spec, arrow)
-    if spec.sort_keys:
-        frame = frame.sort_values(list(spec.sort_keys), kind="stable")
-    return frame.reset_index(drop=True)
+    for attempt in range(READ_ATTEMPTS):
+        last = attempt == READ_ATTEMPTS - 1
+        if attempt:
+            time.sleep(min(0.01 * 2**attempt, 1.0))  # let the compaction (or the resume) finish its deletes
+        try:
+            listing = _list_readable(directory)
+        except (pa.ArrowException, OSError) as error:
+            if last:
+                raise _corrupt_file_error(_visible_files(directory), error, directory) from None
+            continue  # a compacted file replaced or a partition removed while listing: list again
+        if not listing.files:
+            return empty_frame(table)
+        base, filesystem = arrow_source(directory)
+        try:
+            dataset = ds.dataset([arrow_source(path)[0] for path in listing.files], format="parquet",
+                                 filesystem=filesystem, partitioning=partitioning, partition_base_dir=base,
+                                 schema=spec.schema)
+            arrow = dataset.to_table()
+        except (pa.ArrowException, OSError) as error:
+            if not last and _changed(directory, listing):
+                continue
+            raise _corrupt_file_error(listing.files, error, directory) from None
+        if _read_twice(listing):
+            continue
+        frame = _to_pandas(spec, arrow)
+        if spec.sort_keys:
+            frame = frame.sort_values(list(spec.sort_keys), kind="stable")
+        return frame.reset_index(drop=True)
+    raise ResultsError(f"results table {str(directory)!r}: its files changed while being read, "
+                       f"{READ_ATTEMPTS} times in a row; expected them to settle (is something rewriting them "
+                       "in a loop?)")
