@@ -21,6 +21,7 @@ curriculum:
     generations: 400          # the last stage: twice stage 1's budget
 
 population:
-  interaction: self          # 64 members cannot share worlds of 4 (stage 1) or 20 (stage 2) agents
+  # interaction: the default, 'self' (the paper presets set 'shared'): 64 members cannot share worlds of 4
+  # (stage 1) or 20 (stage 2) agents
   size: 64                    # the cluster population: 16x the laptop's 4, more diversity for selection
   num_rollout_workers: 2      # 2 rollout actors per member step 8 worlds while the member learns

@@ -11,6 +11,7 @@ expected. This module imports neither torch nor ray.
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
@@ -25,6 +26,18 @@ from .errors import ConfigError
 INT_RANGE = (-(2**31), 2**31 - 1)
 SEED_RANGE = (-(2**63), 2**63 - 1)
 WIDE_FIELDS = frozenset({"max_agent_steps"})
+
+
+#: Fields that were in the tree and did nothing, with what to do instead. A config file or ``--set`` that sets
+#: one is refused (:func:`load_config`, one line naming the field); a *stored* tree (a run's manifest, a
+#: checkpoint's config, a shipped policy's ``manifest.json``) is read without them (:func:`load_stored`).
+REMOVED_FIELDS: dict[str, str] = {
+    "a2c.greedy_eval": "it never changed anything: learned policies sample their actions unless the command "
+                       "says otherwise; expected no such key (use `mapper-pbt eval --greedy` or `render --greedy` "
+                       "for argmax actions)",
+    "run.checkpoint_every": "it never changed anything: every generation is checkpointed, which selection, "
+                            "member restarts and --resume rely on; expected no such key",
+}
 
 
 def _check_int_range(value: Any, name: str) -> Any:
@@ -44,6 +57,17 @@ class _Section(BaseModel):
     # allow_inf_nan=False: NaN and infinities are refused by every float field (no field means "unbounded"
     # by inf; None does that where it is allowed), so a NaN reward cannot surface generations later.
     model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _refuse_removed(cls, data: Any) -> Any:
+        # A tree validated directly (not through load_config, which names the file or override first).
+        if isinstance(data, dict):
+            for dotted, reason in REMOVED_FIELDS.items():
+                section, field = dotted.split(".")
+                if field in data and cls is _SECTION_OF.get(section):
+                    raise ValueError(f"{dotted} = {data[field]!r}: removed; {reason}")
+        return data
 
     @field_validator("*", mode="after")
     @classmethod
@@ -204,10 +228,14 @@ class GuidanceConfig(_Section):
     carrot_lookahead: int = Field(3, ge=1, description="'carrot' mode: the waypoint is this many path cells ahead.")
 
 
+#: Table II of the paper: the reward's one statement. RewardConfig's field defaults are these values and the
+#: 'paper' preset is this dict, so neither restates the other.
+PAPER_REWARD: dict[str, float | bool] = dict(
+    move=-0.1, wait=-0.5, collision_static=-5.0, collision_agent=-5.0, collision_dynamic=-5.0, oscillation=-0.3,
+    oscillation_on_wait=False, off_route_weight=0.3, goal=30.0)
+
 REWARD_PRESETS: dict[str, dict[str, float | bool]] = {
-    # Table II of the paper.
-    "paper": dict(move=-0.1, wait=-0.5, collision_static=-5.0, collision_agent=-5.0, collision_dynamic=-5.0,
-                  oscillation=-0.3, oscillation_on_wait=False, off_route_weight=0.3, goal=30.0),
+    "paper": PAPER_REWARD,
     # The authors' code (code notes, 'Reward').
     "code": dict(move=-0.01, wait=-0.02, collision_static=-5.0, collision_agent=-0.25, collision_dynamic=-0.25,
                  oscillation=-0.3, oscillation_on_wait=True, off_route_weight=0.5, goal=30.0),
@@ -219,17 +247,22 @@ class RewardConfig(_Section):
 
     preset: Literal["paper", "code"] = Field("paper", description="Named value set: 'paper' (Table II) or "
                                              "'code' (the authors' code).")
-    move: float = Field(-0.1, description="Step penalty for a move (or attempted move).")
-    wait: float = Field(-0.5, description="Step penalty for waiting (higher than moving, to encourage exploring).")
-    collision_static: float = Field(-5.0, description="Blocked by a static obstacle or the map edge.")
-    collision_agent: float = Field(-5.0, description="Blocked by another agent (occupied, swap, contest, crossing).")
-    collision_dynamic: float = Field(-5.0, description="Blocked by a dynamic obstacle.")
-    oscillation: float = Field(-0.3, description="Returning to the cell of two steps ago.")
-    oscillation_on_wait: bool = Field(False, description="Also fire the oscillation penalty when standing still "
-                                      "(the code does).")
-    off_route_weight: float = Field(0.3, ge=0.0, description="lambda: weight of the Euclidean distance to the "
-                                    "nearest reference-path cell.")
-    goal: float = Field(30.0, description="Reward for reaching the goal, given once.")
+    # Defaults: Table II (PAPER_REWARD), stated once above.
+    move: float = Field(PAPER_REWARD["move"], description="Step penalty for a move (or attempted move).")
+    wait: float = Field(PAPER_REWARD["wait"], description="Step penalty for waiting (higher than moving, to "
+                        "encourage exploring).")
+    collision_static: float = Field(PAPER_REWARD["collision_static"], description="Blocked by a static obstacle "
+                                    "or the map edge.")
+    collision_agent: float = Field(PAPER_REWARD["collision_agent"], description="Blocked by another agent "
+                                   "(occupied, swap, contest, crossing).")
+    collision_dynamic: float = Field(PAPER_REWARD["collision_dynamic"], description="Blocked by a dynamic "
+                                     "obstacle.")
+    oscillation: float = Field(PAPER_REWARD["oscillation"], description="Returning to the cell of two steps ago.")
+    oscillation_on_wait: bool = Field(PAPER_REWARD["oscillation_on_wait"], description="Also fire the oscillation "
+                                      "penalty when standing still (the code does).")
+    off_route_weight: float = Field(PAPER_REWARD["off_route_weight"], ge=0.0, description="lambda: weight of the "
+                                    "Euclidean distance to the nearest reference-path cell.")
+    goal: float = Field(PAPER_REWARD["goal"], description="Reward for reaching the goal, given once.")
 
     @model_validator(mode="before")
     @classmethod
@@ -273,9 +306,12 @@ class ModelConfig(_Section):
         return self
 
 
+#: This project's loss shaping, measured to learn stage 1 (docs/experiments/recipe.md): A2CConfig's field
+#: defaults are these values and the 'stable' recipe is this dict.
+STABLE_RECIPE: dict[str, Any] = dict(reward_scale=0.1, normalize_advantage=True, max_grad_norm=5.0)
+
 A2C_RECIPES: dict[str, dict[str, Any]] = {
-    # This project's default: measured to learn stage 1 (docs/experiments/recipe.md).
-    "stable": dict(reward_scale=0.1, normalize_advantage=True, max_grad_norm=5.0),
+    "stable": STABLE_RECIPE,
     # The paper's plain A2C (III-B, Algorithm 1): raw rewards and advantages, no clipping.
     "paper": dict(reward_scale=1.0, normalize_advantage=False, max_grad_norm=None),
 }
@@ -290,15 +326,19 @@ class A2CConfig(_Section):
     entropy_coef: float = Field(0.01, ge=0.0, description="Entropy bonus weight (the code: 0.01).")
     value_coef: float = Field(0.5, ge=0.0, description="Value-loss weight (standard A2C; the code's 0.001 is an "
                               "option).")
-    max_grad_norm: float | None = Field(5.0, gt=0.0, description="Gradient clipping; None disables it. 5 trims "
-                                        "rare spikes; at 0.5 (a common A2C value) the value head's gradient "
-                                        "filled the whole clipped norm and the policy stopped learning.")
-    normalize_advantage: bool = Field(True, description="Standardise advantages over each batch's active samples. "
-                                      "Without it the -5 collision and +30 goal terms give advantages of a size "
-                                      "that swamps the entropy bonus, and the policy collapses onto 'wait'.")
-    reward_scale: float = Field(0.1, gt=0.0, description="Rewards are multiplied by this for the learner only, so "
-                                "value targets are of order 1 (the goal's +30 becomes 3); results report "
-                                "unscaled returns. With 1.0 stage 1 collapsed onto 'wait' (measured).")
+    # max_grad_norm, normalize_advantage, reward_scale: defaults from STABLE_RECIPE, stated once above.
+    max_grad_norm: float | None = Field(STABLE_RECIPE["max_grad_norm"], gt=0.0, description="Gradient clipping; "
+                                        "None disables it. 5 trims rare spikes; at 0.5 (a common A2C value) the "
+                                        "value head's gradient filled the whole clipped norm and the policy "
+                                        "stopped learning.")
+    normalize_advantage: bool = Field(STABLE_RECIPE["normalize_advantage"], description="Standardise "
+                                      "advantages over each batch's active samples. Without it the -5 collision "
+                                      "and +30 goal terms give advantages of a size that swamps the entropy "
+                                      "bonus, and the policy collapses onto 'wait'.")
+    reward_scale: float = Field(STABLE_RECIPE["reward_scale"], gt=0.0, description="Rewards are multiplied "
+                                "by this for the learner only, so value targets are of order 1 (the goal's +30 "
+                                "becomes 3); results report unscaled returns. With 1.0 stage 1 collapsed onto "
+                                "'wait' (measured).")
     recipe: Literal["stable", "paper"] = Field("stable", description="Named loss shaping; fields given "
                                                "explicitly win. 'stable' (this project's default): reward_scale "
                                                "0.1, standardised advantages, max_grad_norm 5. 'paper': the "
@@ -313,7 +353,6 @@ class A2CConfig(_Section):
                        "has native bf16 (AMX or AVX512-BF16; elsewhere fp32 is kept, as emulated bf16 is slower: "
                        "docs/experiments/recipe.md).")
     channels_last: bool = Field(True, description="channels_last memory format for the convolutions.")
-    greedy_eval: bool = Field(True, description="Evaluation acts greedily (argmax).")
 
     @model_validator(mode="before")
     @classmethod
@@ -401,13 +440,16 @@ class RunConfig(_Section):
                                         "population's agent-steps reach this (equal budgets across runs).")
     alert_window: int = Field(10, ge=2, description="Generations over which a member whose return rises while "
                           "its success falls is flagged as reward hacking (the `alerts` table).")
-    checkpoint_every: int = Field(1, ge=1, description="Checkpoint every N generations.")
     compact_results: bool = Field(True, description="Merge each complete generation's result files into one "
                                   "file per table (results.compact): about 3 files per generation instead of 2 "
                                   "per member, which object storage and big populations need.")
     torch_threads: int = Field(1, ge=1, description="torch threads per process (1 on shared cores).")
     algorithm: Literal["mapper", "a3c"] = Field("mapper", description="'mapper': evolutionary A2C population; "
                                                 "'a3c': PRIMAL*-style one shared network, asynchronous workers.")
+
+
+#: The section class of each top-level key of REMOVED_FIELDS (filled once the classes exist).
+_SECTION_OF: dict[str, type[BaseModel]] = {}
 
 
 class Config(_Section):
@@ -482,6 +524,38 @@ class Config(_Section):
         stage = self.curriculum[index]
         world = WorldConfig.model_validate({**self.env.world.model_dump(), **stage.world})
         return self.env.model_copy(update={"world": world})
+
+
+_SECTION_OF.update(a2c=A2CConfig, run=RunConfig)
+
+
+def removed_field_error(tree: Any, source: str, prefix: str = "") -> ConfigError | None:
+    """The error for the first removed field (REMOVED_FIELDS) that ``tree`` sets, or None."""
+    if not isinstance(tree, dict):
+        return None
+    for dotted, reason in REMOVED_FIELDS.items():
+        section, field = dotted.split(".")
+        node = tree.get(section)
+        if isinstance(node, dict) and field in node:
+            return ConfigError(f"{source}: {prefix}{dotted} = {node[field]!r}: removed; {reason}")
+    return None
+
+
+def without_removed(tree: Mapping[str, Any]) -> dict[str, Any]:
+    """A copy of a stored config tree without the fields REMOVED_FIELDS names (they did nothing)."""
+    out = copy.deepcopy(dict(tree))
+    for dotted in REMOVED_FIELDS:
+        section, field = dotted.split(".")
+        node = out.get(section)
+        if isinstance(node, dict):
+            node.pop(field, None)
+    return out
+
+
+def load_stored(tree: Mapping[str, Any], source: str) -> Config:
+    """A Config from a tree this project wrote earlier (a run's ``config_json``, a checkpoint's or a shipped
+    policy's config): fields removed since (REMOVED_FIELDS) are dropped, everything else validated."""
+    return validate(Config, without_removed(tree) if isinstance(tree, Mapping) else tree, source)
 
 
 def _describe(error: ValidationError) -> str:
@@ -574,7 +648,12 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
             raise ConfigError(f"config file {str(path)!r}: expected a mapping at the top, got "
                               f"{type(loaded).__name__}")
         tree = loaded
+        if (error := removed_field_error(tree, f"config file {str(path)!r}")) is not None:
+            raise error
     keys = [o.split("=", 1)[0].strip() for o in overrides]
+    for item, key in zip(overrides, keys, strict=True):
+        if key in REMOVED_FIELDS:
+            raise ConfigError(f"override {item!r}: {key}: removed; {REMOVED_FIELDS[key]}")
     world_sets = [key.split(".", 2)[2] for key in keys if key.startswith("env.world.") and key.count(".") == 2]
     file_world = (tree.get("env") or {}).get("world") if isinstance(tree.get("env"), dict) else None
     file_world = dict(file_world) if isinstance(file_world, dict) else {}

@@ -35,7 +35,7 @@ PAPER_NUMBERS = ("0.971", "0.877", "0.964", "0.996", "0.961", "0.836", "0.980", 
 TINY_SUITE = """\
 name: tiny
 seed: 0
-episodes_per_task: 2
+episodes_per_chunk: 2
 settings:   # one setting of the paper's Table I (short episodes), and a two-point goal-range sweep
   - {name: 20x20_a15_d10, map: "20_20", num_agents: 15, num_dynamic: 10, goal_range: null, episodes: 2,
      time_limit: 32}

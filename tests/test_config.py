@@ -148,3 +148,62 @@ def test_what_a3c_means_for_the_population_is_derived_once_on_the_config():
     assert mixed.effective_interaction == "mixed" and mixed.effective_mixed_share == 0.5
     frozen = load_config(None, ["evolution.enabled=false"])
     assert not frozen.evolves and frozen.effective_interaction == frozen.population.interaction
+
+
+# ---------------------------------------------------------------------- removed fields, stored trees
+@pytest.mark.parametrize(("section", "field", "value", "hint"), [
+    ("a2c", "greedy_eval", True, "eval --greedy"),
+    ("run", "checkpoint_every", 5, "every generation is checkpointed"),
+])
+def test_a_removed_field_in_a_file_or_override_is_one_line_naming_it(tmp_path, section, field, value, hint):
+    path = tmp_path / "job.yaml"
+    path.write_text(f"{section}:\n  {field}: {str(value).lower()}\n")
+    with pytest.raises(ConfigError) as caught:
+        load_config(path)
+    message = str(caught.value)
+    assert "\n" not in message and str(path) in message and f"{section}.{field}" in message
+    assert "removed" in message and hint in message
+    with pytest.raises(ConfigError, match=rf"override '{section}\.{field}=1': {section}\.{field}: removed; "):
+        load_config(None, [f"{section}.{field}=1"])
+    with pytest.raises(ValueError, match=rf"{field} = .*removed"):  # validated directly, not through a file
+        Config.model_validate({section: {field: value}})
+
+
+def test_a_stored_tree_with_removed_fields_loads_without_them():
+    """A run's manifest (config_json) or a checkpoint written before the fields went still loads."""
+    import json
+
+    from mapper_pbt.config import REMOVED_FIELDS, load_stored
+
+    stored = json.loads(Config().model_dump_json())
+    stored["a2c"]["greedy_eval"] = True
+    stored["run"]["checkpoint_every"] = 1
+    assert load_stored(stored, "stored") == Config()
+    assert set(REMOVED_FIELDS) == {"a2c.greedy_eval", "run.checkpoint_every"}
+    stored["a2c"]["lr"] = "fast"  # everything else is still validated
+    with pytest.raises(ConfigError, match=r"stored: field 'a2c.lr' = 'fast'"):
+        load_stored(stored, "stored")
+
+
+def test_the_shipped_policy_manifest_holds_the_removed_fields_and_loads():
+    import json
+    from pathlib import Path
+
+    from mapper_pbt.learning.policies import load_policy_checkpoint
+
+    directory = Path(__file__).resolve().parent.parent / "policies" / "mapper"
+    tree = json.loads((directory / "manifest.json").read_text())["config"]
+    assert "greedy_eval" in tree["a2c"] and "checkpoint_every" in tree["run"]  # written before they went
+    ckpt = load_policy_checkpoint(directory)
+    assert ckpt.config.a2c.lr == tree["a2c"]["lr"] and ckpt.image_shape == (3, 15, 15)
+
+
+def test_table_ii_and_the_stable_recipe_are_stated_once():
+    """The reward defaults are the 'paper' preset (Table II) and the A2C defaults the 'stable' recipe: the
+    same objects, so neither can drift from the other."""
+    from mapper_pbt.config import A2C_RECIPES, PAPER_REWARD, REWARD_PRESETS, STABLE_RECIPE, A2CConfig, RewardConfig
+
+    assert REWARD_PRESETS["paper"] is PAPER_REWARD and A2C_RECIPES["stable"] is STABLE_RECIPE
+    assert {name: RewardConfig.model_fields[name].default for name in PAPER_REWARD} == PAPER_REWARD
+    assert {name: A2CConfig.model_fields[name].default for name in STABLE_RECIPE} == STABLE_RECIPE
+    assert RewardConfig(preset="paper") == RewardConfig() and A2CConfig(recipe="stable") == A2CConfig()

@@ -31,7 +31,7 @@ REQUIRED = ["run_id", "method", "suite", "setting", "map", "num_agents", "num_dy
 TINY_SUITE = """
 name: tiny
 seed: 3
-episodes_per_task: 2
+episodes_per_chunk: 2
 observation: {view_radius: 7}
 settings:
   - {name: small, map: "20_20", num_agents: 4, num_dynamic: 2, goal_range: 5, episodes: 3, time_limit: 24}
@@ -223,6 +223,26 @@ def test_a_setting_that_cannot_be_placed_is_refused_up_front(tmp_path, capsys):
     code = run_cli("--suite", str(suite), "--method", "lra_star", "--output", str(tmp_path), "--workers", "0")
     err = capsys.readouterr().err
     assert code == 2 and "do not fit" in err and "'nowhere'" in err  # every problem, in one message
+
+
+def test_the_old_key_episodes_per_task_is_read_with_a_warning_naming_the_new_one(tmp_path, capsys):
+    old = write(tmp_path / "old.yaml", TINY_SUITE.replace("episodes_per_chunk", "episodes_per_task"))
+    with pytest.warns(FutureWarning, match="episodes_per_task = 2 is renamed episodes_per_chunk"):
+        suite = load_suite(old)
+    assert suite.episodes_per_chunk == 2
+    both = write(tmp_path / "both.yaml", TINY_SUITE + "episodes_per_task: 3\n")
+    code = run_cli("--suite", str(both), "--method", "lra_star", "--output", str(tmp_path), "--workers", "0")
+    err = capsys.readouterr().err
+    assert code == 2 and "episodes_per_task = 3 and episodes_per_chunk = 2" in err and "\n" not in err.strip()
+
+
+def test_the_plan_cuts_each_setting_into_chunks_and_says_so(tmp_path, capsys):
+    suite = write(tmp_path / "tiny.yaml", TINY_SUITE)
+    code = run_cli("--suite", str(suite), "--method", "random", "--output", str(tmp_path), "--run-id", "c",
+                   "--workers", "0")
+    out = capsys.readouterr().out
+    # 'small': 3 episodes in chunks of 2 -> 2 chunks; 'crowded': 2 episodes -> 1 chunk
+    assert code == 0 and "5 episodes in 3 chunks in this process" in out, out
 
 
 # ---------------------------------------------------------------------- failures inside the suite

@@ -69,6 +69,27 @@ def test_map_names_are_strings(path: Path) -> None:
     assert all(isinstance(value, str) for value in maps), maps
 
 
+def restated_defaults(tree: dict[str, Any]) -> list[str]:
+    """The keys of a preset, outside its curriculum, whose value is the field's default."""
+    defaults = flat(Config().model_dump())
+    return sorted(key for key, value in flat({k: v for k, v in tree.items() if k != "curriculum"}).items()
+                  if key in defaults and defaults[key] == value)
+
+
+@pytest.mark.parametrize("path", PRESETS, ids=lambda p: p.name)
+def test_no_preset_restates_a_default(path: Path) -> None:
+    """Each number lives once: the defaults in mapper_pbt/config.py are the paper's (Table II and "Training
+    Details"), and a preset sets only what differs (a comment may point to the default). A curriculum's stages
+    are left out: a stage names its whole world (map, agents, obstacles, goal range) so it reads alone, and
+    the paper's numbers there are pinned by the tests below."""
+    assert restated_defaults(yaml.safe_load(path.read_text()) or {}) == []
+
+
+def test_the_restated_default_check_can_fail() -> None:
+    assert restated_defaults({"a2c": {"lr": 3e-4, "gamma": 0.9}, "population": {"interaction": "self"}}) == [
+        "a2c.lr", "population.interaction"]
+
+
 def test_smoke_is_small() -> None:
     config = load("smoke")
     assert config.population.size <= 2

@@ -322,17 +322,17 @@ def test_a_short_training_run_moves_from_a_fixed_map_onto_a_drawn_pool(tmp_path)
 def test_an_evaluation_setting_can_draw_from_a_pool(tmp_path):
     """Evaluation plays each episode in its own world (seeded with bit 46): a pool setting gives every episode
     a pool entry and a layout of its own, in the evaluation domain, and every method meets the same one."""
-    from mapper_pbt.evaluation.suite import Method, load_suite, plan, run_task
+    from mapper_pbt.evaluation.suite import Method, load_suite, plan, run_chunk
 
     suite_file = tmp_path / "pool.yaml"
-    suite_file.write_text(yaml.safe_dump({"name": "pool", "seed": 0, "episodes_per_task": 3, "settings": [
+    suite_file.write_text(yaml.safe_dump({"name": "pool", "seed": 0, "episodes_per_chunk": 3, "settings": [
         {"name": "mixed", "map": "20_20", "num_agents": 3, "num_dynamic": 2, "episodes": 3,
          "map_pool": ["generate:rooms?height=11&width=11", "generate:random?height=9&width=12"]}]}))
     suite = load_suite(suite_file)
-    tasks = plan(suite, [Method("lra_star", "lra_star"), Method("random", "random")], "run").tasks
-    outcome = {task.method: run_task(task)["rows"] for task in tasks}
+    chunks = plan(suite, [Method("lra_star", "lra_star"), Method("random", "random")], "run").chunks
+    outcome = {chunk.method: run_chunk(chunk)["rows"] for chunk in chunks}
     assert [row["status"] for rows in outcome.values() for row in rows] == ["ok"] * 6
-    source = MapSource(tasks[0].env.world)
+    source = MapSource(chunks[0].env.world)
     drawn = [source.for_world(row["seed"]) for row in outcome["lra_star"]]
     assert all(d.identity.endswith(f"&seed={row['seed']}") for d, row in zip(drawn, outcome["lra_star"],
                                                                                  strict=True))

@@ -37,7 +37,7 @@ TINY = ["env.world.time_limit=16", "population.size=2", "population.member_cpus=
 SUITE = """
 name: tiny
 seed: 0
-episodes_per_task: 2
+episodes_per_chunk: 2
 observation: {view_radius: 7}
 settings:   # a Table I row's map, agents and obstacles (short episodes), and a small one
   - {name: 20x20_a15_d10, map: "20_20", num_agents: 15, num_dynamic: 10, goal_range: null, episodes: 2,

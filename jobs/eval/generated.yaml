@@ -7,7 +7,7 @@
 
 name: generated
 seed: 0                    # base seed of the episode seeds
-episodes_per_task: 5
+episodes_per_chunk: 5      # 5 episodes per chunk (one remote call), balanced over workers
 description: unseen generated layouts (warehouse, random, rooms) with dynamic obstacles
 observation:
   view_radius: 7           # the paper's 7-cell sensing range

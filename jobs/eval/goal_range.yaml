@@ -8,7 +8,7 @@
 
 name: goal_range
 seed: 0                    # base seed of the episode seeds
-episodes_per_task: 10      # 10 small episodes per Ray task (each takes well under a second for LRA*)
+episodes_per_chunk: 10     # 10 small episodes per chunk (each takes well under a second for LRA*)
 description: Fig. 4 of Liu et al. 2020 (MAPPER), success against goal range 5..60 on a 65x65 map
 observation:
   view_radius: 7           # the paper's 7-cell sensing range

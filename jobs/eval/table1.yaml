@@ -7,7 +7,7 @@
 
 name: table1
 seed: 0                    # base seed: episode e of setting s is seeded evaluation.episode_seed(0, s, e)
-episodes_per_task: 4       # 4 episodes per Ray task: tasks of seconds to a minute, balanced over workers
+episodes_per_chunk: 4      # 4 episodes per chunk (one remote call): chunks of seconds to a minute, balanced over workers
 description: Table I of Liu et al. 2020 (MAPPER), 100 seeded episodes per setting
 observation:
   view_radius: 7           # the paper: "a 7-grid sensing range", 15 x 15 x 3 images; other views are refused

@@ -5,7 +5,7 @@
 
 name: table1_small
 seed: 0                    # as table1: the same episode seeds
-episodes_per_task: 1       # one episode per task: the 8 settings spread over the workers
+episodes_per_chunk: 1      # one episode per chunk: the 8 settings spread over the workers
 description: Table I settings with 1 episode each, for tests and quick checks
 observation:
   view_radius: 7           # as table1: the paper's 7-cell sensing range

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Config, EnvConfig, validate
+from ..config import EnvConfig, load_stored, validate
 from ..results import tables as results
 from ..seeds import action_rng
 from . import checkpoint
@@ -137,7 +137,7 @@ def load_policy_checkpoint(directory: str | os.PathLike[str]) -> PolicyCheckpoin
     """A policy directory as the :class:`~mapper_pbt.policy_io.PolicyCheckpoint` that evaluation runs."""
     directory = Path(directory)
     manifest = read_manifest(directory)
-    config = validate(Config, manifest["config"], f"policy manifest {str(directory / MANIFEST_FILE)!r}")
+    config = load_stored(manifest["config"], f"policy manifest {str(directory / MANIFEST_FILE)!r}")
     state = checkpoint.load_state(directory / WEIGHTS_FILE)
     if not state or not all(hasattr(v, "shape") for v in state.values()):
         raise PolicyError(f"policy {str(directory)!r}: {WEIGHTS_FILE} is not a state dict of tensors")

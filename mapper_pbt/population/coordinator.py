@@ -66,7 +66,7 @@ MAX_EMPTY_GENERATIONS = 3
 
 
 def _write_error(error: BaseException) -> WriteError | None:
-    """The WriteError behind ``error`` (itself, or the ``cause`` of a Ray task error), else None."""
+    """The WriteError behind ``error`` (itself, or the ``cause`` of a ``RayTaskError``), else None."""
     for candidate in (getattr(error, "cause", None), error):
         if isinstance(candidate, WriteError):
             return WriteError(str(candidate))

@@ -129,21 +129,21 @@ def connect(address: str | None = None, *, num_cpus: float | None = None) -> boo
 
 
 def map_unordered(function: Callable[[Any], Any], items: Any, limit: int | None = None):
-    """Run ``function(item)`` as Ray tasks (1 CPU each, one retry), at most ``limit`` in flight (default: the
-    cluster's CPUs); yield ``(item, result)`` as they finish, the result being the exception when the task or
-    its worker failed."""
+    """Run ``function(item)`` as remote calls (Ray remote functions, 1 CPU each, one retry), at most ``limit``
+    in flight (default: the cluster's CPUs); yield ``(item, result)`` as they finish, the result being the
+    exception when the call or its worker failed."""
     from collections import deque
 
     from ray.exceptions import RayError
 
-    task = ray.remote(num_cpus=1, max_retries=1)(function)
+    remote_function = ray.remote(num_cpus=1, max_retries=1)(function)
     limit = limit or max(1, int(cluster_cpus() or 1))
     queue = deque(items)
     pending: dict[Any, Any] = {}
     while queue or pending:
         while queue and len(pending) < limit:
             item = queue.popleft()
-            pending[task.remote(item)] = item
+            pending[remote_function.remote(item)] = item
         ready, _ = ray.wait(list(pending), num_returns=1)
         for ref in ready:
             item = pending.pop(ref)
@@ -273,7 +273,7 @@ class RemoteRollouts:
 def make_rollout_workers(config: Config, member_seed: int, stage_index: int = 0,
                          bundle_index: int | None = None) -> list[Any]:
     """``population.num_rollout_workers`` RolloutWorker actors for one member (created by the member,
-    which owns them), in the member's bundle when it runs in the run's placement group. Their tasks are
+    which owns them), in the member's bundle when it runs in the run's placement group. Calls to them are
     not retried by Ray: :class:`RemoteRollouts` resends the state a restarted worker lacks and asks again."""
     pop = config.population
     mixed = config.effective_mixed_share
