@@ -157,6 +157,27 @@ def test_a_run_directory_resolves_to_the_best_member_of_the_latest_complete_gene
     assert resolve(member_file) == (member_file, run_dir, 0, 0)
 
 
+def test_a_run_whose_stored_config_has_removed_fields_still_loads_and_evaluates(tmp_path, capsys):
+    """Runs written before a2c.greedy_eval and run.checkpoint_every went keep them in their manifest: eval,
+    --init-from and render read such a run (load_checkpoint), the removed keys dropped."""
+    import json
+
+    from mapper_pbt.learning.policy_io import load_checkpoint
+
+    run_dir = fake_run(tmp_path, "old", overrides=("a2c.lr=0.001",))
+    tree = json.loads(results.read(run_dir, "run")["config_json"].iloc[0])
+    tree["a2c"]["greedy_eval"], tree["run"]["checkpoint_every"] = True, 1
+    results.ResultWriter(run_dir, "old").write_manifest(config_json=tree, start_time=dt.datetime.now(dt.UTC),
+                                                        status="completed")
+    assert "greedy_eval" in results.read(run_dir, "run")["config_json"].iloc[0]
+    assert load_checkpoint(str(run_dir)).config.a2c.lr == 0.001
+    suite = write(tmp_path / "tiny.yaml", TINY_SUITE)
+    code = run_cli("--suite", str(suite), "--method", f"old={run_dir}", "--output", str(tmp_path), "--run-id", "e",
+                   "--workers", "0", "--episodes", "1")
+    assert code == 0, capsys.readouterr().err
+    assert (results.read(tmp_path / "e", "eval")["status"] == "ok").all()
+
+
 @pytest.mark.parametrize(("overrides", "expected"), [
     (("env.observation.view_radius=5",), "image 3x11x11 (needed: 3x15x15)"),
     (("env.observation.trajectory=false",), "observation.trajectory False (needed: True)"),
