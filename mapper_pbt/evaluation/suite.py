@@ -443,12 +443,12 @@ class Progress:
         self.failed += failed
         elapsed = time.perf_counter() - self.start
         rate = self.done / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        left = (self.total - self.done) / rate if rate > 0 else float("nan")
         width = 30
         filled = int(width * self.done / self.total)
         text = (f"[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} {self.label}"
                 f"{f', {self.failed} failed' if self.failed else ''}  {60 * rate:.1f}/min  "
-                f"elapsed {elapsed:.0f} s" + (f", eta {eta:.0f} s" if math.isfinite(eta) else ""))
+                f"elapsed {elapsed:.0f} s" + (f", left {left:.0f} s" if math.isfinite(left) else ""))
         if self.tty:
             print("\r" + text, end="", file=self.stream, flush=True)
             return
