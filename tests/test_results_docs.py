@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from mapper_pbt import results
-from mapper_pbt.analysis import frames as report
+from mapper_pbt import report
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKED = ROOT / "docs" / "results"
