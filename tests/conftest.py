@@ -21,3 +21,14 @@ def small_tmpfs():
 
     with tmpfs("256k") as mount_point:
         yield mount_point
+
+
+@pytest.fixture(params=["local", "s3"])
+def where(request, tmp_path):
+    """A fresh run directory on local disk or in the requesting module's ``bucket`` (a moto S3 server)."""
+    from mapper_pbt.results import storage
+
+    if request.param == "local":
+        return storage.location(tmp_path / "run")
+    bucket = request.getfixturevalue("bucket")
+    return storage.location(f"{bucket}/{request.node.name.replace('[', '-').rstrip(']')}/run")

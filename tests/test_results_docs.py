@@ -8,8 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from mapper_pbt import results
-from mapper_pbt import report
+from mapper_pbt import report, results
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKED = ROOT / "docs" / "results"

@@ -11,7 +11,6 @@ import time
 import pytest
 from servers import exported, moto_s3
 
-from mapper_pbt.results import storage
 from mapper_pbt.results import tables as results
 
 
@@ -19,14 +18,6 @@ from mapper_pbt.results import tables as results
 def bucket():
     with moto_s3() as server, exported(server.env):
         yield server.make_bucket("results-ops-tests")
-
-
-@pytest.fixture(params=["local", "s3"])
-def where(request, tmp_path):
-    if request.param == "local":
-        return storage.location(tmp_path / "run")
-    bucket = request.getfixturevalue("bucket")
-    return storage.location(f"{bucket}/{request.node.name.replace('[', '-').rstrip(']')}/run")
 
 
 def episodes(generation, member, count, start=0):

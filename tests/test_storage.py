@@ -31,15 +31,6 @@ def bucket(s3):
     return s3.make_bucket("storage-tests")
 
 
-@pytest.fixture(params=["local", "s3"])
-def where(request, tmp_path):
-    """A fresh run directory on local disk or in the bucket."""
-    if request.param == "local":
-        return storage.location(tmp_path / "run")
-    bucket = request.getfixturevalue("bucket")
-    return storage.location(f"{bucket}/{request.node.name.replace('[', '-').rstrip(']')}/run")
-
-
 def test_locations_by_kind_and_no_local_folder_for_a_uri(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert storage.location("results/x") == Path("results/x")
