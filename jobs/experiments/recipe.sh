@@ -19,14 +19,17 @@ VARIANTS=(
   "shared-noevo|--set population.interaction=shared --set evolution.enabled=false"
   "self-noevo|--set population.interaction=self --set evolution.enabled=false"
   "shared-paper|--set population.interaction=shared --set a2c.recipe=paper"
+  # bf16 autocast against shared-evo's fp32 (issue 7's precision comparison; needs native bf16: AMX or
+  # AVX512-BF16, else the learner falls back to fp32 and the run says so)
+  "shared-evo-bf16|--set population.interaction=shared --set a2c.bf16=true"
 )
 SEEDS=${SEEDS:-"0 1 2"}
 ONLY=${ONLY:-.}  # a regular expression on the run name: run only those (e.g. ONLY='^self-' for one arm)
 for seed in $SEEDS; do
   for entry in "${VARIANTS[@]}"; do
     name=${entry%%|*}; overrides=${entry#*|}
-    # 2 seeds suffice for the evolution-off and paper-recipe arms (the issue's minimum)
-    if [[ $seed == 2 && $name != *-evo ]]; then continue; fi
+    # 2 seeds suffice for the evolution-off and paper-recipe arms (the issue's minimum); 3 for the others
+    if [[ $seed == 2 && $name != *-evo && $name != *-bf16 ]]; then continue; fi
     run="$name-s$seed"
     [[ $run =~ $ONLY ]] || continue
     status=$(run_status "$OUT/$run")
