@@ -1,6 +1,7 @@
 """Compact results and figures of the recipe experiment (jobs/experiments/recipe.sh).
 
     python analysis/experiments.py RUNS_DIR            # compact RUNS_DIR/* into docs/experiments/recipe.parquet
+                                                       # (rows of runs not in RUNS_DIR are kept)
     python analysis/experiments.py --redraw            # every figure + its <figure>_summary.md from it
     python analysis/experiments.py --redraw --figure fig3   # one figure
 
@@ -16,6 +17,7 @@ named <variant>-s<seed>. Reads the runs through mapper_pbt.results (the schemas'
 from __future__ import annotations
 
 import argparse
+import json
 import re
 from pathlib import Path
 
@@ -38,7 +40,9 @@ FIGURES: dict[str, dict[str, str]] = {
 }
 
 
-def compact(runs_dir: Path) -> pd.DataFrame:
+def compact(runs_dir: Path, compact_path: Path = COMPACT) -> pd.DataFrame:
+    """Compact every ``<variant>-s<seed>`` run under ``runs_dir`` into ``compact_path`` (one row per run and
+    completed generation), keeping the rows of runs that are not under ``runs_dir``."""
     frames = []
     for run_dir in sorted(p for p in runs_dir.iterdir() if p.is_dir()):
         match = _RUN.fullmatch(run_dir.name)
@@ -61,11 +65,36 @@ def compact(runs_dir: Path) -> pd.DataFrame:
         per_gen.insert(0, "variant", match["variant"])
         per_gen.insert(0, "run", run_dir.name)
         per_gen["status"] = manifest.status.iloc[0] if len(manifest) else "unknown"
+        per_gen["cpu"] = _cpu(manifest)
         frames.append(per_gen)
+    if not frames:
+        raise SystemExit(f"{runs_dir}: no run directories named <variant>-s<seed> with finished generations")
     frame = pd.concat(frames, ignore_index=True)
-    OUT.mkdir(parents=True, exist_ok=True)
-    frame.to_parquet(COMPACT, index=False)
+    if compact_path.exists():
+        # Runs measured elsewhere (another machine, a run directory since removed) keep their rows; a run
+        # compacted again replaces its own.
+        kept = pd.read_parquet(compact_path)
+        if "cpu" not in kept:
+            kept["cpu"] = EARLIER_CPU
+        frame = pd.concat([kept[~kept.run.isin(set(frame.run))], frame], ignore_index=True)
+    frame = frame.sort_values(["variant", "seed", "generation"], ignore_index=True)
+    compact_path.parent.mkdir(parents=True, exist_ok=True)
+    frame.to_parquet(compact_path, index=False)
     return frame
+
+
+#: the machine of the rows compacted before the table had a ``cpu`` column (2026-12-15, recipe.md)
+EARLIER_CPU = "Intel Xeon (Skylake, 2 cores)"
+
+
+def _cpu(manifest: pd.DataFrame) -> str:
+    """The CPU model(s) of a run's sessions, from its manifest's budget (several when it resumed elsewhere)."""
+    if manifest.empty or "budget_json" not in manifest or not isinstance(manifest.budget_json.iloc[0], str):
+        return "unknown"
+    budget = json.loads(manifest.budget_json.iloc[0])
+    machines = [s.get("machine") or {} for s in budget.get("sessions") or []] or [budget.get("machine") or {}]
+    models = [f"{m.get('cpu_model') or 'unknown'} ({m.get('cpu_count')} cores)" for m in machines]
+    return " + ".join(dict.fromkeys(models)) or "unknown"
 
 
 def summary_table(frame: pd.DataFrame) -> pd.DataFrame:

@@ -1,0 +1,42 @@
+"""analysis/experiments.py's compact table: runs compacted later join the rows already there (a run directory
+measured on another machine, since removed, keeps its rows), and a run compacted again replaces its own."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pandas as pd
+from test_analysis import synthetic_run
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _experiments():
+    spec = importlib.util.spec_from_file_location("experiments", ROOT / "analysis" / "experiments.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_compact_keeps_other_runs_rows_and_replaces_a_runs_own(tmp_path):
+    experiments = _experiments()
+    table = tmp_path / "out" / "recipe.parquet"
+    first, second = tmp_path / "first", tmp_path / "second"
+    synthetic_run(first / "shared-evo-s0", "shared-evo-s0", "jobs/stage1.yaml", generations=3)
+    synthetic_run(second / "self-evo-s1", "self-evo-s1", "jobs/stage1.yaml", generations=2)
+
+    experiments.compact(first, table)
+    # A table written before the cpu column existed: its rows are the earlier machine's.
+    old = pd.read_parquet(table).drop(columns="cpu")
+    old.to_parquet(table, index=False)
+    frame = experiments.compact(second, table)
+    assert sorted(frame.groupby("run").generation.count().items()) == [("self-evo-s1", 2), ("shared-evo-s0", 3)]
+    assert set(frame[frame.run == "shared-evo-s0"].cpu) == {experiments.EARLIER_CPU}
+    assert set(frame[frame.run == "self-evo-s1"].cpu) == {"unknown"}  # synthetic runs record no machine
+
+    # The same run, further along, compacted again: its rows are replaced, not doubled.
+    synthetic_run(tmp_path / "again" / "self-evo-s1", "self-evo-s1", "jobs/stage1.yaml", generations=4)
+    frame = experiments.compact(tmp_path / "again", table)
+    assert sorted(frame.groupby("run").generation.count().items()) == [("self-evo-s1", 4), ("shared-evo-s0", 3)]
+    assert pd.read_parquet(table).equals(frame)
