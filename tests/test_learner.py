@@ -338,13 +338,26 @@ def test_bf16_autocast_is_close_to_fp32():
     assert abs(grads[True].norm() / grads[False].norm() - 1) < 0.1
 
 
-def test_bf16_request_falls_back_silently_when_unsupported(monkeypatch):
+@pytest.mark.parametrize("native", [False, True])
+def test_bf16_true_and_auto_follow_the_cpu_and_only_true_reports_a_fallback(monkeypatch, native):
+    """'auto' and true take bf16 exactly where it is native; where it is not, both train in fp32 and only an
+    explicit true is flagged (the member prints a warning for it). false never takes bf16."""
     import mapper_pbt.learning.learner as learner_module
 
-    monkeypatch.setattr(learner_module, "bf16_supported", lambda: False)
-    learner = A2CLearner(MODEL, A2CConfig(bf16=True), SHAPE, seed=0)
-    assert not learner.bf16 and learner.bf16_fallback
-    assert np.isfinite(learner.update(make_batch(np.random.default_rng(9)))["policy_loss"])
+    monkeypatch.setattr(learner_module, "bf16_supported", lambda: native)
+    for asked, fallback in ((True, not native), ("auto", False), (False, False)):
+        learner = A2CLearner(MODEL, A2CConfig(bf16=asked), SHAPE, seed=0)
+        assert learner.bf16 is (native and asked is not False), asked
+        assert learner.policy.bf16 is learner.bf16, asked
+        assert learner.bf16_fallback is fallback, asked
+    if not native:  # fp32 after a fallback still trains
+        assert np.isfinite(learner.update(make_batch(np.random.default_rng(9)))["policy_loss"])
+
+
+def test_bf16_accepts_true_false_and_auto_only():
+    assert A2CConfig(bf16="auto").bf16 == "auto"
+    with pytest.raises(ValueError, match="bf16"):
+        A2CConfig(bf16="fast")
 
 
 @pytest.mark.parametrize("bf16", [False, True])

@@ -226,3 +226,14 @@ def test_monte_carlo_member_updates_once_per_episode_of_its_worlds(tmp_path):
     # Algorithm 1's inner loop: every update follows one whole episode of each of the 2 worlds.
     assert summary["updates"] == len(updates) and summary["episodes"] == len(episodes) == 2 * len(updates)
     assert (episodes.steps <= 16).all()
+
+
+def test_a_bf16_request_on_a_cpu_without_native_bf16_says_it_trains_in_fp32(tmp_path, monkeypatch, capsys):
+    import mapper_pbt.learning.learner as learner_module
+
+    monkeypatch.setattr(learner_module, "bf16_supported", lambda: False)
+    member = Member(3, tiny_config("a2c.bf16=true"), tmp_path, "run", seed=1)
+    assert not member.learner.bf16
+    assert "warning: member 3: a2c.bf16 = true, but this CPU has no native bf16" in capsys.readouterr().err
+    Member(4, tiny_config("a2c.bf16=auto"), tmp_path, "run", seed=1)
+    assert "warning" not in capsys.readouterr().err

@@ -169,26 +169,26 @@ class Policy:
 
     def __init__(self, model_cfg: ModelConfig, image_shape: Sequence[int] = (3, 15, 15), vector_dim: int = 3,
                  num_actions: int = NUM_ACTIONS, seed: int = 0, channels_last: bool = True,
-                 bf16: bool = False) -> None:
+                 bf16: bool | str = False) -> None:
         model = _seeded_model(model_cfg, image_shape, vector_dim, num_actions, seed)
         if channels_last:
             model = model.to(memory_format=torch.channels_last)
         self._bind(model.eval(), channels_last, bf16)
 
     @classmethod
-    def from_model(cls, model: ActorCritic, channels_last: bool = False, bf16: bool = False) -> Policy:
+    def from_model(cls, model: ActorCritic, channels_last: bool = False, bf16: bool | str = False) -> Policy:
         """A Policy over an existing network, sharing its parameters (no copy)."""
         policy = cls.__new__(cls)
         policy._bind(model, channels_last, bf16)
         return policy
 
-    def _bind(self, model: ActorCritic, channels_last: bool, bf16: bool) -> None:
+    def _bind(self, model: ActorCritic, channels_last: bool, bf16: bool | str) -> None:
         self.model = model
         self.channels_last = channels_last
         # The network's device (the learner's GPU for a member with population.member_gpus > 0): inputs go
         # there, outputs come back to the CPU. bf16 autocast is native on a GPU.
         self.device = next(model.parameters()).device
-        self.bf16 = bf16 and (self.device.type == "cuda" or bf16_supported())
+        self.bf16 = bool(bf16) and (self.device.type == "cuda" or bf16_supported())
         self.image_shape = model.image_shape
         self.num_actions = model.num_actions
 
@@ -293,8 +293,8 @@ class A2CLearner:
             raise LearnerError(f"device = {device!r}: this process sees no GPU (torch {torch.__version__}, "
                                f"CUDA build: {torch.version.cuda is not None}); expected a CUDA build of torch on "
                                "a node with a GPU, or population.member_gpus 0")
-        self.bf16 = a2c_cfg.bf16 and (self.device.type == "cuda" or bf16_supported())
-        self.bf16_fallback = a2c_cfg.bf16 and not self.bf16
+        self.bf16 = bool(a2c_cfg.bf16) and (self.device.type == "cuda" or bf16_supported())
+        self.bf16_fallback = a2c_cfg.bf16 is True and not self.bf16
         # Initial weights drawn on the CPU (the same seeded network whatever the device), then moved.
         model = _seeded_model(model_cfg, image_shape, vector_dim, num_actions, seed).to(self.device)
         self.model = model.to(memory_format=torch.channels_last) if self.channels_last else model

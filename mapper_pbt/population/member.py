@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import copy
 import json
+import sys
 import threading
 import time
 from collections.abc import Mapping
@@ -177,6 +178,10 @@ class Member:
         except MapperError as error:
             raise MemberError(f"member {member_id}: population.member_gpus = {config.population.member_gpus:g}: "
                               f"{error}") from None
+        if self.learner.bf16_fallback:
+            print(f"warning: member {member_id}: a2c.bf16 = true, but this CPU has no native bf16 (AMX or "
+                  "AVX512-BF16): training in fp32 ('auto' takes bf16 only where it is native)",
+                  file=sys.stderr, flush=True)
         self.stage_index = 0
         self.shared_interaction = config.effective_interaction == "shared"
         if rollouts is None:

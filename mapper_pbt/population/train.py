@@ -104,7 +104,7 @@ def git_revision() -> str | None:
 
 
 def machine() -> dict[str, Any]:
-    """This machine, for the budget: host name, CPU model, logical cores, platform."""
+    """This machine, for the budget: host name, CPU model, logical cores, platform, whether bf16 is native."""
     import platform
     import socket
 
@@ -116,8 +116,10 @@ def machine() -> dict[str, Any]:
                 break
     except OSError:
         pass
+    from ..learning.learner import bf16_supported
+
     return {"hostname": socket.gethostname(), "cpu_model": model, "cpu_count": os.cpu_count(),
-            "platform": platform.platform()}
+            "platform": platform.platform(), "bf16_native": bf16_supported()}
 
 
 def describe_network(weights: Mapping[str, Any], image_shape: Any) -> str:
