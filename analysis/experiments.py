@@ -35,6 +35,7 @@ TARGET = 0.9
 FIGURES: dict[str, dict[str, str]] = {
     "recipe": {"shared-evo": "shared-evo", "self-evo": "self-evo", "shared-noevo": "shared-noevo",
                "self-noevo": "self-noevo", "shared-paper": "shared-paper"},
+    "precision": {"shared-evo": "shared-evo, fp32", "shared-evo-bf16": "shared-evo, bf16 autocast"},
     "fig3": {"shared-evo": "MAPPER", "no-traj": "MAPPER w/o traj", "no-guid": "MAPPER w/o guid",
              "primal-star": "PRIMAL*"},
 }
@@ -66,6 +67,7 @@ def compact(runs_dir: Path, compact_path: Path = COMPACT) -> pd.DataFrame:
         per_gen.insert(0, "run", run_dir.name)
         per_gen["status"] = manifest.status.iloc[0] if len(manifest) else "unknown"
         per_gen["cpu"] = _cpu(manifest)
+        per_gen["precision"] = _precision(manifest)
         frames.append(per_gen)
     if not frames:
         raise SystemExit(f"{runs_dir}: no run directories named <variant>-s<seed> with finished generations")
@@ -76,6 +78,8 @@ def compact(runs_dir: Path, compact_path: Path = COMPACT) -> pd.DataFrame:
         kept = pd.read_parquet(compact_path)
         if "cpu" not in kept:
             kept["cpu"] = EARLIER_CPU
+        if "precision" not in kept:
+            kept["precision"] = "fp32"  # that machine had no native bf16: every run there trained in fp32
         frame = pd.concat([kept[~kept.run.isin(set(frame.run))], frame], ignore_index=True)
     frame = frame.sort_values(["variant", "seed", "generation"], ignore_index=True)
     compact_path.parent.mkdir(parents=True, exist_ok=True)
@@ -87,12 +91,30 @@ def compact(runs_dir: Path, compact_path: Path = COMPACT) -> pd.DataFrame:
 EARLIER_CPU = "Intel Xeon (Skylake, 2 cores)"
 
 
+def _sessions(manifest: pd.DataFrame) -> list[dict]:
+    if manifest.empty or "budget_json" not in manifest or not isinstance(manifest.budget_json.iloc[0], str):
+        return []
+    budget = json.loads(manifest.budget_json.iloc[0])
+    return [s.get("machine") or {} for s in budget.get("sessions") or []] or [budget.get("machine") or {}]
+
+
+def _precision(manifest: pd.DataFrame) -> str:
+    """'bf16' or 'fp32': what the learner ran in, from the run's a2c.bf16 and its machines' ``bf16_native``
+    (an explicit true on a machine that did not record it counts as bf16; 'auto' there as unknown)."""
+    if manifest.empty or not isinstance(manifest.config_json.iloc[0], str):
+        return "unknown"
+    asked = json.loads(manifest.config_json.iloc[0]).get("a2c", {}).get("bf16", False)
+    native = {m.get("bf16_native") for m in _sessions(manifest)}
+    if asked is False or native == {False}:
+        return "fp32"
+    if native == {True} or asked is True and native <= {None, True}:
+        return "bf16"
+    return "mixed" if native == {True, False} else "unknown"
+
+
 def _cpu(manifest: pd.DataFrame) -> str:
     """The CPU model(s) of a run's sessions, from its manifest's budget (several when it resumed elsewhere)."""
-    if manifest.empty or "budget_json" not in manifest or not isinstance(manifest.budget_json.iloc[0], str):
-        return "unknown"
-    budget = json.loads(manifest.budget_json.iloc[0])
-    machines = [s.get("machine") or {} for s in budget.get("sessions") or []] or [budget.get("machine") or {}]
+    machines = _sessions(manifest)
     models = [f"{m.get('cpu_model') or 'unknown'} ({m.get('cpu_count')} cores)" for m in machines]
     return " + ".join(dict.fromkeys(models)) or "unknown"
 
@@ -107,6 +129,7 @@ def summary_table(frame: pd.DataFrame) -> pd.DataFrame:
         at = {f"success_at_{m}M": (float(smooth[g.agent_steps >= m * 1e6].iloc[0])
                                    if (g.agent_steps >= m * 1e6).any() else None) for m in (0.5, 1.0, 1.5)}
         rows.append({"variant": g.variant.iloc[0], "seed": int(g.seed.iloc[0]), "status": g.status.iloc[-1],
+                     "precision": g.precision.iloc[-1] if "precision" in g else "fp32",
                      "generations": int(g.generation.max()) + 1, "agent_steps": int(g.agent_steps.iloc[-1]),
                      "wall_min": g.wall_time_s.iloc[-1] / 60,
                      "agent_steps_to_0.9": int(hit.agent_steps.iloc[0]) if len(hit) else None,

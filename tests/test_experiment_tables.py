@@ -4,9 +4,11 @@ measured on another machine, since removed, keeps its rows), and a run compacted
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 
 import pandas as pd
+import pytest
 from test_analysis import synthetic_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,9 +36,21 @@ def test_compact_keeps_other_runs_rows_and_replaces_a_runs_own(tmp_path):
     assert sorted(frame.groupby("run").generation.count().items()) == [("self-evo-s1", 2), ("shared-evo-s0", 3)]
     assert set(frame[frame.run == "shared-evo-s0"].cpu) == {experiments.EARLIER_CPU}
     assert set(frame[frame.run == "self-evo-s1"].cpu) == {"unknown"}  # synthetic runs record no machine
+    assert set(frame.precision) == {"fp32"}
 
     # The same run, further along, compacted again: its rows are replaced, not doubled.
     synthetic_run(tmp_path / "again" / "self-evo-s1", "self-evo-s1", "jobs/stage1.yaml", generations=4)
     frame = experiments.compact(tmp_path / "again", table)
     assert sorted(frame.groupby("run").generation.count().items()) == [("self-evo-s1", 4), ("shared-evo-s0", 3)]
     assert pd.read_parquet(table).equals(frame)
+
+
+@pytest.mark.parametrize(("asked", "native", "expected"), [
+    (False, [True], "fp32"), (True, [True], "bf16"), ("auto", [True], "bf16"), ("auto", [False], "fp32"),
+    (True, [False], "fp32"), (True, [None], "bf16"), ("auto", [None], "unknown"), ("auto", [True, False], "mixed")])
+def test_precision_is_what_the_learner_ran_in(asked, native, expected):
+    sessions = [{"machine": {"cpu_model": "x", "cpu_count": 2, **({} if n is None else {"bf16_native": n})}}
+                for n in native]
+    manifest = pd.DataFrame([{"config_json": json.dumps({"a2c": {"bf16": asked}}),
+                              "budget_json": json.dumps({"sessions": sessions})}])
+    assert _experiments()._precision(manifest) == expected
