@@ -25,6 +25,7 @@ VARIANTS=(
 )
 SEEDS=${SEEDS:-"0 1 2"}
 ONLY=${ONLY:-.}  # a regular expression on the run name: run only those (e.g. ONLY='^self-' for one arm)
+EXTRA=${EXTRA:-}  # overrides added to every run started here (e.g. EXTRA="--set a2c.bf16=false": fp32)
 for seed in $SEEDS; do
   for entry in "${VARIANTS[@]}"; do
     name=${entry%%|*}; overrides=${entry#*|}
@@ -38,7 +39,7 @@ for seed in $SEEDS; do
     echo "$(date -u +%FT%TZ) start $run ($status)"
     # shellcheck disable=SC2086
     $BIN train jobs/stage1.yaml --output "$OUT" "${mode[@]}" --quiet $overrides \
-      --set run.seed=$seed --set run.max_agent_steps=$BUDGET --set run.max_wall_time_s=null \
+      --set run.seed=$seed --set run.max_agent_steps=$BUDGET --set run.max_wall_time_s=null $EXTRA \
       > "$OUT/$run.log" 2>&1
     echo "$(date -u +%FT%TZ) end $run rc=$?"
   done
