@@ -349,12 +349,14 @@ class A2CConfig(_Section):
                                                      "inner loop, one update per episode of every world with "
                                                      "undiscounted-to-the-end (gamma-discounted) returns and no "
                                                      "bootstrap; n_steps is then unused.")
-    bf16: bool | Literal["auto"] = Field(False, description="bf16 autocast for the rollouts' and the learner's "
-                                         "forward/backward (weights, losses and Adam stay fp32). 'auto': where "
-                                         "the CPU has native bf16 (AMX or AVX512-BF16) or on a GPU, fp32 "
-                                         "elsewhere. true: the same, and a CPU without native bf16 (emulated "
-                                         "bf16 is slower: docs/experiments/recipe.md) gives a warning when the "
-                                         "run starts. false: fp32.")
+    bf16: bool | Literal["auto"] = Field("auto", description="bf16 autocast for the rollouts' and the "
+                                         "learner's forward/backward (weights, losses and Adam stay fp32). "
+                                         "'auto' (default): where the CPU has native bf16 (AMX or AVX512-BF16) "
+                                         "or on a GPU, fp32 elsewhere; stage 1 learns as in fp32 (3 seeds each, "
+                                         "docs/experiments/recipe.md) at 1.46x the end-to-end speed on a Zen 4 "
+                                         "CPU (speed.md). true: the same, and a CPU without native bf16 "
+                                         "(emulated bf16 is slower) gives a warning when the run starts. "
+                                         "false: fp32 everywhere.")
     channels_last: bool = Field(True, description="channels_last memory format for the convolutions.")
     infer_resting: bool = Field(False, description="Rollouts run the policy forward for agents resting on "
                                 "their goal too (the code before issue 7's speed work). Default False: only the "

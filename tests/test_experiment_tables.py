@@ -36,7 +36,9 @@ def test_compact_keeps_other_runs_rows_and_replaces_a_runs_own(tmp_path):
     assert sorted(frame.groupby("run").generation.count().items()) == [("self-evo-s1", 2), ("shared-evo-s0", 3)]
     assert set(frame[frame.run == "shared-evo-s0"].cpu) == {experiments.EARLIER_CPU}
     assert set(frame[frame.run == "self-evo-s1"].cpu) == {"unknown"}  # synthetic runs record no machine
-    assert set(frame.precision) == {"fp32"}
+    # The earlier machine had no native bf16; a2c.bf16's default 'auto' on a machine not recorded is unknown.
+    assert set(frame[frame.run == "shared-evo-s0"].precision) == {"fp32"}
+    assert set(frame[frame.run == "self-evo-s1"].precision) == {"unknown"}
 
     # The same run, further along, compacted again: its rows are replaced, not doubled.
     synthetic_run(tmp_path / "again" / "self-evo-s1", "self-evo-s1", "jobs/stage1.yaml", generations=4)

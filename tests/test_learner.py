@@ -12,6 +12,8 @@ from mapper_pbt.learning.returns import ReturnsError, nstep_returns, nstep_retur
 from mapper_pbt.results.tables import validate_rows
 
 MODEL = ModelConfig()
+# The learner's arithmetic is checked in fp32 (bf16=False): a2c.bf16's default 'auto' would take bf16 on a CPU
+# that has it, and the bf16 path has its own tests below.
 SHAPE = (3, 15, 15)
 
 
@@ -132,7 +134,7 @@ def test_zero_probability_actions_are_never_sampled():
 
 
 def test_weights_move_between_policy_and_learner_as_numpy_copies():
-    learner = A2CLearner(MODEL, A2CConfig(channels_last=True), SHAPE, seed=0)
+    learner = A2CLearner(MODEL, A2CConfig(bf16=False, channels_last=True), SHAPE, seed=0)
     policy = Policy(MODEL, SHAPE, seed=1, channels_last=False)
     obs = make_batch(np.random.default_rng(0), horizon=1, batch=6)
     before = policy.probabilities(obs.images[0], obs.vectors[0])[0]
@@ -163,10 +165,10 @@ def test_initial_weights_depend_on_the_seed_only_and_leave_torch_rng_alone():
     torch.manual_seed(123)
     expected_next = torch.rand(1)
     torch.manual_seed(123)
-    a = A2CLearner(MODEL, A2CConfig(), SHAPE, seed=5)
+    a = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=5)
     assert torch.rand(1) == expected_next
-    b = A2CLearner(MODEL, A2CConfig(), SHAPE, seed=5)
-    c = A2CLearner(MODEL, A2CConfig(), SHAPE, seed=6)
+    b = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=5)
+    c = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=6)
     assert weights_equal(a.get_weights(), b.get_weights())
     assert not weights_equal(a.get_weights(), c.get_weights())
 
@@ -175,7 +177,7 @@ def test_initial_weights_depend_on_the_seed_only_and_leave_torch_rng_alone():
 
 
 def test_update_reports_the_contract_keys():
-    learner = A2CLearner(MODEL, A2CConfig(), SHAPE, seed=0)
+    learner = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=0)
     batch = make_batch(np.random.default_rng(0), inactive_p=0.3)
     stats = learner.update(batch)
     for key in ("policy_loss", "value_loss", "entropy", "grad_norm", "samples", "samples_per_s"):
@@ -199,7 +201,7 @@ def test_a_large_advantage_on_one_action_raises_its_probability(coefficients):
     batch.vectors[:] = batch.vectors[0, 0]
     batch.actions[:] = np.arange(36).reshape(2, 18) % 9
     batch.rewards[:] = np.where(batch.actions == 3, 10.0, 0.0)
-    learner = A2CLearner(MODEL, A2CConfig(**coefficients), SHAPE, seed=0)
+    learner = A2CLearner(MODEL, A2CConfig(bf16=False, **coefficients), SHAPE, seed=0)
     before = learner.policy.probabilities(batch.images[0, :1], batch.vectors[0, :1])[0][0]
     learner.update(batch)
     after = learner.policy.probabilities(batch.images[0, :1], batch.vectors[0, :1])[0][0]
@@ -224,8 +226,8 @@ def test_inactive_samples_change_nothing():
     other.images[inactive] = 5.0
     other.vectors[inactive] = -5.0
     other.bootstrap_images[[1, 4, 5]] = 7.0
-    first = A2CLearner(MODEL, A2CConfig(), SHAPE, seed=0)
-    second = A2CLearner(MODEL, A2CConfig(), SHAPE, seed=0)
+    first = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=0)
+    second = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=0)
     np.testing.assert_array_equal(first.compute_returns(batch)[batch.active],
                                   second.compute_returns(other)[batch.active])
     stats_a, stats_b = first.update(batch), second.update(other)
@@ -233,7 +235,7 @@ def test_inactive_samples_change_nothing():
         assert stats_a[key] == stats_b[key]
     assert weights_equal(first.get_weights(), second.get_weights())
     # ...whereas changing an active reward does change the update.
-    third = A2CLearner(MODEL, A2CConfig(), SHAPE, seed=0)
+    third = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=0)
     changed = clone(batch)
     changed.rewards[0, 0] += 1.0
     assert third.update(changed)["value_loss"] != stats_a["value_loss"]
@@ -242,7 +244,7 @@ def test_inactive_samples_change_nothing():
 def test_returns_use_the_bootstrap_value_only_where_active():
     batch = make_batch(np.random.default_rng(3), horizon=3, batch=4, done_p=0.0)
     batch.bootstrap_active[:] = [True, False, True, False]
-    learner = A2CLearner(MODEL, A2CConfig(gamma=0.9, reward_scale=1.0), SHAPE, seed=0)
+    learner = A2CLearner(MODEL, A2CConfig(bf16=False, gamma=0.9, reward_scale=1.0), SHAPE, seed=0)
     returns = learner.compute_returns(batch)
     _, values = learner.policy.probabilities(batch.bootstrap_images, batch.bootstrap_vectors)
     bootstrap = np.where(batch.bootstrap_active, values, 0.0)
@@ -257,7 +259,7 @@ def test_returns_do_not_flow_across_an_inactive_gap():
     batch = make_batch(np.random.default_rng(11), horizon=6, batch=2, done_p=0.0)
     batch.active[3:5, 0] = False
     batch.rewards[5, 0] = 100.0
-    learner = A2CLearner(MODEL, A2CConfig(gamma=0.9, reward_scale=1.0), SHAPE, seed=0)
+    learner = A2CLearner(MODEL, A2CConfig(bf16=False, gamma=0.9, reward_scale=1.0), SHAPE, seed=0)
     returns = learner.compute_returns(batch)
     assert returns[2, 0] == pytest.approx(batch.rewards[2, 0])
     assert returns[1, 0] == pytest.approx(batch.rewards[1, 0] + 0.9 * batch.rewards[2, 0])
@@ -265,7 +267,7 @@ def test_returns_do_not_flow_across_an_inactive_gap():
 
 
 def test_a_batch_without_active_samples_is_skipped():
-    learner = A2CLearner(MODEL, A2CConfig(), SHAPE, seed=0)
+    learner = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=0)
     batch = make_batch(np.random.default_rng(4))
     batch.active[:] = False
     before = learner.get_weights()
@@ -275,7 +277,7 @@ def test_a_batch_without_active_samples_is_skipped():
 
 
 def test_gradients_are_clipped_to_max_grad_norm():
-    learner = A2CLearner(MODEL, A2CConfig(max_grad_norm=1e-3), SHAPE, seed=0)
+    learner = A2CLearner(MODEL, A2CConfig(bf16=False, max_grad_norm=1e-3), SHAPE, seed=0)
     batch = make_batch(np.random.default_rng(5))
     batch.rewards *= 100
     stats = learner.update(batch)
@@ -285,7 +287,7 @@ def test_gradients_are_clipped_to_max_grad_norm():
 
 
 def test_malformed_batches_name_the_field():
-    learner = A2CLearner(MODEL, A2CConfig(), SHAPE, seed=0)
+    learner = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=0)
     batch = make_batch(np.random.default_rng(6))
     bad = clone(batch)
     bad.rewards = bad.rewards.astype(np.float64)
@@ -304,9 +306,9 @@ def test_malformed_batches_name_the_field():
 def test_state_dict_round_trip_continues_identically_and_reset_clears_adam():
     rng = np.random.default_rng(7)
     batches = [make_batch(rng) for _ in range(3)]
-    source = A2CLearner(MODEL, A2CConfig(), SHAPE, seed=0)
+    source = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=0)
     source.update(batches[0])
-    target = A2CLearner(MODEL, A2CConfig(), SHAPE, seed=1)
+    target = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=1)
     target.load_state_dict(source.state_dict())
     assert weights_equal(source.get_weights(), target.get_weights()) and target.updates == 1
     for batch in batches[1:]:
@@ -385,8 +387,8 @@ def test_learns_a_contextless_bandit(bf16):
 
 def test_reward_scale_scales_the_value_targets_only():
     batch = make_batch(np.random.default_rng(4), horizon=4, batch=3, done_p=1.0)
-    plain = A2CLearner(MODEL, A2CConfig(reward_scale=1.0), SHAPE, seed=0).compute_returns(batch)
-    scaled = A2CLearner(MODEL, A2CConfig(reward_scale=0.1), SHAPE, seed=0).compute_returns(batch)
+    plain = A2CLearner(MODEL, A2CConfig(bf16=False, reward_scale=1.0), SHAPE, seed=0).compute_returns(batch)
+    scaled = A2CLearner(MODEL, A2CConfig(bf16=False, reward_scale=0.1), SHAPE, seed=0).compute_returns(batch)
     np.testing.assert_allclose(scaled, 0.1 * plain, rtol=1e-6)  # all episodes end in the batch: no bootstrap
 
 
@@ -394,7 +396,7 @@ def test_normalised_advantages_are_standardised_over_the_active_samples():
     import torch
 
     batch = make_batch(np.random.default_rng(8), horizon=4, batch=6, done_p=0.5)
-    learner = A2CLearner(MODEL, A2CConfig(normalize_advantage=True, channels_last=False), SHAPE, seed=0)
+    learner = A2CLearner(MODEL, A2CConfig(bf16=False, normalize_advantage=True, channels_last=False), SHAPE, seed=0)
     _, terms = learner.losses(batch)
     flat = np.flatnonzero(batch.active.reshape(-1))
     target = learner.compute_returns(batch).reshape(-1)[flat]
