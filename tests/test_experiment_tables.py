@@ -29,8 +29,8 @@ def test_compact_keeps_other_runs_rows_and_replaces_a_runs_own(tmp_path):
     synthetic_run(second / "self-evo-s1", "self-evo-s1", "jobs/stage1.yaml", generations=2)
 
     experiments.compact(first, table)
-    # A table written before the cpu column existed: its rows are the earlier machine's.
-    old = pd.read_parquet(table).drop(columns="cpu")
+    # A table written before the cpu and precision columns existed: its rows are the earlier machine's.
+    old = pd.read_parquet(table).drop(columns=["cpu", "precision"])
     old.to_parquet(table, index=False)
     frame = experiments.compact(second, table)
     assert sorted(frame.groupby("run").generation.count().items()) == [("self-evo-s1", 2), ("shared-evo-s0", 3)]
