@@ -5,10 +5,11 @@
     run_dir = (--output | run.output) / run_id; checked writable (a probe file) before Ray starts
     the run directory's lease (mapper_pbt.lock): a second train or --resume of a live run is refused, a dead
         run's lease is taken over
-    --resume: validate first (latest.json, the coordinator's and every member's checkpoint file load, every
-        kept Parquet file is readable: a named error, nothing deleted); then results.truncate_after(latest
-        complete generation) and checkpoint.remove_after(it), so no row is written twice; a member that the
-        latest checkpoint does not hold restarts from its older one, its rows after it removed (a note says so)
+    --resume: validate first, before Ray starts (latest.json, the coordinator's and every member's checkpoint
+        file load, every kept Parquet file is readable: a named error, nothing deleted); then, connected to
+        Ray, results.truncate_after(latest complete generation) and checkpoint.remove_after(it), so no row is
+        written twice; a member that the latest checkpoint does not hold restarts from its older one, its rows
+        after it removed (a note says so)
     --init-from POLICY_OR_RUN: its weights (checked against this run's network) -> <run>/init/weights.pt,
         which every member without a checkpoint loads (member.initial_weights_path)
     write the `run` manifest (status running; init_from_json: where the weights came from); connect to Ray
@@ -227,15 +228,24 @@ def _check_new_run_dir(run_dir: Location, run_id: str, resume: bool, command: st
         raise TrainError(f"--resume {run_id!r}: no run directory {str(run_dir)!r}")
 
 
-def _prepare_run_dir(run_dir: Location, run_id: str, resume: bool, config: Config | None = None,
-                     say: Any = print) -> dt.datetime | None:
-    """On resume: validate what the run will read, then truncate it; return the original start time."""
-    if not resume:
-        return None
+def _check_resumable(run_dir: Location, config: Config | None = None) -> tuple[int | None, dict[int, int], Any]:
+    """What a resume reads, validated without writing anything (before Ray starts, so a bad run directory
+    is a named error at once): latest.json and the checkpoint files load, every kept Parquet file is readable.
+    Returns (latest complete generation, fallbacks, the run manifest)."""
     members = range(config.population.size) if config is not None else ()
     latest, fallbacks = checkpoint.check_resumable(run_dir, members)
     results.check_files(run_dir, up_to=latest)
-    manifest = results.read(run_dir, "run")
+    return latest, fallbacks, results.read(run_dir, "run")
+
+
+def _prepare_run_dir(run_dir: Location, run_id: str, resume: bool, config: Config | None = None,
+                     say: Any = print, checked: tuple[int | None, dict[int, int], Any] | None = None
+                     ) -> dt.datetime | None:
+    """On resume: validate what the run will read (or take ``checked``, what :func:`_check_resumable` found
+    under this run's lease), then truncate it; return the original start time."""
+    if not resume:
+        return None
+    latest, fallbacks, manifest = checked if checked is not None else _check_resumable(run_dir, config)
     # Everything read is valid: now remove what the resumed run writes again.
     for member_id, generation in sorted(fallbacks.items()):
         later = range(generation + 1, (latest or 0) + 1)
@@ -305,6 +315,9 @@ def main_train(args: argparse.Namespace) -> int:
     try:
         if note is not None:
             print(f"note: {note}", file=sys.stderr, flush=True)
+        # A resume's files are validated before Ray starts (nothing is written or removed yet): a damaged run
+        # directory is one named error without paying for a Ray start.
+        checked = _check_resumable(run_dir, config) if resume else None
         from . import remote
 
         # Ray before anything is written: a cluster that cannot be reached (or an embedded Ray that does not
@@ -316,7 +329,7 @@ def main_train(args: argparse.Namespace) -> int:
             if embedded:
                 remote.disconnect()
             raise
-        return _run(args, config, run_id, run_dir, resume, command, init, embedded)
+        return _run(args, config, run_id, run_dir, resume, command, init, embedded, checked)
     finally:
         lock.release()
 
@@ -353,20 +366,20 @@ def _note_moves(job: Any, placed: Mapping[int, str], generation: Any, timeout_s:
 
 
 def _run(args: argparse.Namespace, config: Config, run_id: str, run_dir: Location, resume: bool, command: str,
-         init: Any = None, embedded: bool = False) -> int:
+         init: Any = None, embedded: bool = False, checked: Any = None) -> int:
     from . import remote
 
     try:
-        return _run_connected(args, config, run_id, run_dir, resume, command, init, embedded)
+        return _run_connected(args, config, run_id, run_dir, resume, command, init, embedded, checked)
     finally:
         if embedded:
             remote.disconnect()
 
 
 def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_dir: Location, resume: bool,
-                   command: str, init: Any, embedded: bool) -> int:
+                   command: str, init: Any, embedded: bool, checked: Any = None) -> int:
     note = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
-    start_time = _prepare_run_dir(run_dir, run_id, resume, config, note) or dt.datetime.now(dt.UTC)
+    start_time = _prepare_run_dir(run_dir, run_id, resume, config, note, checked) or dt.datetime.now(dt.UTC)
     previous = _previous_manifest(run_dir) if resume else {}
     if init is not None:
         import torch
