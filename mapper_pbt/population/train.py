@@ -56,7 +56,6 @@ import numpy as np
 from .. import run_ids
 from ..config import Config, load_config
 from ..errors import MapperError
-from ..learning import checkpoint
 from ..results import tables as results
 from ..results.files import WriteError, check_writable
 from ..results.lock import RunLock
@@ -171,6 +170,8 @@ def initial_weights(spec: str, config: Config) -> tuple[dict[str, np.ndarray], d
 def run_budget(run_dir: Location, previous: Mapping[str, Any] | None, session: Mapping[str, Any]) -> dict[str, Any]:
     """What the run has cost so far: agent-steps (every member's own counter, summed), completed generations,
     the run's wall time over every session (the coordinator's clock), episodes, and each session's machine."""
+    from ..learning import checkpoint
+
     updates = results.read(run_dir, "updates")
     agent_steps = int(updates.groupby("member_id")["env_steps"].max().sum()) if len(updates) else 0
     episodes = int(len(results.read(run_dir, "episodes")))
@@ -232,6 +233,8 @@ def _check_resumable(run_dir: Location, config: Config | None = None) -> tuple[i
     """What a resume reads, validated without writing anything (before Ray starts, so a bad run directory
     is a named error at once): latest.json and the checkpoint files load, every kept Parquet file is readable.
     Returns (latest complete generation, fallbacks, the run manifest)."""
+    from ..learning import checkpoint
+
     members = range(config.population.size) if config is not None else ()
     latest, fallbacks = checkpoint.check_resumable(run_dir, members)
     results.check_files(run_dir, up_to=latest)
@@ -245,6 +248,8 @@ def _prepare_run_dir(run_dir: Location, run_id: str, resume: bool, config: Confi
     under this run's lease), then truncate it; return the original start time."""
     if not resume:
         return None
+    from ..learning import checkpoint
+
     latest, fallbacks, manifest = checked if checked is not None else _check_resumable(run_dir, config)
     # Everything read is valid: now remove what the resumed run writes again.
     for member_id, generation in sorted(fallbacks.items()):
@@ -384,6 +389,7 @@ def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_di
     if init is not None:
         import torch
 
+        from ..learning import checkpoint
         from .member import initial_weights_path
 
         tensors = {name: torch.from_numpy(value.copy()) for name, value in init[0].items()}
