@@ -3,6 +3,9 @@
 
 from __future__ import annotations
 
+import time
+from types import SimpleNamespace
+
 import pytest
 
 
@@ -32,3 +35,20 @@ def where(request, tmp_path):
         return storage.location(tmp_path / "run")
     bucket = request.getfixturevalue("bucket")
     return storage.location(f"{bucket}/{request.node.name.replace('[', '-').rstrip(']')}/run")
+
+
+@pytest.fixture(scope="session")
+def smoke_run(tmp_path_factory):
+    """One finished run of the tiny smoke job (tests/runs.py: ``mapper-pbt train jobs/smoke.yaml --run-id smoke``
+    with TINY, embedded local Ray), trained once for every test that reads a finished run: ``run_dir``, the
+    command's ``done`` (CompletedProcess) and its wall time ``elapsed``. Read it in place; a test that changes
+    a run (a resume, damage) works on a copy."""
+    from runs import TINY, sets, train
+
+    output = tmp_path_factory.mktemp("smoke-run")
+    start = time.perf_counter()
+    done = train("--output", str(output), "--run-id", "smoke", *sets(TINY))
+    elapsed = time.perf_counter() - start
+    # A broken train is a failure of every test that reads the run, never a skip.
+    assert done.returncode == 0, done.stdout + done.stderr
+    return SimpleNamespace(run_dir=output / "smoke", done=done, elapsed=elapsed)

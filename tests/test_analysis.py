@@ -1,15 +1,17 @@
 """The analysis notebooks and `mapper-pbt report`, on small real results.
 
-One session fixture trains the smoke config (`mapper-pbt train jobs/smoke.yaml`), evaluates LRA*, the random
-controller and the smoke checkpoint on a tiny suite (`mapper-pbt eval`), adds a synthetic second method (an
-ablation's config, rows written with results.ResultWriter) so the learning curves group two methods, and runs
-`mapper-pbt report` once on the directory holding all three; the tests read what it wrote.
+One session fixture takes the smoke run that the Ray tests share (conftest.smoke_run: `mapper-pbt train
+jobs/smoke.yaml`, cut down to 16-step episodes), evaluates LRA*, the random controller and the smoke checkpoint
+on a tiny suite (`mapper-pbt eval`), adds a synthetic second method (an ablation's config, rows written with
+results.ResultWriter) so the learning curves group two methods, and runs `mapper-pbt report` once on the
+directory holding all three; the tests read what it wrote.
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -48,11 +50,6 @@ def cli(*args: object, timeout: float = 300) -> subprocess.CompletedProcess:
                           text=True, timeout=timeout)
 
 
-def _last_line(text: str) -> str:
-    lines = [line for line in text.strip().splitlines() if line.strip()]
-    return lines[-1] if lines else "(no output)"
-
-
 def synthetic_run(run_dir: Path, run_id: str, config_path: str, generations: int = 3, members: int = 3,
                   k: int = 2, seed: int = 0) -> None:
     """A finished run of ``config_path`` without training: plausible episodes, updates and selection rows."""
@@ -87,13 +84,12 @@ def synthetic_run(run_dir: Path, run_id: str, config_path: str, generations: int
 
 
 @pytest.fixture(scope="session")
-def produced(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
+def produced(tmp_path_factory: pytest.TempPathFactory, smoke_run: SimpleNamespace) -> SimpleNamespace:
     root = tmp_path_factory.mktemp("analysis")
     runs = root / "runs"
-    train = cli("train", "jobs/smoke.yaml", "--output", runs, "--run-id", "smoke", "--quiet")
-    # A broken train or eval is a failure of every test that reads what they made, never a skip.
-    assert train.returncode == 0, (f"`mapper-pbt train jobs/smoke.yaml` failed (exit {train.returncode}): "
-                                   f"{_last_line(train.stderr)}")
+    # The smoke run every Ray test reads (conftest.smoke_run; a broken train fails it there, never a skip),
+    # copied beside the eval and the synthetic run so that the report finds all three in one directory.
+    shutil.copytree(smoke_run.run_dir, runs / "smoke")
     suite = root / "tiny.yaml"
     suite.write_text(TINY_SUITE)
     # The eval command in this process (--workers 0): one interpreter start less than a subprocess.

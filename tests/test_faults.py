@@ -13,7 +13,8 @@ import time
 import pandas as pd
 import pytest
 from faults import KillWhenTrained, children, find_process, tmpfs
-from test_train_ray import SMOKE, TINY, assert_rows_once, ray_env, sets, train
+from runs import SMOKE, TINY, ray_env, sets, train
+from test_train_ray import assert_rows_once
 
 from mapper_pbt import results
 from mapper_pbt.learning import checkpoint

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from runs import TINY
 
 from mapper_pbt import cli, results
 from mapper_pbt.analysis import frames as report
@@ -31,9 +32,6 @@ pytestmark = pytest.mark.ray
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "jobs" / "smoke.yaml"
-TINY = ["env.world.time_limit=16", "population.size=2", "population.member_cpus=0.5",
-        "population.worlds_per_worker=2", "evolution.interval_episodes=2", "a2c.n_steps=8",
-        "run.max_generations=2", "run.max_wall_time_s=null", "population.member_timeout_s=120"]
 SUITE = """
 name: tiny
 seed: 0
@@ -70,15 +68,14 @@ def manifest_of(run_dir: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def shipped(tmp_path_factory):
-    """A finished smoke run, exported as the policy `mapper` into a temporary policies directory."""
+def shipped(tmp_path_factory, smoke_run):
+    """The finished smoke run (conftest.smoke_run: TINY, run id `smoke`), exported as the policy `mapper` into
+    a temporary policies directory."""
     base = tmp_path_factory.mktemp("policies")
-    runs, root = base / "runs", base / "policies"
-    done = mapper_pbt("train", SMOKE, "--output", runs, "--run-id", "smoke", "--quiet", *sets(TINY))
-    assert done.returncode == 0, done.stdout + done.stderr
-    exported = mapper_pbt("policy", "export", runs / "smoke", "--name", "mapper", "--to", root, timeout=120)
+    root = base / "policies"
+    exported = mapper_pbt("policy", "export", smoke_run.run_dir, "--name", "mapper", "--to", root, timeout=120)
     assert exported.returncode == 0, exported.stderr
-    return base, runs / "smoke", root
+    return base, smoke_run.run_dir, root
 
 
 @pytest.fixture

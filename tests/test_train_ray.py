@@ -9,44 +9,20 @@ import os
 import shutil
 import socket
 import subprocess
-import sys
 import tempfile
 import time
 import urllib.error
 import urllib.request
-from pathlib import Path
 
 import pytest
+from runs import BIN, ROOT, SMOKE, TINY, ray_env, sets, train
 
 from mapper_pbt import results
 from mapper_pbt.learning import checkpoint
 
 pytestmark = pytest.mark.ray
 
-ROOT = Path(__file__).resolve().parents[1]
-BIN = Path(sys.executable).parent
-SMOKE = ROOT / "jobs" / "smoke.yaml"
-TINY = ["env.world.time_limit=16", "population.size=2", "population.member_cpus=0.5",
-        "population.worlds_per_worker=2", "evolution.interval_episodes=2", "a2c.n_steps=8",
-        "run.max_generations=2", "run.max_wall_time_s=null", "population.member_timeout_s=120"]
 K, MEMBERS = 2, (0, 1)
-
-
-def ray_env(**extra):
-    env = dict(os.environ, RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0", OMP_NUM_THREADS="1",
-               PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", **extra)
-    env.pop("RAY_ADDRESS", None)
-    return env
-
-
-def train(*args, timeout=240, env=None):
-    command = [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), *args]
-    return subprocess.run(command, cwd=ROOT, env=env or ray_env(), capture_output=True, text=True,
-                          timeout=timeout)
-
-
-def sets(overrides):
-    return [item for value in overrides for item in ("--set", value)]
 
 
 def assert_rows_once(run_dir, generations, members=MEMBERS, k=K):
@@ -67,19 +43,9 @@ def assert_rows_once(run_dir, generations, members=MEMBERS, k=K):
         assert own.generation.is_monotonic_increasing
 
 
-@pytest.fixture(scope="module")
-def cli_run(tmp_path_factory):
-    output = tmp_path_factory.mktemp("cli")
-    start = time.perf_counter()
-    done = train("--output", str(output), "--run-id", "cli", *sets(TINY))
-    elapsed = time.perf_counter() - start
-    assert done.returncode == 0, done.stdout + done.stderr
-    return output / "cli", done, elapsed
-
-
-def test_cli_train_on_embedded_ray_writes_every_generation_once(cli_run):
-    run_dir, done, elapsed = cli_run
-    print(f"CLI smoke run: {elapsed:.1f} s")
+def test_cli_train_on_embedded_ray_writes_every_generation_once(smoke_run):
+    run_dir, done = smoke_run.run_dir, smoke_run.done
+    print(f"CLI smoke run: {smoke_run.elapsed:.1f} s")
     assert_rows_once(run_dir, (0, 1))
     manifest = results.read(run_dir, "run")
     assert manifest.status.tolist() == ["completed"] and manifest.end_time.notna().all()
@@ -89,14 +55,14 @@ def test_cli_train_on_embedded_ray_writes_every_generation_once(cli_run):
     assert len(lines) == 2 and all("agent-steps/s" in line and "| left " in line for line in lines)
 
 
-def test_resume_continues_from_the_last_complete_generation_without_duplicates(cli_run, tmp_path):
-    source, _, _ = cli_run
-    run_dir = tmp_path / "cli"
+def test_resume_continues_from_the_last_complete_generation_without_duplicates(smoke_run, tmp_path):
+    source = smoke_run.run_dir
+    run_dir = tmp_path / "smoke"
     shutil.copytree(source, run_dir)
     # Make generation 1 look interrupted: its rows are on disk but the last complete checkpoint is 0.
     checkpoint.mark_complete(run_dir, 0, list(MEMBERS))
     stale = results.read(run_dir, "episodes")
-    done = train("--output", str(tmp_path), "--resume", "cli", *sets(TINY), "--set", "run.max_generations=3")
+    done = train("--output", str(tmp_path), "--resume", "smoke", *sets(TINY), "--set", "run.max_generations=3")
     assert done.returncode == 0, done.stdout + done.stderr
     assert_rows_once(run_dir, (0, 1, 2))
     episodes = results.read(run_dir, "episodes")
@@ -104,7 +70,7 @@ def test_resume_continues_from_the_last_complete_generation_without_duplicates(c
     assert episodes[episodes.generation == 0].reset_index(drop=True).equals(kept.reset_index(drop=True))
     assert checkpoint.latest_complete(run_dir) == 2
     assert results.read(run_dir, "run").status.tolist() == ["completed"]
-    refused = train("--output", str(tmp_path), "--run-id", "cli", *sets(TINY))
+    refused = train("--output", str(tmp_path), "--run-id", "smoke", *sets(TINY))
     assert refused.returncode == 2 and "--resume" in refused.stderr
 
 
@@ -281,9 +247,9 @@ def listing(run_dir):
     ("binary checkpoints/latest.json", "latest.json': unreadable (UnicodeDecodeError"),
     ("garbage episodes/generation=0/part-member-0-000000.parquet", "part-member-0-000000.parquet': not readable"),
 ])
-def test_resume_validates_what_it_reads_before_it_deletes_anything(cli_run, tmp_path, damage, named):
-    source, _, _ = cli_run
-    run_dir = tmp_path / "cli"
+def test_resume_validates_what_it_reads_before_it_deletes_anything(smoke_run, tmp_path, damage, named):
+    source = smoke_run.run_dir
+    run_dir = tmp_path / "smoke"
     shutil.copytree(source, run_dir)
     action, relative = damage.split(" ", 1)
     path = run_dir / relative
@@ -296,7 +262,7 @@ def test_resume_validates_what_it_reads_before_it_deletes_anything(cli_run, tmp_
     else:
         path.write_bytes(bytes(range(128, 256)))
     before = listing(run_dir)
-    done = train("--output", str(tmp_path), "--resume", "cli", *sets(TINY), "--set", "run.max_generations=3")
+    done = train("--output", str(tmp_path), "--resume", "smoke", *sets(TINY), "--set", "run.max_generations=3")
     assert done.returncode == 2, done.stdout + done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in done.stderr, done.stderr
@@ -304,9 +270,9 @@ def test_resume_validates_what_it_reads_before_it_deletes_anything(cli_run, tmp_
     assert listing(run_dir) == before  # nothing deleted, nothing written
 
 
-def test_eval_and_report_read_path_names_a_corrupt_part(cli_run, tmp_path):
-    source, _, _ = cli_run
-    run_dir = tmp_path / "cli"
+def test_eval_and_report_read_path_names_a_corrupt_part(smoke_run, tmp_path):
+    source = smoke_run.run_dir
+    run_dir = tmp_path / "smoke"
     shutil.copytree(source, run_dir)
     (run_dir / "selection" / "generation=1" / "part-stray-000000.parquet").write_bytes(b"not parquet")
     with pytest.raises(results.ResultsError, match=r"part-stray-000000\.parquet': not readable Parquet"):

@@ -1,0 +1,34 @@
+"""The tiny training run the Ray tests share: the smoke job (jobs/smoke.yaml) cut down to 16-step episodes,
+K = 2, two members and two generations, and the real CLI that runs it in a subprocess."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+SMOKE = ROOT / "jobs" / "smoke.yaml"
+TINY = ["env.world.time_limit=16", "population.size=2", "population.member_cpus=0.5",
+        "population.worlds_per_worker=2", "evolution.interval_episodes=2", "a2c.n_steps=8",
+        "run.max_generations=2", "run.max_wall_time_s=null", "population.member_timeout_s=120"]
+
+
+def ray_env(**extra):
+    env = dict(os.environ, RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0", OMP_NUM_THREADS="1",
+               PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", **extra)
+    env.pop("RAY_ADDRESS", None)
+    return env
+
+
+def train(*args, timeout=240, env=None):
+    """``mapper-pbt train jobs/smoke.yaml ARGS`` (embedded local Ray unless ARGS say otherwise)."""
+    command = [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), *args]
+    return subprocess.run(command, cwd=ROOT, env=env or ray_env(), capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def sets(overrides):
+    return [item for value in overrides for item in ("--set", value)]
