@@ -25,7 +25,7 @@ lint: setup
 	$(BIN)/lint-imports
 
 test: lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=30
 
 # The edit-test loop: everything but the Ray, subprocess and notebook tests (markers in pyproject.toml).
 test-fast: lint
