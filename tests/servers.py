@@ -218,6 +218,6 @@ def ray_cluster(worker_cpus: list[float], env: dict[str, str], head_cpus: float 
         yield cluster
     finally:
         for node in reversed(cluster.nodes):
-            end_group(node)
+            end_group(node, grace_s=5)  # `ray start --block` can take 30 s to stop on a busy machine
         for temp_dir in cluster.temp_dirs:
             shutil.rmtree(temp_dir, ignore_errors=True)

@@ -16,6 +16,7 @@ import urllib.request
 
 import pytest
 from runs import BIN, ROOT, SMOKE, TINY, ray_env, sets, train
+from servers import end_group
 
 from mapper_pbt import results
 from mapper_pbt.learning import checkpoint
@@ -189,12 +190,9 @@ def test_smoke_job_submitted_to_a_real_head(tmp_path):
                                 cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
         assert "succeeded" in (status.stdout + status.stderr).lower(), submit.stdout[-4000:] + submit.stderr[-4000:]
     finally:
-        os.killpg(head.pid, 15)
-        try:
-            head.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(head.pid, 9)
-            head.wait(timeout=10)
+        # The job has finished (its status was read): the head's group gets SIGTERM and, after a short grace
+        # (`ray start --block` takes about 30 s to stop its processes on a busy machine), SIGKILL.
+        end_group(head, grace_s=5)
         shutil.rmtree(temp_dir, ignore_errors=True)
     run_dir = tmp_path / submission_id  # the submission id is the run id
     assert_rows_once(run_dir, (0, 1))
