@@ -52,3 +52,20 @@ def smoke_run(tmp_path_factory):
     # A broken train is a failure of every test that reads the run, never a skip.
     assert done.returncode == 0, done.stdout + done.stderr
     return SimpleNamespace(run_dir=output / "smoke", done=done, elapsed=elapsed)
+
+
+@pytest.fixture(scope="session")
+def ray_head():
+    """One local Ray head for the session's tests that need a Ray to exist but not the embedded one the CLI
+    starts itself (servers.ray_cluster: ``ray start --head`` on 127.0.0.1 with the machine's CPUs, as the
+    embedded instance has them, in its own process group and temporary directory, ended by its group id).
+    A command runs on it with ``--address ray_head.address`` and ``env=ray_head.env`` (token authentication,
+    as every cluster here). Every run on it is its own Ray job, whose actors and placement groups go when its
+    driver does. Started at first use: one Ray start for the session instead of one per run."""
+    import os
+
+    from runs import ray_env
+    from servers import ray_cluster
+
+    with ray_cluster([], env=ray_env(), head_cpus=max(os.cpu_count() or 1, 2)) as head:
+        yield head

@@ -5,7 +5,6 @@ bad suite files, and failed episodes recorded while the suite goes on."""
 from __future__ import annotations
 
 import datetime as dt
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -78,13 +77,13 @@ def run_cli(*args: str) -> int:
 # ---------------------------------------------------------------------- the real command, on Ray
 @pytest.mark.ray
 @pytest.mark.subprocess
-def test_the_eval_command_runs_table1_small_for_lra_star_and_random(tmp_path):
-    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "OMP_NUM_THREADS": "1"}
-    env.pop("RAY_ADDRESS", None)
+def test_the_eval_command_runs_table1_small_for_lra_star_and_random(tmp_path, ray_head):
+    # On the session's local Ray head (conftest.ray_head: the machine's CPUs, as an embedded Ray has them).
     done = subprocess.run(
         [sys.executable, "-m", "mapper_pbt.cli", "eval", "--suite", str(TABLE1_SMALL), "--method", "lra_star",
-         "--method", "random", "--output", str(tmp_path), "--run-id", "t1", "--workers", "2"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+         "--method", "random", "--output", str(tmp_path), "--run-id", "t1", "--workers", "2",
+         "--address", ray_head.address],
+        cwd=ROOT, env=ray_head.env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "agent-steps/s" in done.stdout and "mean success rate" in done.stdout
     assert "16/16 episodes" in done.stderr  # the progress bar

@@ -236,13 +236,19 @@ def test_the_manifest_records_the_budget(shipped):
     assert budget["sessions"][0]["status"] == "completed" and budget["sessions"][0]["cluster_cpus"] > 0
 
 
-def test_init_from_a_shipped_policy_starts_every_member_from_its_weights(policies_env):
+def on_head(ray_head) -> tuple[list[str], dict[str, str]]:
+    """The arguments and variables that run a train command on the session's local Ray head."""
+    return ["--address", ray_head.address], {"RAY_AUTH_MODE": ray_head.env["RAY_AUTH_MODE"]}
+
+
+def test_init_from_a_shipped_policy_starts_every_member_from_its_weights(policies_env, ray_head):
     base, _, root = policies_env
     source = policies.load_policy_checkpoint(root / "mapper").weights
     # A learning rate of 1e-12 leaves the weights where they started: so they started from the policy's.
+    address, head_env = on_head(ray_head)
     done = mapper_pbt("train", SMOKE, "--output", base / "runs", "--run-id", "init", "--quiet",
                       "--init-from", "mapper", *sets(TINY), "--set", "run.max_generations=1",
-                      "--set", "a2c.lr=1e-12", MAPPER_PBT_POLICIES=str(root))
+                      "--set", "a2c.lr=1e-12", *address, MAPPER_PBT_POLICIES=str(root), **head_env)
     assert done.returncode == 0, done.stdout + done.stderr
     run_dir = base / "runs" / "init"
     init = manifest_of(run_dir)["init_from"]
@@ -268,13 +274,14 @@ def test_init_from_a_run_with_another_network_is_one_line_naming_both(shipped, t
     assert both.returncode == 2 and "--init-from" in both.stderr and "--resume" in both.stderr
 
 
-def test_resume_continues_a_run_directory_copied_to_another_place(shipped, tmp_path):
+def test_resume_continues_a_run_directory_copied_to_another_place(shipped, ray_head, tmp_path):
     _, source, _ = shipped
     elsewhere = tmp_path / "another" / "machine"
     shutil.copytree(source, elsewhere / "smoke")  # e.g. a run committed to the repository and checked out
     before = results.read(source, "episodes")
+    address, head_env = on_head(ray_head)
     done = mapper_pbt("train", SMOKE, "--output", elsewhere, "--resume", "smoke", "--quiet", *sets(TINY),
-                      "--set", "run.max_generations=3")
+                      "--set", "run.max_generations=3", *address, **head_env)
     assert done.returncode == 0, done.stdout + done.stderr
     run_dir = elsewhere / "smoke"
     episodes = results.read(run_dir, "episodes")

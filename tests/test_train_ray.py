@@ -1,5 +1,7 @@
-"""The train command on real Ray: the CLI with an embedded local Ray, resume, a killed member, and the smoke
-job submitted to a real head with `ray job submit`.
+"""The train command on real Ray: the CLI with an embedded local Ray (the session's smoke run), resume, a
+killed member, and the smoke job submitted to a real head with `ray job submit`. The CLI runs that only
+need a Ray to exist (resume, the shared population) use the session's local head (conftest.ray_head)
+instead of starting one each.
 
 Every run is tiny (20_20, 2 agents, 2 dynamic obstacles, 16-step episodes, K = 2, population 2) so that the
 file stays within a few minutes on a 2-core machine.
@@ -56,14 +58,15 @@ def test_cli_train_on_embedded_ray_writes_every_generation_once(smoke_run):
     assert len(lines) == 2 and all("agent-steps/s" in line and "| left " in line for line in lines)
 
 
-def test_resume_continues_from_the_last_complete_generation_without_duplicates(smoke_run, tmp_path):
+def test_resume_continues_from_the_last_complete_generation_without_duplicates(smoke_run, ray_head, tmp_path):
     source = smoke_run.run_dir
     run_dir = tmp_path / "smoke"
     shutil.copytree(source, run_dir)
     # Make generation 1 look interrupted: its rows are on disk but the last complete checkpoint is 0.
     checkpoint.mark_complete(run_dir, 0, list(MEMBERS))
     stale = results.read(run_dir, "episodes")
-    done = train("--output", str(tmp_path), "--resume", "smoke", *sets(TINY), "--set", "run.max_generations=3")
+    done = train("--output", str(tmp_path), "--resume", "smoke", *sets(TINY), "--set", "run.max_generations=3",
+                 "--address", ray_head.address, env=ray_head.env)
     assert done.returncode == 0, done.stdout + done.stderr
     assert_rows_once(run_dir, (0, 1, 2))
     episodes = results.read(run_dir, "episodes")
@@ -203,10 +206,12 @@ SHARED = ["population.interaction=shared", 'curriculum.0.world={map: "20_20", nu
           'goal_range: 5}']
 
 
-def test_shared_population_on_real_ray_selects_checkpoints_and_resumes_without_duplicates(tmp_path):
+def test_shared_population_on_real_ray_selects_checkpoints_and_resumes_without_duplicates(tmp_path, ray_head):
     """The paper's population on the CLI: two members whose agents share every world; then a resume from
-    generation 0 (as after a crash during generation 1) gives every row once."""
-    done = train("--output", str(tmp_path), "--run-id", "shared", *sets(TINY), *sets(SHARED))
+    generation 0 (as after a crash during generation 1) gives every row once. Both on the session's head."""
+    on_head = ("--address", ray_head.address)
+    done = train("--output", str(tmp_path), "--run-id", "shared", *sets(TINY), *sets(SHARED), *on_head,
+                 env=ray_head.env)
     assert done.returncode == 0, done.stdout + done.stderr
     run_dir = tmp_path / "shared"
     assert_rows_once(run_dir, (0, 1))
@@ -214,7 +219,7 @@ def test_shared_population_on_real_ray_selects_checkpoints_and_resumes_without_d
     assert (results.read(run_dir, "updates").policy_lag == 0).all()
     checkpoint.mark_complete(run_dir, 0, list(MEMBERS))
     resumed = train("--output", str(tmp_path), "--resume", "shared", *sets(TINY), *sets(SHARED),
-                    "--set", "run.max_generations=3")
+                    "--set", "run.max_generations=3", *on_head, env=ray_head.env)
     assert resumed.returncode == 0, resumed.stdout + resumed.stderr
     assert_rows_once(run_dir, (0, 1, 2))
     selection = results.read(run_dir, "selection")

@@ -27,17 +27,19 @@ VARIANTS = {
 }
 
 
-def cli(*args: object, timeout: float = 300) -> subprocess.CompletedProcess:
+def cli(*args: object, timeout: float = 300, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "mapper_pbt.cli", *map(str, args)], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout)
+                          text=True, timeout=timeout, env=env)
 
 
 @pytest.mark.ray
 @pytest.mark.subprocess
 @pytest.mark.parametrize("name", sorted(VARIANTS))
-def test_the_variant_trains_and_runs_through_eval(name, tmp_path, capsys):
+def test_the_variant_trains_and_runs_through_eval(name, tmp_path, capsys, ray_head):
     config, extra = VARIANTS[name]
-    out = cli("train", config, *TINY, *extra, "--output", tmp_path, "--run-id", name, "--quiet")
+    # Trained on the session's local Ray head (conftest.ray_head) rather than an embedded Ray of its own.
+    out = cli("train", config, *TINY, *extra, "--output", tmp_path, "--run-id", name, "--quiet",
+              "--address", ray_head.address, env=ray_head.env)
     assert out.returncode == 0, f"{name}: {out.stderr[-2000:]}"
     assert len(results.read(tmp_path / name, "episodes")) >= 1
     suite = yaml.safe_load((ROOT / "jobs/eval/table1_small.yaml").read_text())
