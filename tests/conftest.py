@@ -3,6 +3,9 @@
 
 from __future__ import annotations
 
+import time
+from types import SimpleNamespace
+
 import pytest
 
 
@@ -32,3 +35,37 @@ def where(request, tmp_path):
         return storage.location(tmp_path / "run")
     bucket = request.getfixturevalue("bucket")
     return storage.location(f"{bucket}/{request.node.name.replace('[', '-').rstrip(']')}/run")
+
+
+@pytest.fixture(scope="session")
+def smoke_run(tmp_path_factory):
+    """One finished run of the tiny smoke job (tests/runs.py: ``mapper-pbt train jobs/smoke.yaml --run-id smoke``
+    with TINY, embedded local Ray), trained once for every test that reads a finished run: ``run_dir``, the
+    command's ``done`` (CompletedProcess) and its wall time ``elapsed``. Read it in place; a test that changes
+    a run (a resume, damage) works on a copy."""
+    from runs import TINY, sets, train
+
+    output = tmp_path_factory.mktemp("smoke-run")
+    start = time.perf_counter()
+    done = train("--output", str(output), "--run-id", "smoke", *sets(TINY))
+    elapsed = time.perf_counter() - start
+    # A broken train is a failure of every test that reads the run, never a skip.
+    assert done.returncode == 0, done.stdout + done.stderr
+    return SimpleNamespace(run_dir=output / "smoke", done=done, elapsed=elapsed)
+
+
+@pytest.fixture(scope="session")
+def ray_head():
+    """One local Ray head for the session's tests that need a Ray to exist but not the embedded one the CLI
+    starts itself (servers.ray_cluster: ``ray start --head`` on 127.0.0.1 with the machine's CPUs, as the
+    embedded instance has them, in its own process group and temporary directory, ended by its group id).
+    A command runs on it with ``--address ray_head.address`` and ``env=ray_head.env`` (token authentication,
+    as every cluster here). Every run on it is its own Ray job, whose actors and placement groups go when its
+    driver does. Started at first use: one Ray start for the session instead of one per run."""
+    import os
+
+    from runs import ray_env
+    from servers import ray_cluster
+
+    with ray_cluster([], env=ray_env(), head_cpus=max(os.cpu_count() or 1, 2)) as head:
+        yield head

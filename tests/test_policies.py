@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from runs import TINY
 
 from mapper_pbt import cli, results
 from mapper_pbt.analysis import frames as report
@@ -31,9 +32,6 @@ pytestmark = pytest.mark.ray
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "jobs" / "smoke.yaml"
-TINY = ["env.world.time_limit=16", "population.size=2", "population.member_cpus=0.5",
-        "population.worlds_per_worker=2", "evolution.interval_episodes=2", "a2c.n_steps=8",
-        "run.max_generations=2", "run.max_wall_time_s=null", "population.member_timeout_s=120"]
 SUITE = """
 name: tiny
 seed: 0
@@ -70,15 +68,14 @@ def manifest_of(run_dir: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def shipped(tmp_path_factory):
-    """A finished smoke run, exported as the policy `mapper` into a temporary policies directory."""
+def shipped(tmp_path_factory, smoke_run):
+    """The finished smoke run (conftest.smoke_run: TINY, run id `smoke`), exported as the policy `mapper` into
+    a temporary policies directory."""
     base = tmp_path_factory.mktemp("policies")
-    runs, root = base / "runs", base / "policies"
-    done = mapper_pbt("train", SMOKE, "--output", runs, "--run-id", "smoke", "--quiet", *sets(TINY))
-    assert done.returncode == 0, done.stdout + done.stderr
-    exported = mapper_pbt("policy", "export", runs / "smoke", "--name", "mapper", "--to", root, timeout=120)
+    root = base / "policies"
+    exported = mapper_pbt("policy", "export", smoke_run.run_dir, "--name", "mapper", "--to", root, timeout=120)
     assert exported.returncode == 0, exported.stderr
-    return base, runs / "smoke", root
+    return base, smoke_run.run_dir, root
 
 
 @pytest.fixture
@@ -239,13 +236,19 @@ def test_the_manifest_records_the_budget(shipped):
     assert budget["sessions"][0]["status"] == "completed" and budget["sessions"][0]["cluster_cpus"] > 0
 
 
-def test_init_from_a_shipped_policy_starts_every_member_from_its_weights(policies_env):
+def on_head(ray_head) -> tuple[list[str], dict[str, str]]:
+    """The arguments and variables that run a train command on the session's local Ray head."""
+    return ["--address", ray_head.address], {"RAY_AUTH_MODE": ray_head.env["RAY_AUTH_MODE"]}
+
+
+def test_init_from_a_shipped_policy_starts_every_member_from_its_weights(policies_env, ray_head):
     base, _, root = policies_env
     source = policies.load_policy_checkpoint(root / "mapper").weights
     # A learning rate of 1e-12 leaves the weights where they started: so they started from the policy's.
+    address, head_env = on_head(ray_head)
     done = mapper_pbt("train", SMOKE, "--output", base / "runs", "--run-id", "init", "--quiet",
                       "--init-from", "mapper", *sets(TINY), "--set", "run.max_generations=1",
-                      "--set", "a2c.lr=1e-12", MAPPER_PBT_POLICIES=str(root))
+                      "--set", "a2c.lr=1e-12", *address, MAPPER_PBT_POLICIES=str(root), **head_env)
     assert done.returncode == 0, done.stdout + done.stderr
     run_dir = base / "runs" / "init"
     init = manifest_of(run_dir)["init_from"]
@@ -271,13 +274,14 @@ def test_init_from_a_run_with_another_network_is_one_line_naming_both(shipped, t
     assert both.returncode == 2 and "--init-from" in both.stderr and "--resume" in both.stderr
 
 
-def test_resume_continues_a_run_directory_copied_to_another_place(shipped, tmp_path):
+def test_resume_continues_a_run_directory_copied_to_another_place(shipped, ray_head, tmp_path):
     _, source, _ = shipped
     elsewhere = tmp_path / "another" / "machine"
     shutil.copytree(source, elsewhere / "smoke")  # e.g. a run committed to the repository and checked out
     before = results.read(source, "episodes")
+    address, head_env = on_head(ray_head)
     done = mapper_pbt("train", SMOKE, "--output", elsewhere, "--resume", "smoke", "--quiet", *sets(TINY),
-                      "--set", "run.max_generations=3")
+                      "--set", "run.max_generations=3", *address, **head_env)
     assert done.returncode == 0, done.stdout + done.stderr
     run_dir = elsewhere / "smoke"
     episodes = results.read(run_dir, "episodes")
