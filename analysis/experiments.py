@@ -33,9 +33,9 @@ _RUN = re.compile(r"(?P<variant>.+)-s(?P<seed>\d+)")
 TARGET = 0.9
 #: figure -> {variant: label}: which runs each figure draws, in legend order
 FIGURES: dict[str, dict[str, str]] = {
-    "recipe": {"shared-evo": "shared-evo", "self-evo": "self-evo", "shared-noevo": "shared-noevo",
-               "self-noevo": "self-noevo", "shared-paper": "shared-paper"},
-    "precision": {"shared-evo": "shared-evo, fp32", "shared-evo-bf16": "shared-evo, bf16 autocast"},
+    "recipe": {"shared-evo": "shared-evo", "shared-evo-bf16": "shared-evo", "self-evo": "self-evo",
+               "shared-noevo": "shared-noevo", "self-noevo": "self-noevo", "shared-paper": "shared-paper"},
+    "precision": {"shared-evo": "shared-evo", "shared-evo-bf16": "shared-evo"},
     "fig3": {"shared-evo": "MAPPER", "no-traj": "MAPPER w/o traj", "no-guid": "MAPPER w/o guid",
              "primal-star": "PRIMAL*"},
 }
@@ -172,7 +172,9 @@ def redraw(frame: pd.DataFrame, figure: str = "recipe") -> None:
                 g = g.sort_values(x)
                 curves.append(np.interp(grid, g[x], g.success.rolling(3, min_periods=1).mean()))
             curves = np.array(curves)
-            line, = ax.plot(grid, curves.mean(axis=0), label=f"{labels[variant]} ({len(curves)} seeds)")
+            precision = "/".join(sorted(set(v.precision))) if "precision" in v else "fp32"
+            line, = ax.plot(grid, curves.mean(axis=0),
+                            label=f"{labels[variant]}, {precision} ({len(curves)} seeds)")
             ax.fill_between(grid, curves.min(axis=0), curves.max(axis=0), color=line.get_color(), alpha=0.2)
         ax.axhline(TARGET, color="grey", lw=0.8, ls="--")
         ax.set_xlabel(label)
