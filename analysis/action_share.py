@@ -30,6 +30,7 @@ def action_share(run_dir: Path, episodes: int) -> tuple[dict[str, float], float]
         done: set[str] = set()
         while env.agents:
             actions = policy.act(observations)
+            # observations still hold an agent on the step after it reached its goal: not counted as acting
             counts.update(a for agent, a in actions.items() if agent not in done)
             observations, _, terminations, _, _ = env.step(actions)
             done |= {agent for agent, ended in terminations.items() if ended}
