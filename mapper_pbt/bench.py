@@ -1,4 +1,5 @@
-"""Benchmarks users can run: ``mapper-pbt bench env`` (world stepping) and ``mapper-pbt bench train``.
+"""Benchmarks users can run: ``mapper-pbt bench env`` (world stepping), ``mapper-pbt bench train`` and
+``mapper-pbt bench eval`` (a learned policy's evaluation episodes).
 
 Machines are shared and noisy, so a benchmark reports ratios against a peer measured in the same run
 (POGEMA for the world, the network's own bound for training), never a bare absolute.
@@ -221,6 +222,105 @@ def main_env(args: Any) -> int:
     result = bench_env(args.map, args.agents, args.dynamic, args.seconds, worlds=args.worlds, seed=args.seed,
                        goal_range=args.goal_range, pogema_python=pogema, **drawn)
     print(format_env(result))
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+def bench_eval(method: str, world: dict[str, Any], episodes: int, repeats: int, greedy: bool = False,
+               seed: int = 0) -> dict[str, Any]:
+    """A learned policy's evaluation episodes (seeds ``seed`` .. ``seed + episodes - 1``) played by the
+    evaluation controller (agents resting on their goal get no forward) and by the one that runs the
+    forward over every agent (``infer_resting``, the code before), alternated ``repeats`` times after a
+    warm-up of both: agent-steps per CPU-second (controller plus world), CPU-time medians and their ratio,
+    and whether the two played the same episodes."""
+    import dataclasses
+
+    import torch
+
+    from .config import EnvConfig, validate
+    from .errors import ConfigError
+    from .evaluation.episode import play
+    from .learning.policy_io import policy_controller, training_env
+
+    for flag, value in (("--episodes", episodes), ("--repeats", repeats)):
+        if value < 1:
+            raise ConfigError(f"{flag} {value}: expected an integer >= 1")
+    torch.set_num_threads(1)
+    trained = training_env(method)
+    tree = {**trained.model_dump(), "world": {**trained.world.model_dump(), "map_pool": None,
+                                              "map_draw": "per_world", **world}}
+    env = validate(EnvConfig, tree, "bench eval world options")
+    paths = {"resting_skipped": False, "full_forward": True}
+    controllers = {name: policy_controller(method, env, greedy=greedy, infer_resting=full)
+                   for name, full in paths.items()}
+
+    def episodes_of(controller: Any) -> dict[str, Any]:
+        played, cpu, wall, agent_steps, decide = [], time.process_time(), time.perf_counter(), 0, 0.0
+        for s in range(seed, seed + episodes):
+            controller.reseed(s)
+            episode = play(env, controller, s)
+            played.append(episode.metrics)
+            agent_steps += (episode.metrics.steps if episode.metrics else 0) * env.world.num_agents
+            decide += episode.decide_s
+        cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
+        return {"metrics": played, "cpu_s": cpu, "wall_s": wall, "decide_s": decide, "agent_steps": agent_steps,
+                "agent_steps_per_cpu_s": agent_steps / max(cpu, 1e-9)}
+
+    def same(a: list[Any], b: list[Any]) -> bool:
+        for x, y in zip(a, b, strict=True):
+            if (x is None) != (y is None):
+                return False
+            if x is not None and not all(np.array_equal(getattr(x, f.name), getattr(y, f.name))
+                                         for f in dataclasses.fields(x)):
+                return False
+        return True
+
+    warm = {name: episodes_of(c) for name, c in controllers.items()}  # warm-up: kernels, first allocations
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in paths}
+    for _ in range(repeats):
+        for name, controller in controllers.items():
+            runs[name].append(episodes_of(controller))
+    metrics = warm["resting_skipped"]["metrics"]
+    out: dict[str, Any] = {
+        "benchmark": "eval", "method": method, "world": dict(world), "acting": "greedy" if greedy else "sampled",
+        "episodes": episodes, "repeats": repeats, "seed": seed,
+        "steps_per_episode": [m.steps if m else None for m in metrics],
+        "success_rate": float(np.mean([m.success_rate for m in metrics if m])) if any(metrics) else None,
+        "same_episodes": same(warm["resting_skipped"]["metrics"], warm["full_forward"]["metrics"])}
+    for name in paths:
+        rates = [r["agent_steps_per_cpu_s"] for r in runs[name]]
+        out[name] = {"agent_steps_per_cpu_s": rates, "median": float(np.median(rates)),
+                     "decide_share": float(sum(r["decide_s"] for r in runs[name])
+                                           / max(sum(r["wall_s"] for r in runs[name]), 1e-9))}
+    out["ratio"] = out["resting_skipped"]["median"] / out["full_forward"]["median"]
+    return out
+
+
+def format_eval(result: dict[str, Any]) -> str:
+    w = result["world"]
+    lines = [f"eval bench: {result['method']} ({result['acting']}) on {w.get('map')}, {w.get('num_agents')} agents, "
+             f"{w.get('num_dynamic')} dynamic obstacles; {result['episodes']} episodes x {result['repeats']} "
+             f"alternations; steps per episode {result['steps_per_episode']}, success {result['success_rate']:.3f}"]
+    for name, label in (("resting_skipped", "no forward for resting agents (default)"),
+                        ("full_forward", "forward over every agent (before)")):
+        r = result[name]
+        lines.append(f"  {label}: agent-steps per CPU-second median {r['median']:,.0f} (runs "
+                     + " / ".join(f"{v:,.0f}" for v in r["agent_steps_per_cpu_s"])
+                     + f"); controller {100 * r['decide_share']:.0f}% of the wall time")
+    lines.append(f"  ratio default / before (CPU-time medians): {result['ratio']:.3f}; "
+                 f"same episodes: {'yes' if result['same_episodes'] else 'NO'}")
+    return "\n".join(lines)
+
+
+def main_eval(args: Any) -> int:
+    """``mapper-pbt bench eval``: a learned policy's evaluation episodes, resting agents skipped or not."""
+    world: dict[str, Any] = {"map": args.map, "num_agents": args.agents, "num_dynamic": args.dynamic,
+                             "goal_range": args.goal_range}
+    if args.time_limit is not None:
+        world["time_limit"] = args.time_limit
+    result = bench_eval(args.method, world, args.episodes, args.repeats, greedy=args.greedy, seed=args.seed)
+    print(format_eval(result))
     if args.json:
         print(json.dumps(result))
     return 0

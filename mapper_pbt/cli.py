@@ -48,7 +48,8 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="benchmarks: env (world stepping) or train (learner bound vs end to end)")
+    p = sub.add_parser("bench", help="benchmarks: env (world stepping), train (learner bound vs end to end) "
+                       "or eval (a policy's evaluation episodes)")
     bsub = p.add_subparsers(dest="bench", required=True)
     e = bsub.add_parser("env", help="time world stepping with random actions")
     e.add_argument("--map", default="32_32")
@@ -73,6 +74,20 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     t.add_argument("--seconds", type=float, default=20.0)
     t.add_argument("--json", action="store_true")
+    v = bsub.add_parser("eval", help="a learned policy's evaluation episodes: resting agents skipped (the "
+                        "default) against a forward over every agent, alternated")
+    v.add_argument("--method", default="mapper", help="a shipped policy name, policy directory, run directory "
+                   "or checkpoint file (default: mapper)")
+    v.add_argument("--map", default="60_65_easy")
+    v.add_argument("--agents", type=int, default=70)
+    v.add_argument("--dynamic", type=int, default=100)
+    v.add_argument("--goal-range", type=int, default=None, help="default: goals anywhere (Table I)")
+    v.add_argument("--time-limit", type=int, default=None, help="default: the world's rule (4 x longest A*)")
+    v.add_argument("--episodes", type=int, default=2, help="seeded episodes per timing (default 2)")
+    v.add_argument("--repeats", type=int, default=3, help="alternations of the two paths (default 3)")
+    v.add_argument("--seed", type=int, default=0, help="first episode seed")
+    v.add_argument("--greedy", action="store_true", help="argmax actions (default: sampled, as eval)")
+    v.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 
 def _add_render(sub: argparse._SubParsersAction) -> None:
@@ -177,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "bench":
             from . import bench
 
-            return bench.main_env(args) if args.bench == "env" else bench.main_train(args)
+            return {"env": bench.main_env, "train": bench.main_train, "eval": bench.main_eval}[args.bench](args)
         if args.command == "render":
             from .evaluation.episode import main_render
 

@@ -28,6 +28,17 @@ def test_bench_env_prints_figures_and_a_json_last_line():
     assert set(result["time_share"]) >= {"dynamic", "move", "observation"}
 
 
+def test_bench_eval_times_the_shipped_policy_both_ways_on_the_same_episodes():
+    out = cli("bench", "eval", "--method", "mapper", "--map", "20_20", "--agents", "6", "--dynamic", "2",
+              "--goal-range", "6", "--episodes", "1", "--repeats", "1", "--json")
+    assert "ratio default / before" in out.stdout
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["same_episodes"] is True and result["success_rate"] > 0  # agents reach goals and rest
+    assert result["resting_skipped"]["median"] > 0 and result["full_forward"]["median"] > 0
+    bad = cli("bench", "eval", "--episodes", "0", check=False)
+    assert bad.returncode == 2 and bad.stderr.strip() == "error: --episodes 0: expected an integer >= 1"
+
+
 def test_render_writes_an_animated_gif(tmp_path):
     path = tmp_path / "episode.gif"
     out = cli("render", "--output", str(path), "--map", "20_20", "--agents", "3", "--dynamic", "2", "--steps", "6")

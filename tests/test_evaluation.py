@@ -4,6 +4,7 @@ bad suite files, and failed episodes recorded while the suite goes on."""
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import subprocess
 import sys
@@ -316,3 +317,41 @@ def test_evaluation_episodes_share_no_seed_with_training_episodes():
         seeds = {episode_seed(suite.seed, s.name, e) for s in suite.settings for e in range(s.episodes)}
         assert min(seeds) >= evaluation.EVAL_SEED_DOMAIN and max(seeds) < 2**47, path.name  # the world keeps 48
         assert not seeds & training, path.name
+
+
+@pytest.mark.parametrize("greedy", [False, True])
+def test_resting_agents_get_no_forward_in_eval_and_the_episodes_are_the_same(greedy):
+    # The oracle: the same seeded episodes played by a controller that runs the forward over every agent
+    # (infer_resting, the code before). The repository's shipped policy reaches goals, so agents rest.
+    from mapper_pbt.evaluation.episode import play
+    from mapper_pbt.learning.policy_io import policy_controller, training_env
+
+    shipped = ROOT / "policies" / "mapper"
+    env = training_env(shipped)
+    env = env.model_copy(update={"world": env.world.model_copy(update={
+        "map": "20_20", "num_agents": 8, "num_dynamic": 4, "goal_range": 6, "time_limit": 40})})
+    played, forwards = {}, {}
+    for infer_resting in (False, True):
+        controller = policy_controller(shipped, env, greedy=greedy, infer_resting=infer_resting)
+        rows = []
+        original = controller.policy._forward
+
+        def counted(images, vectors, original=original, rows=rows):
+            rows.append(len(images))
+            return original(images, vectors)
+
+        controller.policy._forward = counted
+        episodes = []
+        for seed in (11, 12, 13):
+            controller.reseed(seed)
+            episodes.append(play(env, controller, seed).metrics)
+        played[infer_resting], forwards[infer_resting] = episodes, sum(rows)
+        next_draw = controller.rng.random()
+        played[infer_resting].append(next_draw)  # the same draws were taken
+    fast, full = played[False], played[True]
+    assert fast[-1] == full[-1]
+    for a, b in zip(fast[:-1], full[:-1], strict=True):
+        for field in dataclasses.fields(a):
+            np.testing.assert_array_equal(getattr(a, field.name), getattr(b, field.name), err_msg=field.name)
+    assert all(m is not None and m.success_rate > 0 for m in played[False][:3]), "the test needs agents to rest"
+    assert forwards[False] < forwards[True]

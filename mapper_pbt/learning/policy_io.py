@@ -11,7 +11,7 @@ member id. Call sequence::
 
     check_compatible(spec, env_config)          # before a suite starts: a clear MapperError if it cannot run
     controller = policy_controller(spec, env_config, seed=0, greedy=True)
-    actions = controller(world)                 # [B*N], one batched forward over every agent of the world
+    actions = controller(world)                 # [B*N], one batched forward over the agents under way
 
 How the policy was trained (the :class:`~mapper_pbt.config.Config` of its run) comes from the checkpoint's
 own ``config`` entry when it has one (a Config as JSON or a mapping), else from the run's manifest
@@ -224,29 +224,37 @@ def _build_policy(ckpt: PolicyCheckpoint):
 
 # ---------------------------------------------------------------------- acting
 class PolicyController:
-    """``controller(world) -> actions [B*N]``: one forward over the world's observations (greedy: argmax,
-    else sampled from the controller's own generator). Stateless across steps and episodes."""
+    """``controller(world) -> actions [B*N]``: one forward over the observations of the agents still under way
+    (greedy: argmax, else sampled from the controller's own generator). Stateless across steps and episodes.
+
+    Agents resting on their goal get no forward: the world ignores their action, and the draws taken are the
+    same B*N as for a forward over every agent, so the acting agents get the same actions (up to the
+    rounding of a smaller batch). ``infer_resting=True`` runs the forward over every agent (the code before;
+    ``mapper-pbt bench eval`` times the two side by side)."""
 
     def __init__(self, policy: Any, seed: int = 0, greedy: bool = True,
-                 checkpoint: PolicyCheckpoint | None = None) -> None:
+                 checkpoint: PolicyCheckpoint | None = None, infer_resting: bool = False) -> None:
         self.policy = policy
         self.greedy = bool(greedy)
         self.rng = action_rng(seed)
         self.checkpoint = checkpoint
+        self.infer_resting = bool(infer_resting)
 
     def reseed(self, seed: int) -> None:
         self.rng = action_rng(seed)
 
     def __call__(self, world) -> np.ndarray:
-        actions, _ = self.policy.act(world.images, world.vectors, self.rng, greedy=self.greedy)
+        rows = None if self.infer_resting else ~world.agent_done.reshape(-1)
+        actions, _ = self.policy.act(world.images, world.vectors, self.rng, greedy=self.greedy, rows=rows)
         return actions
 
     act = __call__
 
 
 def policy_controller(path: str | Path | PolicyCheckpoint, env_config: EnvConfig, seed: int = 0,
-                      greedy: bool = True) -> PolicyController:
+                      greedy: bool = True, infer_resting: bool = False) -> PolicyController:
     """A controller acting with the policy of ``path`` (a member file or a run directory) in worlds of
     ``env_config``; :class:`PolicyError` first when it cannot run them (:func:`check_compatible`)."""
     ckpt = check_compatible(path, env_config)
-    return PolicyController(_build_policy(ckpt), seed=seed, greedy=greedy, checkpoint=ckpt)
+    return PolicyController(_build_policy(ckpt), seed=seed, greedy=greedy, checkpoint=ckpt,
+                            infer_resting=infer_resting)
