@@ -326,6 +326,12 @@ class A2CConfig(_Section):
     entropy_coef: float = Field(0.01, ge=0.0, description="Entropy bonus weight (the code: 0.01).")
     value_coef: float = Field(0.5, ge=0.0, description="Value-loss weight (standard A2C; the code's 0.001 is an "
                               "option).")
+    critic_warmup_updates: int = Field(0, ge=0, le=10**7, description="A learner's first N updates train the "
+                                       "value head alone (loss (R - V)^2, every other weight untouched), so a "
+                                       "policy started from another task's weights (--init-from) meets "
+                                       "advantages from values fitted to the new task. Counted per learner "
+                                       "from its fresh start (a resume or a weight copy carries the count on). "
+                                       "0 (default): none, as the paper.")
     # max_grad_norm, normalize_advantage, reward_scale: defaults from STABLE_RECIPE, stated once above.
     max_grad_norm: float | None = Field(STABLE_RECIPE["max_grad_norm"], gt=0.0, description="Gradient clipping; "
                                         "None disables it. 5 trims rare spikes; at 0.5 (a common A2C value) the "

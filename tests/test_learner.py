@@ -426,3 +426,31 @@ def test_act_on_rows_gives_those_rows_the_full_calls_actions_and_takes_the_same_
     assert (none == 0).all()
     with pytest.raises(LearnerError, match=r"rows: expected a bool mask of shape \(7,\)"):
         policy.act(images, vectors, np.random.default_rng(5), rows=np.ones(6, dtype=bool))
+
+
+def test_critic_warmup_trains_the_value_head_alone_then_everything():
+    rng = np.random.default_rng(3)
+    batches = [make_batch(rng) for _ in range(3)]
+    learner = A2CLearner(MODEL, A2CConfig(bf16=False, critic_warmup_updates=2), SHAPE, seed=0)
+    plain = A2CLearner(MODEL, A2CConfig(bf16=False), SHAPE, seed=0)
+    start = learner.get_weights()
+    critic = {name for name in start if name.startswith("value_head.")}
+    assert critic and critic != set(start)
+    for batch in batches[:2]:
+        assert learner.critic_warmup
+        stats = learner.update(clone(batch))
+        assert not stats["skipped"]
+        now = learner.get_weights()
+        assert all(np.array_equal(now[k], start[k]) for k in start if k not in critic)  # the policy is untouched
+    assert any(not np.array_equal(now[k], start[k]) for k in critic)  # ... and the critic moved
+    # The warm-up's loss is the squared error alone: its gradient on the critic is that of (R - V)^2.
+    loss, terms = plain.losses(clone(batches[0]), critic_only=True)
+    assert float(loss.detach()) == pytest.approx(float(terms["value_loss"]))
+    assert not learner.critic_warmup
+    learner.update(clone(batches[2]))
+    after = learner.get_weights()
+    assert any(not np.array_equal(after[k], now[k]) for k in after if k not in critic)  # then all of it learns
+    # The count travels with the learner's state: a resumed learner does not warm up again.
+    resumed = A2CLearner(MODEL, A2CConfig(bf16=False, critic_warmup_updates=2), SHAPE, seed=1)
+    resumed.load_state_dict(learner.state_dict())
+    assert not resumed.critic_warmup

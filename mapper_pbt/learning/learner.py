@@ -331,8 +331,14 @@ class A2CLearner:
         return nstep_returns(rewards, batch.dones | ~next_active, self._bootstrap_values(batch),
                              self.a2c_cfg.gamma)
 
-    def losses(self, batch: RolloutBatch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """The total loss (with graph) and its detached terms; exposed for tests. Needs >= 1 active sample."""
+    @property
+    def critic_warmup(self) -> bool:
+        """Whether the next update trains the value head alone (``a2c.critic_warmup_updates``)."""
+        return self.updates < self.a2c_cfg.critic_warmup_updates
+
+    def losses(self, batch: RolloutBatch, critic_only: bool = False) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The total loss (with graph) and its detached terms; exposed for tests. Needs >= 1 active sample.
+        ``critic_only``: the loss is the value term alone, unweighted (the critic warm-up)."""
         returns = self.compute_returns(batch)
         flat = np.flatnonzero(batch.active.reshape(-1))
         images = batch.images.reshape(-1, *batch.images.shape[2:])[flat]
@@ -350,7 +356,10 @@ class A2CLearner:
             advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
         policy_loss = -(log_probs.gather(1, actions[:, None]).squeeze(1) * advantage).mean()
         value_loss = (target - values).pow(2).mean()
-        loss = policy_loss + self.a2c_cfg.value_coef * value_loss - self.a2c_cfg.entropy_coef * entropy
+        if critic_only:
+            loss = value_loss
+        else:
+            loss = policy_loss + self.a2c_cfg.value_coef * value_loss - self.a2c_cfg.entropy_coef * entropy
         terms = {"policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy,
                  "return_mean": target.mean(), "value_mean": values.mean()}
         return loss, {k: v.detach() for k, v in terms.items()}
@@ -367,9 +376,15 @@ class A2CLearner:
         if samples == 0:
             return self._stats({}, float("nan"), 0, start, skipped=True)
         self.model.train()
-        loss, terms = self.losses(batch)
+        warmup = self.critic_warmup
+        loss, terms = self.losses(batch, critic_only=warmup)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        if warmup:  # the value head alone: Adam leaves a parameter without a gradient (and its moments) as is
+            critic = {id(p) for p in self.model.value_head.parameters()}
+            for parameter in self.model.parameters():
+                if id(parameter) not in critic:
+                    parameter.grad = None
         parameters = [p for p in self.model.parameters() if p.grad is not None]
         if self.a2c_cfg.max_grad_norm is not None:
             grad_norm = torch.nn.utils.clip_grad_norm_(parameters, self.a2c_cfg.max_grad_norm)
