@@ -234,18 +234,19 @@ def bench_eval(method: str, world: dict[str, Any], episodes: int, repeats: int, 
     forward over every agent (``infer_resting``, the code before), alternated ``repeats`` times after a
     warm-up of both: agent-steps per CPU-second (controller plus world), CPU-time medians and their ratio,
     and whether the two played the same episodes."""
+    from .errors import ConfigError
+
+    for flag, value in (("--episodes", episodes), ("--repeats", repeats)):
+        if value < 1:
+            raise ConfigError(f"{flag} {value}: expected an integer >= 1")
     import dataclasses
 
     import torch
 
     from .config import EnvConfig, validate
-    from .errors import ConfigError
     from .evaluation.episode import play
     from .learning.policy_io import policy_controller, training_env
 
-    for flag, value in (("--episodes", episodes), ("--repeats", repeats)):
-        if value < 1:
-            raise ConfigError(f"{flag} {value}: expected an integer >= 1")
     torch.set_num_threads(1)
     trained = training_env(method)
     tree = {**trained.model_dump(), "world": {**trained.world.model_dump(), "map_pool": None,

@@ -35,8 +35,13 @@ def test_bench_eval_times_the_shipped_policy_both_ways_on_the_same_episodes():
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["same_episodes"] is True and result["success_rate"] > 0  # agents reach goals and rest
     assert result["resting_skipped"]["median"] > 0 and result["full_forward"]["median"] > 0
-    bad = cli("bench", "eval", "--episodes", "0", check=False)
-    assert bad.returncode == 2 and bad.stderr.strip() == "error: --episodes 0: expected an integer >= 1"
+
+
+def test_bench_eval_refuses_a_bad_count_in_one_line(capsys):
+    from mapper_pbt import cli as command
+
+    assert command.main(["bench", "eval", "--episodes", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --episodes 0: expected an integer >= 1"
 
 
 def test_render_writes_an_animated_gif(tmp_path):
