@@ -245,10 +245,11 @@ def test_check_names_the_pool_entry_that_cannot_be_loaded_or_hold_the_task():
         check_config(crowded)
 
 
-def test_map_seeds_drawn_in_training_never_meet_an_evaluation_suites():
+@pytest.mark.parametrize("preset", ["general.yaml", "general_stage1.yaml"])
+def test_map_seeds_drawn_in_training_never_meet_an_evaluation_suites(preset):
     """Every map seed a training world draws per episode has bit 45 and never bit 46, every per-world map seed
     (a training world seed) neither; every map seed of the generated-layouts suite has bit 46. Checked on the
-    real seed tree of jobs/general.yaml (every member's worlds, their first 200 episodes) against every episode
+    real seed tree of jobs/general.yaml and general_stage1.yaml (every member's worlds, their first 200 episodes) against every episode
     of jobs/eval/generated.yaml, generator by generator."""
     from mapper_pbt.evaluation.suite import load_suite
 
@@ -262,7 +263,7 @@ def test_map_seeds_drawn_in_training_never_meet_an_evaluation_suites():
             evaluation.setdefault(kind, set()).add(seed)
             # an evaluation world drawing per episode stays in the evaluation domain
             assert seeds.episode_map(seed, 0, 3)[1] & seeds.EVAL_SEED_DOMAIN
-    config = load_config(ROOT / "jobs" / "general.yaml")
+    config = load_config(ROOT / "jobs" / preset)
     training: dict[str, set[int]] = {}
     for index in range(len(config.curriculum)):
         world = config.stage_env(index).world
