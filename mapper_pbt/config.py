@@ -296,6 +296,11 @@ class ModelConfig(_Section):
     head_hidden: int = Field(32, ge=1, description="Hidden width of the policy and value heads.")
     activation: Literal["relu", "linear"] = Field("relu", description="Between convolutions; 'linear' copies "
                                                   "the code's missing nonlinearity (a bug).")
+    mask_blocked_moves: bool = Field(False, description="Beyond the paper: moves the agent's own view shows to "
+                                     "be blocked by a static obstacle or the map's edge (channel 0 = -1 at the "
+                                     "cell entered, or for a diagonal at either cell it passes, as the world's "
+                                     "rule without corner cutting) get probability 0 in acting and in the loss. "
+                                     "False (default): the paper's network, which learns to avoid them.")
 
     @model_validator(mode="after")
     def _check(self) -> ModelConfig:
@@ -489,6 +494,12 @@ class Config(_Section):
             if index < len(self.curriculum) - 1 and stage.generations is None and stage.success_threshold is None:
                 raise ValueError(f"curriculum[{index}] ({stage.name}) never ends: set generations or "
                                  "success_threshold")
+        if self.model.mask_blocked_moves:
+            for index, stage in enumerate(self.curriculum):
+                if self.stage_env(index).world.corner_cutting:
+                    raise ValueError(f"model.mask_blocked_moves = true masks diagonals past a static obstacle, "
+                                     f"but curriculum[{index}] ({stage.name}) has world.corner_cutting = true; "
+                                     "expected corner_cutting false (the default) with the mask")
         pop = self.population
         if self.run.algorithm == "a3c" and pop.size != 1:
             raise ValueError(f"population.size = {pop.size}: run.algorithm 'a3c' trains one shared network; "

@@ -207,3 +207,10 @@ def test_table_ii_and_the_stable_recipe_are_stated_once():
     assert {name: RewardConfig.model_fields[name].default for name in PAPER_REWARD} == PAPER_REWARD
     assert {name: A2CConfig.model_fields[name].default for name in STABLE_RECIPE} == STABLE_RECIPE
     assert RewardConfig(preset="paper") == RewardConfig() and A2CConfig(recipe="stable") == A2CConfig()
+
+
+def test_the_move_mask_refuses_a_world_with_corner_cutting():
+    with pytest.raises(ConfigError, match=r"model.mask_blocked_moves = true .* curriculum\[0\] \(.*\) has "
+                                          r"world.corner_cutting = true"):
+        load_config(None, ["model.mask_blocked_moves=true", "env.world.corner_cutting=true"])
+    assert load_config(None, ["model.mask_blocked_moves=true"]).model.mask_blocked_moves

@@ -454,3 +454,23 @@ def test_critic_warmup_trains_the_value_head_alone_then_everything():
     resumed = A2CLearner(MODEL, A2CConfig(bf16=False, critic_warmup_updates=2), SHAPE, seed=1)
     resumed.load_state_dict(learner.state_dict())
     assert not resumed.critic_warmup
+
+
+def test_masked_moves_are_never_sampled_and_the_update_stays_finite():
+    from mapper_pbt.learning.model import MASKED_LOGIT
+
+    rng = np.random.default_rng(5)
+    learner = A2CLearner(ModelConfig(mask_blocked_moves=True), A2CConfig(bf16=False), SHAPE, seed=0)
+    batch = make_batch(rng, horizon=4, batch=64)
+    images = batch.images.reshape(-1, *SHAPE)
+    images[:, 0, 6:9, 6:9] = np.where(rng.random((len(images), 3, 3)) < 0.4, -1.0, 1.0)
+    images[:, 0, 7, 7] = 0.5  # the agent itself
+    logits, _ = learner.policy._forward(images, batch.vectors.reshape(-1, 3))
+    blocked = logits == MASKED_LOGIT
+    assert blocked.any() and not blocked[:, 0].any()
+    for _ in range(20):
+        actions, _ = learner.policy.act(images, batch.vectors.reshape(-1, 3), rng)
+        assert not blocked[np.arange(len(actions)), actions].any()
+    batch.actions[:] = learner.policy.act(images, batch.vectors.reshape(-1, 3), rng)[0].reshape(batch.actions.shape)
+    stats = learner.update(batch)
+    assert not stats["skipped"] and np.isfinite([stats["policy_loss"], stats["entropy"]]).all()

@@ -88,3 +88,39 @@ def test_channels_last_gives_the_same_outputs():
         got = model(image.contiguous(memory_format=torch.channels_last), vector)
     torch.testing.assert_close(got[0], expected[0], atol=1e-5, rtol=1e-4)
     torch.testing.assert_close(got[1], expected[1], atol=1e-5, rtol=1e-4)
+
+
+def test_masked_moves_are_exactly_those_the_worlds_move_rule_blocks():
+    # The oracle: the world's one move rule (planners.astar.move_cost, no corner cutting) on the 3 x 3 cells
+    # around the agent, for every one of the 2^8 obstacle patterns; the masked network's other logits are the
+    # unmasked network's.
+    import itertools
+
+    import numpy as np
+
+    from mapper_pbt.learning.model import MASKED_LOGIT
+    from mapper_pbt.world.actions import ACTION_DELTAS
+    from mapper_pbt.world.planners.astar import move_cost
+
+    torch.manual_seed(0)
+    plain = ActorCritic(ModelConfig())
+    masked = ActorCritic(ModelConfig(mask_blocked_moves=True))
+    masked.load_state_dict(plain.state_dict())
+    patterns = [p for p in itertools.product((False, True), repeat=9) if not p[4]]  # the agent's cell is free
+    images = torch.rand(len(patterns), 3, 15, 15) * 2.0 - 0.5  # channel 0 elsewhere: any value but -1
+    expected = np.zeros((len(patterns), 9), dtype=bool)
+    for k, pattern in enumerate(patterns):
+        cells = np.array(pattern).reshape(3, 3)
+        images[k, 0, 6:9, 6:9] = torch.from_numpy(np.where(cells, -1.0, 1.0))
+        cost = np.where(cells, np.inf, 1.0)
+        for action, (dr, dc) in enumerate(ACTION_DELTAS):
+            expected[k, action] = action != 0 and not move_cost(cost, 1, 1, int(dr), int(dc), 1.0, False) < np.inf
+    vectors = torch.randn(len(patterns), 3)
+    with torch.no_grad():
+        (logits, values), (free, free_values) = masked(images, vectors), plain(images, vectors)
+    blocked = (logits == MASKED_LOGIT).numpy()
+    np.testing.assert_array_equal(blocked, expected)
+    assert torch.equal(logits[~torch.from_numpy(expected)], free[~torch.from_numpy(expected)])
+    assert torch.equal(values, free_values)
+    assert expected.any(axis=0)[1:].all() and not expected[:, 0].any()  # every move is blocked somewhere
+    assert "move_selector" not in masked.state_dict()  # weights are interchangeable with the paper's network

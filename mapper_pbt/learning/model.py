@@ -58,6 +58,12 @@ class ActorCritic(nn.Module):
         self.image_shape = tuple(int(s) for s in image_shape)
         self.vector_dim = int(vector_dim)
         self.num_actions = int(num_actions)
+        self.mask_blocked_moves = bool(model_cfg.mask_blocked_moves)
+        if self.mask_blocked_moves and (self.num_actions != NUM_ACTIONS or min(self.image_shape[1:]) < 3):
+            raise ModelError(f"model.mask_blocked_moves = true needs the {NUM_ACTIONS} grid actions and a view of "
+                             f"at least 3 x 3; got {self.num_actions} actions, image {self.image_shape}")
+        # not a parameter and not in the state dict: weights of masked and unmasked networks are interchangeable
+        self.register_buffer("move_selector", blocked_move_selector(), persistent=False)
 
         layers: list[nn.Module] = []
         in_channels = self.image_shape[0]
@@ -107,7 +113,38 @@ class ActorCritic(nn.Module):
         """``image [B, *image_shape]``, ``vector [B, vector_dim]`` -> ``(logits [B, A], value [B])``."""
         features = self.image_fc(self.conv(image).flatten(1))
         joint = self.shared(torch.cat((features, self.vector_fc(vector)), dim=1))
-        return self.policy_head(joint), self.value_head(joint).squeeze(-1)
+        logits = self.policy_head(joint)
+        if self.mask_blocked_moves:
+            logits = logits.masked_fill(self.blocked_moves(image), MASKED_LOGIT)
+        return logits, self.value_head(joint).squeeze(-1)
+
+    def blocked_moves(self, image: torch.Tensor) -> torch.Tensor:
+        """``[B, A]`` bool: the moves the image's channel 0 shows blocked by a static obstacle or the map's edge
+        (value -1 in the 3 x 3 cells around the agent at the centre; ``blocked_move_selector``)."""
+        rows, cols = self.image_shape[1] // 2, self.image_shape[2] // 2
+        around = image[:, 0, rows - 1:rows + 2, cols - 1:cols + 2].float() < -0.5
+        return (around.reshape(-1, 9).float() @ self.move_selector.T) > 0.0
+
+
+#: A logit no action can come back from (finite, so that log-probabilities and the entropy stay finite in fp32
+#: and bf16; exp(-1e4) is 0 in both).
+MASKED_LOGIT = -1.0e4
+
+
+def blocked_move_selector(num_actions: int = NUM_ACTIONS) -> torch.Tensor:
+    """``[A, 9]`` float: row a marks the cells of the 3 x 3 neighbourhood (row-major) any of which, if a static
+    obstacle, blocks action a: the cell entered and, for a diagonal, the two it passes (no corner cutting,
+    the world's rule: ``planners.astar.corners_allow``). Waiting is never blocked."""
+    from ..world.actions import ACTION_DELTAS
+
+    selector = torch.zeros(num_actions, 9)
+    for action, (dr, dc) in enumerate(ACTION_DELTAS[:num_actions].tolist()):
+        if dr == 0 and dc == 0:
+            continue
+        cells = [(dr, dc)] + ([(dr, 0), (0, dc)] if dr and dc else [])
+        for r, c in cells:
+            selector[action, (1 + r) * 3 + (1 + c)] = 1.0
+    return selector
 
 
 def count_parameters(model: nn.Module, trainable_only: bool = True) -> int:

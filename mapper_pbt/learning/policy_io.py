@@ -203,6 +203,9 @@ def check_compatible(spec: str | Path | PolicyCheckpoint, env_config: EnvConfig)
         differences.insert(0, f"image {trained_image} (needed: {needed_image})")
     if ckpt.vector_dim != 3:
         differences.append(f"vector size {ckpt.vector_dim} (needed: 3)")
+    if ckpt.config.model.mask_blocked_moves and env_config.world.corner_cutting:
+        differences.append("model.mask_blocked_moves, which masks diagonals past static obstacles (needed: "
+                           "world.corner_cutting false)")
     if differences:
         raise PolicyError(f"policy {ckpt.describe()} cannot run this setting: it was trained with "
                           + "; ".join(differences))
