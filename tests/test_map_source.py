@@ -249,8 +249,8 @@ def test_check_names_the_pool_entry_that_cannot_be_loaded_or_hold_the_task():
 def test_map_seeds_drawn_in_training_never_meet_an_evaluation_suites(preset):
     """Every map seed a training world draws per episode has bit 45 and never bit 46, every per-world map seed
     (a training world seed) neither; every map seed of the generated-layouts suite has bit 46. Checked on the
-    real seed tree of jobs/general.yaml and general_stage1.yaml (every member's worlds, their first 200 episodes) against every episode
-    of jobs/eval/generated.yaml, generator by generator."""
+    real seed tree of jobs/general.yaml and general_stage1.yaml (every member's worlds, their first 200
+    episodes) against every episode of jobs/eval/generated.yaml, generator by generator."""
     from mapper_pbt.evaluation.suite import load_suite
 
     suite = load_suite(ROOT / "jobs" / "eval" / "generated.yaml")
