@@ -35,7 +35,7 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--suite", required=True, help="suite YAML (see jobs/eval/)")
     p.add_argument("--method", action="append", required=True,
                    help="'lra_star', 'random', a shipped policy (mapper, mapper-no-traj, mapper-no-guid, "
-                        "primal-star), a checkpoint file or run directory, or NAME=SPEC (repeatable)")
+                        "primal-star, mapper-general), a checkpoint file or run directory, or NAME=SPEC (repeatable)")
     p.add_argument("--output", default="results", help="results directory or object-store URI (s3://...)")
     p.add_argument("--run-id", help="run id of this evaluation")
     p.add_argument("--address", help="Ray cluster address (default: RAY_ADDRESS, else an embedded local Ray)")
@@ -117,7 +117,7 @@ def _add_policy(sub: argparse._SubParsersAction) -> None:
                         "policies/<name>/ (weights.pt + manifest.json)")
     e.add_argument("run_dir", help="a run directory or a member checkpoint file")
     e.add_argument("--name", required=True, help="policy name: mapper, mapper-no-traj, mapper-no-guid, "
-                   "primal-star, or another")
+                   "primal-star, mapper-general, or another")
     e.add_argument("--to", help="policies directory (default: $MAPPER_PBT_POLICIES, else the checkout's policies/)")
     e.add_argument("--force", action="store_true", help="replace an existing policies/<name>/")
     lst = psub.add_parser("list", help="the shipped policies and whether each is present")

@@ -8,8 +8,9 @@ Layout (one directory per policy, a few MB in all)::
     policies/<name>/manifest.json    how it was trained: config, git revision, seeds, generation, member,
                                      agent-steps, wall time, machine, where the run's weights came from
 
-The names of the paper's methods are reserved (:data:`SHIPPED`: ``mapper``, ``mapper-no-traj``,
-``mapper-no-guid``, ``primal-star``); any other ``policies/<name>/`` holding both files is found too.
+The names of the paper's methods and of this project's generalising policy are reserved (:data:`SHIPPED`:
+``mapper``, ``mapper-no-traj``, ``mapper-no-guid``, ``primal-star``, ``mapper-general``); any other
+``policies/<name>/`` holding both files is found too.
 
 Where ``policies/`` is (:func:`policies_root`): ``$MAPPER_PBT_POLICIES`` when set, else the ``policies/``
 directory beside the package, i.e. the source checkout that ``pip install -e .`` (``make setup``) installs.
@@ -54,10 +55,12 @@ SHIPPED: dict[str, str] = {
     "mapper-no-traj": "MAPPER w/o traj: jobs/ablation_no_traj.yaml, then jobs/ablation_no_traj_stage2.yaml",
     "mapper-no-guid": "MAPPER w/o guid: jobs/ablation_no_guid.yaml, then jobs/ablation_no_guid_stage2.yaml",
     "primal-star": "PRIMAL*: jobs/primal_star.yaml, then jobs/primal_star_stage2.yaml",
+    "mapper-general": "MAPPER for new layouts (beyond the paper): jobs/general.yaml --init-from mapper with "
+                      "carrot guidance and masked blocked moves (docs/experiments/general.md)",
 }
 #: The paper's column of each shipped name (``mapper-pbt report`` labels other policies by their config).
 METHODS = {"mapper": "MAPPER", "mapper-no-traj": "MAPPER w/o traj", "mapper-no-guid": "MAPPER w/o guid",
-           "primal-star": "PRIMAL*"}
+           "primal-star": "PRIMAL*", "mapper-general": "MAPPER-general"}
 WEIGHTS_FILE = "weights.pt"
 MANIFEST_FILE = "manifest.json"
 MANIFEST_VERSION = 1
