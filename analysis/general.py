@@ -1,6 +1,7 @@
 """Compact results and figure of the drawn-layout training runs (issue 12, docs/experiments/general.md).
 
     python analysis/general.py RUNS_DIR [RUN ...]   # compact RUNS_DIR/RUN (default: every run) into general.parquet
+                                                    # (the rows of runs not named here are kept)
     python analysis/general.py --redraw             # docs/experiments/general.png and general_summary.md from it
 
 One row per (run, complete generation, map family): the mean success rate, static-obstacle collisions per agent and
@@ -88,6 +89,9 @@ def main() -> None:
         names = args.runs or sorted(p.name for p in args.runs_dir.iterdir() if (p / "episodes").is_dir())
         frames = [compact_run(args.runs_dir / name) for name in names]
         table = pd.concat([f for f in frames if not f.empty], ignore_index=True)
+        if COMPACT.exists():  # runs compacted before (another machine, a directory since removed) keep their rows
+            kept = pd.read_parquet(COMPACT)
+            table = pd.concat([kept[~kept.run.isin(set(table.run))], table], ignore_index=True)
         table.to_parquet(COMPACT, index=False)
         print(f"{COMPACT}: {len(table)} rows from {len(frames)} runs")
     if args.redraw or args.runs_dir is None:

@@ -298,3 +298,17 @@ def test_resume_continues_a_run_directory_copied_to_another_place(shipped, ray_h
     budget = manifest["budget"]
     assert budget["generations"] == 3 and len(budget["sessions"]) == 2 and budget["sessions"][1]["resumed"]
     assert budget["agent_steps"] > manifest_of(source)["budget"]["agent_steps"]
+
+
+def test_the_shipped_mapper_general_is_mappers_policy_with_carrot_guidance_and_masked_moves():
+    # What docs/experiments/general.md says it is: mapper's policy weights bit for bit (only the value head
+    # was trained), acting with the authors' code's carrot guidance and with blocked moves masked.
+    repo = Path(__file__).resolve().parent.parent / "policies"
+    general = policies.load_policy_checkpoint(repo / "mapper-general")
+    paper = policies.load_policy_checkpoint(repo / "mapper")
+    assert general.config.env.guidance.mode == "carrot" and general.config.model.mask_blocked_moves
+    assert paper.config.env.guidance.mode == "waypoints" and not paper.config.model.mask_blocked_moves
+    differ = {k for k in paper.weights if not np.array_equal(paper.weights[k], general.weights[k])}
+    assert differ and all(k.startswith("value_head.") for k in differ)
+    manifest = policies.read_manifest(repo / "mapper-general")
+    assert manifest["method"] == "MAPPER-general" and manifest["source"]["init_from"]["name"] == "mapper"
