@@ -2,10 +2,13 @@
 # drawn per episode: warehouse shelf rows, uniform random maps and rooms joined by doors of 20-40 cells a
 # side, and the paper's 32x32 map, with about the paper's stage-2 crowd. Trained from a policy that has
 # learnt the paper's two stages, so that stage 1 (20_20, 4 agents) is not repeated here:
-#   mapper-pbt train jobs/general.yaml --init-from mapper --run-id general       # the shipped policy
-#   mapper-pbt train jobs/stage1.yaml --run-id s1 && \
-#       mapper-pbt train jobs/general.yaml --init-from results/s1                # from scratch
+#   mapper-pbt train jobs/general.yaml --init-from mapper --run-id general       # fine-tune the shipped mapper
+#   mapper-pbt train jobs/general_stage1.yaml --run-id g1 && \
+#       mapper-pbt train jobs/general.yaml --init-from results/g1                # from scratch, drawn layouts
 #   mapper-pbt policy export results/general --name mapper-general
+# The shipped policies/mapper-general is one generation of this stage with --set env.guidance.mode=carrot
+# --set model.mask_blocked_moves=true --set a2c.critic_warmup_updates=100000 --set run.max_generations=1: its
+# policy is mapper's (fine-tuning lowered training success; docs/experiments/general.md).
 #   mapper-pbt eval --suite jobs/eval/generated.yaml --method mapper --method mapper-general --method lra_star
 # One stage, not stage 1 + this one in a file: a2c settings hold for a whole run, and from trained weights
 # the value weight must be the code's 0.001 (docs/experiments/stage2.md), stage 1 from scratch needs 0.5.

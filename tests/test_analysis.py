@@ -229,6 +229,14 @@ def test_method_label_from_a_jobs_config(config, label):
     assert frames.method_label(json.loads(load_config(ROOT / config).model_dump_json())) == label
 
 
+def test_a_policy_acting_with_carrot_guidance_or_masked_moves_is_not_the_papers_mapper():
+    shipped = json.loads((ROOT / "policies" / "mapper-general" / "manifest.json").read_text())["config"]
+    assert frames.method_label(shipped) == "MAPPER-general"
+    for override in ("env.guidance.mode=carrot", "model.mask_blocked_moves=true"):
+        config = json.loads(load_config(ROOT / "jobs" / "stage2.yaml", [override]).model_dump_json())
+        assert frames.method_label(config) == "MAPPER-general", override
+
+
 def test_generation_table_and_curve_stats(tmp_path):
     synthetic_run(tmp_path / "a", "a", str(ROOT / "jobs/ablation_no_guid.yaml"), generations=2, members=3, k=2)
     episodes, selection = results.read(tmp_path / "a", "episodes"), results.read(tmp_path / "a", "selection")

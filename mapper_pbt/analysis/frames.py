@@ -62,12 +62,17 @@ def map_size(name: str) -> str | None:
 # ---------------------------------------------------------------------- methods and runs
 def method_label(config: Mapping[str, Any] | None) -> str:
     """The paper's name for the method a training config trains: 'PRIMAL*' (run.algorithm a3c), 'MAPPER w/o
-    traj' (no trajectory channel), 'MAPPER w/o guid' (no guidance), both, or 'MAPPER'."""
+    traj' (no trajectory channel), 'MAPPER w/o guid' (no guidance), both, or 'MAPPER'; 'MAPPER-general' (not
+    one of the paper's columns) for a policy acting with carrot guidance or masked moves."""
     if not config:
         return "unknown"
     if (config.get("run") or {}).get("algorithm") == "a3c":
         return "PRIMAL*"
     env = config.get("env") or {}
+    guidance = env.get("guidance") or {}
+    if (config.get("model") or {}).get("mask_blocked_moves") or (
+            guidance.get("enabled", True) and guidance.get("mode", "waypoints") != "waypoints"):
+        return "MAPPER-general"
     without = [name for name, on in (("traj", (env.get("observation") or {}).get("trajectory", True)),
                                      ("guid", (env.get("guidance") or {}).get("enabled", True))) if not on]
     return "MAPPER" + (f" w/o {', '.join(without)}" if without else "")
