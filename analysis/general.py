@@ -32,7 +32,8 @@ def compact_run(run_dir: Path) -> pd.DataFrame:
     updates = updates[updates.generation.isin(complete)]
     if episodes.empty:
         return pd.DataFrame()
-    episodes = episodes.assign(family=episodes["map"].astype(str).str.split("?").str[0],
+    maps = episodes["map"].astype(object).where(episodes["map"].notna(), "unknown").astype(str)
+    episodes = episodes.assign(family=maps.str.split("?").str[0],
                                static_per_agent=episodes.collisions_static / episodes.num_agents)
     rows = (episodes.groupby(["generation", "family"])
             .agg(success=("success_rate", "mean"), static_per_agent=("static_per_agent", "mean"),
@@ -44,6 +45,21 @@ def compact_run(run_dir: Path) -> pd.DataFrame:
     rows = rows.merge(totals, on="generation").merge(steps, on="generation", how="left")
     rows = rows.merge(entropy, on="generation", how="left")
     return rows.assign(run=run_dir.name)
+
+
+def compact(runs_dir: Path, names: list[str] | None = None, compact_path: Path = COMPACT) -> pd.DataFrame:
+    """Compact the runs ``names`` under ``runs_dir`` (default: every run there) into ``compact_path``; the rows of
+    runs compacted before and not named here (another machine, a directory since removed) are kept, and a run
+    compacted again replaces its own rows."""
+    names = names or sorted(p.name for p in runs_dir.iterdir() if (p / "episodes").is_dir())
+    frames = [compact_run(runs_dir / name) for name in names]
+    table = pd.concat([f for f in frames if not f.empty], ignore_index=True)
+    if compact_path.exists():
+        kept = pd.read_parquet(compact_path)
+        table = pd.concat([kept[~kept.run.isin(set(table.run))], table], ignore_index=True)
+    compact_path.parent.mkdir(parents=True, exist_ok=True)
+    table.to_parquet(compact_path, index=False)
+    return table
 
 
 def redraw() -> None:
@@ -86,14 +102,8 @@ def main() -> None:
     parser.add_argument("--redraw", action="store_true")
     args = parser.parse_args()
     if args.runs_dir is not None:
-        names = args.runs or sorted(p.name for p in args.runs_dir.iterdir() if (p / "episodes").is_dir())
-        frames = [compact_run(args.runs_dir / name) for name in names]
-        table = pd.concat([f for f in frames if not f.empty], ignore_index=True)
-        if COMPACT.exists():  # runs compacted before (another machine, a directory since removed) keep their rows
-            kept = pd.read_parquet(COMPACT)
-            table = pd.concat([kept[~kept.run.isin(set(table.run))], table], ignore_index=True)
-        table.to_parquet(COMPACT, index=False)
-        print(f"{COMPACT}: {len(table)} rows from {len(frames)} runs")
+        table = compact(args.runs_dir, args.runs)
+        print(f"{COMPACT}: {len(table)} rows, {table.run.nunique()} runs")
     if args.redraw or args.runs_dir is None:
         redraw()
 

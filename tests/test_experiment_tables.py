@@ -56,3 +56,20 @@ def test_precision_is_what_the_learner_ran_in(asked, native, expected):
     manifest = pd.DataFrame([{"config_json": json.dumps({"a2c": {"bf16": asked}}),
                               "budget_json": json.dumps({"sessions": sessions})}])
     assert _experiments()._precision(manifest) == expected
+
+
+def test_the_drawn_layout_table_keeps_other_runs_rows_and_replaces_a_runs_own(tmp_path):
+    spec = importlib.util.spec_from_file_location("general", ROOT / "analysis" / "general.py")
+    general = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(general)
+    table = tmp_path / "general.parquet"
+    synthetic_run(tmp_path / "a" / "general-s0", "general-s0", "jobs/stage1.yaml", generations=3)
+    synthetic_run(tmp_path / "b" / "general-cm-s0", "general-cm-s0", "jobs/stage1.yaml", generations=2)
+    general.compact(tmp_path / "a", compact_path=table)
+    frame = general.compact(tmp_path / "b", compact_path=table)
+    assert frame.drop_duplicates(["run", "generation"]).groupby("run").size().to_dict() == {
+        "general-s0": 3, "general-cm-s0": 2}
+    synthetic_run(tmp_path / "c" / "general-cm-s0", "general-cm-s0", "jobs/stage1.yaml", generations=4)
+    frame = general.compact(tmp_path / "c", compact_path=table)
+    assert frame.drop_duplicates(["run", "generation"]).groupby("run").size().to_dict() == {
+        "general-s0": 3, "general-cm-s0": 4}
