@@ -36,8 +36,8 @@ FIGURES: dict[str, dict[str, str]] = {
     "recipe": {"shared-evo": "shared-evo", "shared-evo-bf16": "shared-evo", "self-evo": "self-evo",
                "shared-noevo": "shared-noevo", "self-noevo": "self-noevo", "shared-paper": "shared-paper"},
     "precision": {"shared-evo": "shared-evo", "shared-evo-bf16": "shared-evo"},
-    "fig3": {"shared-evo": "MAPPER", "shared-evo-bf16": "MAPPER", "no-traj": "MAPPER w/o traj", "no-guid": "MAPPER w/o guid",
-             "primal-star": "PRIMAL*"},
+    "fig3": {"shared-evo": "MAPPER", "shared-evo-bf16": "MAPPER", "no-traj": "MAPPER w/o traj",
+             "no-guid": "MAPPER w/o guid", "primal-star": "PRIMAL*"},
 }
 
 
