@@ -74,7 +74,7 @@ def method_label(config: Mapping[str, Any] | None) -> str:
             guidance.get("enabled", True) and guidance.get("mode", "waypoints") != "waypoints"):
         return "MAPPER-general"
     without = [name for name, on in (("traj", (env.get("observation") or {}).get("trajectory", True)),
-                                     ("guid", (env.get("guidance") or {}).get("enabled", True))) if not on]
+                                     ("guid", guidance.get("enabled", True))) if not on]
     return "MAPPER" + (f" w/o {', '.join(without)}" if without else "")
 
 
