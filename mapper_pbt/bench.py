@@ -243,15 +243,11 @@ def bench_eval(method: str, world: dict[str, Any], episodes: int, repeats: int, 
 
     import torch
 
-    from .config import EnvConfig, validate
     from .evaluation.episode import play
     from .learning.policy_io import policy_controller, training_env
 
     torch.set_num_threads(1)
-    trained = training_env(method)
-    tree = {**trained.model_dump(), "world": {**trained.world.model_dump(), "map_pool": None,
-                                              "map_draw": "per_world", **world}}
-    env = validate(EnvConfig, tree, "bench eval world options")
+    env = training_env(method, world=world, where="bench eval world options")
     paths = {"resting_skipped": False, "full_forward": True}
     controllers = {name: policy_controller(method, env, greedy=greedy, infer_resting=full)
                    for name, full in paths.items()}

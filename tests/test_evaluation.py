@@ -327,9 +327,8 @@ def test_resting_agents_get_no_forward_in_eval_and_the_episodes_are_the_same(gre
     from mapper_pbt.learning.policy_io import policy_controller, training_env
 
     shipped = ROOT / "policies" / "mapper"
-    env = training_env(shipped)
-    env = env.model_copy(update={"world": env.world.model_copy(update={
-        "map": "20_20", "num_agents": 8, "num_dynamic": 4, "goal_range": 6, "time_limit": 40})})
+    env = training_env(shipped, world={"map": "20_20", "num_agents": 8, "num_dynamic": 4, "goal_range": 6,
+                                       "time_limit": 40})
     played, forwards = {}, {}
     for infer_resting in (False, True):
         controller = policy_controller(shipped, env, greedy=greedy, infer_resting=infer_resting)

@@ -312,3 +312,30 @@ def test_the_shipped_mapper_general_is_mappers_policy_with_carrot_guidance_and_m
     assert differ and all(k.startswith("value_head.") for k in differ)
     manifest = policies.read_manifest(repo / "mapper-general")
     assert manifest["method"] == "MAPPER-general" and manifest["source"]["init_from"]["name"] == "mapper"
+
+
+def test_training_env_plays_a_policy_in_another_world_and_keeps_how_it_sees():
+    # A policy trained on maps drawn from a pool: one map given replaces the pool; the observation, guidance
+    # and reward stay the policy's own unless replaced, and a bad field is one line naming it.
+    import dataclasses
+
+    from mapper_pbt.errors import ConfigError
+    from mapper_pbt.learning.policy_io import training_env
+
+    general = load_checkpoint(ROOT / "policies" / "mapper-general")
+    world = general.config.env.world.model_copy(update={"map_pool": ("20_20", "32_32"), "map_draw": "per_episode"})
+    pooled = dataclasses.replace(general, config=general.config.model_copy(update={
+        "env": general.config.env.model_copy(update={"world": world})}))
+    trained = training_env(pooled)
+    assert trained.world.map_pool == ("20_20", "32_32") and trained.guidance.mode == "carrot"
+    env = training_env(pooled, world={"map": "20_20", "num_agents": 6})
+    assert (env.world.map, env.world.map_pool, env.world.map_draw, env.world.num_agents) == (
+        "20_20", None, "per_world", 6)
+    assert env.world.num_dynamic == trained.world.num_dynamic
+    assert (env.observation, env.guidance, env.reward) == (trained.observation, trained.guidance, trained.reward)
+    crowd = training_env(pooled, world={"num_agents": 3})
+    assert crowd.world.map_pool == trained.world.map_pool and crowd.world.num_agents == 3
+    near = training_env(pooled, guidance={"carrot_lookahead": 1})
+    assert near.guidance.carrot_lookahead == 1 and near.guidance.mode == "carrot" and near.world == trained.world
+    with pytest.raises(ConfigError, match=r"probe.*num_agents"):
+        training_env(pooled, world={"map": "20_20", "num_agents": 0}, where="probe")

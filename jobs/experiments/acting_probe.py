@@ -22,9 +22,8 @@ import pandas as pd
 import torch
 
 from mapper_pbt import seeds
-from mapper_pbt.config import EnvConfig, validate
 from mapper_pbt.evaluation.episode import play
-from mapper_pbt.learning.policy_io import load_checkpoint, policy_controller
+from mapper_pbt.learning.policy_io import load_checkpoint, policy_controller, training_env
 
 KINDS = {
     "warehouse": ("generate:warehouse?height=41&width=57&seed={seed}", 30, 20),
@@ -58,13 +57,9 @@ def main() -> None:
             for kind, (spec, agents, dynamic) in KINDS.items():
                 start = time.perf_counter()
                 for k in range(args.maps):
-                    env = source.config.env
-                    tree = {**env.model_dump(),
-                            "world": {**env.world.model_dump(), "map_pool": None, "map_draw": "per_world",
-                                      "map": spec.format(seed=seeds.MAP_SEED_DOMAIN | (1000 + k)),
-                                      "num_agents": agents, "num_dynamic": dynamic, "goal_range": None},
-                            "guidance": {**env.guidance.model_dump(), **GUIDANCE[name]}}
-                    env = validate(EnvConfig, tree, "acting probe")
+                    world = {"map": spec.format(seed=seeds.MAP_SEED_DOMAIN | (1000 + k)), "num_agents": agents,
+                             "num_dynamic": dynamic, "goal_range": None}
+                    env = training_env(source, world=world, guidance=GUIDANCE[name], where="acting probe")
                     controller = policy_controller(ckpt, env, greedy=False)
                     controller.reseed(k)
                     m = play(env, controller, seeds.MAP_SEED_DOMAIN | (5000 + k)).metrics

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Config, EnvConfig, load_stored
+from ..config import Config, EnvConfig, load_stored, validate
 from ..errors import MapperError
 from ..results import tables as results
 from ..results.storage import Location, RemotePath, location
@@ -174,10 +174,25 @@ def load_checkpoint(spec: str | Path) -> PolicyCheckpoint:
                             _model_weights(state, path))
 
 
-def training_env(spec: str | Path | PolicyCheckpoint) -> EnvConfig:
-    """The environment configuration the policy was trained with (its run's ``env``)."""
+def training_env(spec: str | Path | PolicyCheckpoint, *, world: Mapping[str, Any] | None = None,
+                 guidance: Mapping[str, Any] | None = None, where: str = "world options") -> EnvConfig:
+    """The environment configuration the policy was trained with (its run's ``env``), with ``world`` and
+    ``guidance`` fields replaced where given: the policy's observation layout and reward, in another world.
+
+    A ``map`` in ``world`` is played alone: it replaces any pool the training drew from (``map_pool`` none,
+    ``map_draw: per_world``). The result is validated; a bad field is a :class:`ConfigError` that names it,
+    prefixed with ``where``."""
     ckpt = spec if isinstance(spec, PolicyCheckpoint) else load_checkpoint(spec)
-    return ckpt.config.env
+    env = ckpt.config.env
+    if not world and not guidance:
+        return env
+    tree = env.model_dump()
+    if world:
+        single = {"map_pool": None, "map_draw": "per_world"} if "map" in world else {}
+        tree["world"] = {**tree["world"], **single, **world}
+    if guidance:
+        tree["guidance"] = {**tree["guidance"], **guidance}
+    return validate(EnvConfig, tree, where)
 
 
 # ---------------------------------------------------------------------- compatibility
