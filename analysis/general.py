@@ -2,7 +2,8 @@
 
     python analysis/general.py RUNS_DIR [RUN ...]   # compact RUNS_DIR/RUN (default: every run) into general.parquet
                                                     # (the rows of runs not named here are kept)
-    python analysis/general.py --redraw             # docs/experiments/general.png and general_summary.md from it
+    python analysis/general.py --redraw             # docs/experiments/general.png, general_arms.png and
+                                                    # general_summary.md from it
 
 One row per (run, complete generation, map family): the mean success rate, static-obstacle collisions per agent and
 return of the generation's episodes on that family (the family is a map's identity up to its `?`: `32_32`,
@@ -62,6 +63,42 @@ def compact(runs_dir: Path, names: list[str] | None = None, compact_path: Path =
     return table
 
 
+#: Issue 12's two arms on the drawn-layout stage (jobs/general.yaml, carrot guidance, masked moves): from the
+#: paper's curriculum (the shipped `mapper`), and instead of it (jobs/general_stage1.yaml from scratch, run g1-cm-s0).
+ARMS = {"after the paper's curriculum (init: mapper)": "general-cm-s0",
+        "instead of it (init: drawn-layout stage 1)": "general-scratch-cm-s0"}
+
+
+def blocks(table: pd.DataFrame, run: str, size: int = 13) -> pd.DataFrame:
+    """``run``'s generations in consecutive blocks of ``size``: the mean over the block's generations of the
+    success on all episodes and per map family, the return and the entropy, and the agent-steps at its end."""
+    own = table[table.run == run]
+    if own.empty:
+        return pd.DataFrame()
+    block = own.generation // size
+    per_family = own.assign(block=block).pivot_table(index="block", columns="family", values="success",
+                                                     aggfunc="mean")
+    per_family.columns = [c.removeprefix("generate:") for c in per_family.columns]
+    overall = own.drop_duplicates("generation").assign(block=lambda f: f.generation // size)
+    summary = overall.groupby("block").agg(first=("generation", "min"), last=("generation", "max"),
+                                           agent_steps=("agent_steps", "max"), all=("success_all", "mean"))
+    weighted = own.assign(block=block, w=own.ret * own.episodes)
+    ret = weighted.groupby("block").w.sum() / weighted.groupby("block").episodes.sum()
+    entropy = overall.groupby("block").entropy.mean()
+    return summary.join(per_family).assign(ret=ret, entropy=entropy).reset_index(drop=True)
+
+
+def blocks_markdown(frame: pd.DataFrame) -> list[str]:
+    families = [c for c in frame.columns if c not in ("first", "last", "agent_steps", "all", "ret", "entropy")]
+    lines = ["| generations | agent-steps (end) | all | " + " | ".join(families) + " | return | entropy |",
+             "| --- | --- | --- | " + " | ".join("---" for _ in families) + " | --- | --- |"]
+    for row in frame.to_dict("records"):
+        cells = " | ".join(f"{row[f]:.3f}" if pd.notna(row[f]) else "-" for f in families)
+        lines.append(f"| {row['first']}-{row['last']} | {row['agent_steps'] / 1e6:.2f} M | {row['all']:.3f} | "
+                     f"{cells} | {row['ret']:.1f} | {row['entropy']:.2f} |")
+    return lines
+
+
 def redraw() -> None:
     import matplotlib
 
@@ -91,6 +128,22 @@ def redraw() -> None:
         first, last = overall.iloc[0], overall.iloc[-1]
         lines.append(f"| {run} | {len(overall)} | {last.agent_steps:,.0f} | {first.success_all:.3f} | "
                      f"{last.success_all:.3f} | {first.entropy:.2f} / {last.entropy:.2f} |")
+    arms = {label: run for label, run in ARMS.items() if run in runs}
+    if arms:
+        fig, ax = plt.subplots(figsize=(6.5, 4))
+        for label, run in arms.items():
+            overall = table[table.run == run].drop_duplicates("generation").sort_values("generation")
+            smooth = overall.success_all.rolling(5, min_periods=1).mean()
+            ax.plot(overall.agent_steps / 1e6, smooth, label=f"{label}: {run}")
+        ax.set_xlabel("agent-steps on drawn layouts (millions)")
+        ax.set_ylabel("training success (5-generation mean)")
+        ax.set_title("jobs/general.yaml, carrot guidance, masked moves")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(OUT / "general_arms.png", dpi=110)
+    for run in runs:
+        lines += ["", f"### {run}: blocks of 13 generations", "", *blocks_markdown(blocks(table, run))]
     (OUT / "general_summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -73,3 +73,28 @@ def test_the_drawn_layout_table_keeps_other_runs_rows_and_replaces_a_runs_own(tm
     frame = general.compact(tmp_path / "c", compact_path=table)
     assert frame.drop_duplicates(["run", "generation"]).groupby("run").size().to_dict() == {
         "general-s0": 3, "general-cm-s0": 4}
+
+
+def test_the_drawn_layout_blocks_are_the_means_a_reader_would_compute():
+    # An oracle by hand: two families, two generations in a block of two, one generation in the next block.
+    spec = importlib.util.spec_from_file_location("general", ROOT / "analysis" / "general.py")
+    general = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(general)
+    rows = [  # generation, family, success, ret, episodes, success_all, agent_steps, entropy
+        (0, "32_32", 1.0, -10.0, 1, 0.5, 100, 1.0), (0, "generate:rooms", 0.0, -40.0, 3, 0.5, 100, 1.0),
+        (1, "32_32", 0.8, -20.0, 2, 0.7, 250, 0.8), (1, "generate:rooms", 0.6, -30.0, 2, 0.7, 250, 0.8),
+        (2, "32_32", 0.9, -5.0, 4, 0.9, 400, 0.5)]
+    table = pd.DataFrame(rows, columns=["generation", "family", "success", "ret", "episodes", "success_all",
+                                        "agent_steps", "entropy"]).assign(run="r")
+    frame = general.blocks(table, "r", size=2)
+    assert frame["first"].tolist() == [0, 2] and frame["last"].tolist() == [1, 2]
+    assert frame.agent_steps.tolist() == [250, 400]
+    assert frame["all"].tolist() == pytest.approx([0.6, 0.9])
+    assert frame["32_32"].tolist() == pytest.approx([0.9, 0.9])
+    assert frame["rooms"].iloc[0] == pytest.approx(0.3) and pd.isna(frame["rooms"].iloc[1])
+    assert frame.ret.tolist() == pytest.approx([(-10 - 120 - 40 - 60) / 8, -5.0])  # a mean over episodes
+    assert frame.entropy.tolist() == pytest.approx([0.9, 0.5])
+    lines = general.blocks_markdown(frame)
+    assert lines[0].startswith("| generations | agent-steps (end) | all | 32_32 | rooms |")
+    assert lines[2] == "| 0-1 | 0.00 M | 0.600 | 0.900 | 0.300 | -28.8 | 0.90 |"
+    assert lines[3].endswith("| 0.900 | - | -5.0 | 0.50 |")
