@@ -62,3 +62,49 @@ def test_coordinator_reports_the_alert_in_the_progress_line_and_the_alerts_table
     assert set(alerts.member_id) <= {1, -1} and 1 in set(alerts.member_id)
     assert (alerts.return_change > 0).all() and (alerts.success_change < -0.05).all()
     assert len(alerts[alerts.member_id == 1]) == 1  # once per window, not every generation
+
+
+class BothHack(Hacker):
+    """Every member's return climbs while its success falls from generation 4 on."""
+
+    def run_generation(self, generation, stage_index, wall_time_s=0.0):
+        hacking = generation >= 4
+        ret = 10.0 + (generation if hacking else 0.0)
+        success = 0.8 - (0.05 * (generation - 3) if hacking else 0.0)
+        return {"member_id": self.member_id, "accumulated_return": ret, "mean_return": ret,
+                "mean_success": success, "env_steps": 100, "stopped": False}
+
+
+class OneHacks(Hacker):
+    """Member 1's return climbs while its success falls; member 0's success rises as fast: the population's
+    mean success holds."""
+
+    def run_generation(self, generation, stage_index, wall_time_s=0.0):
+        change = 0.03 * max(generation - 3, 0)
+        ret = 10.0 + (generation if self.member_id == 1 else 0.0)
+        success = 0.8 - change if self.member_id == 1 else 0.6 + change
+        return {"member_id": self.member_id, "accumulated_return": ret, "mean_return": ret,
+                "mean_success": success, "env_steps": 100, "stopped": False}
+
+
+def test_stop_on_alert_ends_the_run_at_the_population_alert_and_keeps_its_checkpoints(tmp_path):
+    def run(root, hacker, stop):
+        config = load_config(None, ["population.size=2", "run.alert_window=6", "evolution.enabled=false",
+                                    f"run.stop_on_alert={stop}", "run.max_generations=12"])
+        coordinator = Coordinator(config, root, "run", 0, members={i: LocalHandle(hacker(i, root)) for i in (0, 1)})
+        lines = []
+        while not coordinator.done:
+            lines.append(coordinator.step()["progress"])
+        return coordinator, lines
+
+    stopped, lines = run(tmp_path / "stop", BothHack, True)
+    alerts = results.read(tmp_path / "stop", "alerts")
+    first = int(alerts[alerts.member_id == -1].generation.min())
+    assert stopped.generation == first + 1 and len(lines) == first + 1  # ended after the alerting generation
+    assert stopped.done_reason.startswith("run.stop_on_alert: reward hacking? population: return +")
+    assert checkpoint.latest_complete(tmp_path / "stop") == first
+    # Off (the default), or with one member hacking and the population's success holding, it goes on.
+    assert run(tmp_path / "off", BothHack, False)[0].generation == 12
+    one, _ = run(tmp_path / "one", OneHacks, True)
+    assert one.generation == 12 and "max_generations" in one.done_reason
+    assert set(results.read(tmp_path / "one", "alerts").member_id) == {1}

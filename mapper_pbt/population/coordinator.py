@@ -397,6 +397,9 @@ class Coordinator:
         wall_s = time.perf_counter() - start
         self.elapsed_s += wall_s
         self._check_limits()
+        population_alert = next((a for a in alerts if a.member_id < 0), None)
+        if population_alert is not None and self.config.run.stop_on_alert and not self.done:
+            self.done, self.done_reason = True, f"run.stop_on_alert: {population_alert.message}"
         if saved:
             checkpoint.save_coordinator(self.run_dir, generation, self.state())
             checkpoint.mark_complete(self.run_dir, generation, sorted(saved))
