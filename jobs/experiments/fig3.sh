@@ -12,27 +12,34 @@ OUT=${1:-/work/runs/recipe}
 BUDGET=${2:-1500000}
 source jobs/experiments/common.sh
 mkdir -p "$OUT"
-# name | preset
+# name | preset | the shipped policy its stage 2 makes (paper_policies.sh)
 VARIANTS=(
-  "shared-evo|jobs/stage1.yaml"
-  "no-traj|jobs/ablation_no_traj.yaml"
-  "no-guid|jobs/ablation_no_guid.yaml"
-  "primal-star|jobs/primal_star.yaml"
+  "shared-evo|jobs/stage1.yaml|mapper"
+  "no-traj|jobs/ablation_no_traj.yaml|mapper-no-traj"
+  "no-guid|jobs/ablation_no_guid.yaml|mapper-no-guid"
+  "primal-star|jobs/primal_star.yaml|primal-star"
 )
+# Seed 0 of each arm is paper_policies.sh's stage 1 (same preset, seed and budget): once completed it is exported
+# to policies/stage1/<policy>-s1 (about 0.5 MB; commit it), where that script's stage 2 starts from it.
+keep() {  # run_dir policy
+  [[ $(run_status "$1") == completed && ! -f policies/stage1/$2-s1/weights.pt ]] || return 0
+  $BIN policy export "$1" --name "$2-s1" --to policies/stage1
+}
 SEEDS=${SEEDS:-"0 1 2"}
 ONLY=${ONLY:-.}
 for seed in $SEEDS; do
   for entry in "${VARIANTS[@]}"; do
-    name=${entry%%|*}; preset=${entry#*|}
+    IFS='|' read -r name preset policy <<< "$entry"
     run="$name-s$seed"
     [[ $run =~ $ONLY ]] || continue
     status=$(run_status "$OUT/$run")
-    if [[ $status == completed ]]; then echo "skip $run (completed)"; continue; fi
+    if [[ $status == completed ]]; then echo "skip $run (completed)"; [[ $seed == 0 ]] && keep "$OUT/$run" "$policy"; continue; fi
     mode=(--run-id "$run"); [[ -d $OUT/$run ]] && mode=(--resume "$run")
     echo "$(date -u +%FT%TZ) start $run ($status)"
     $BIN train "$preset" --output "$OUT" "${mode[@]}" --quiet \
       --set run.seed=$seed --set run.max_agent_steps=$BUDGET --set run.max_wall_time_s=null \
       > "$OUT/$run.log" 2>&1
     echo "$(date -u +%FT%TZ) end $run rc=$?"
+    [[ $seed == 0 ]] && keep "$OUT/$run" "$policy"
   done
 done

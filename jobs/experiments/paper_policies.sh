@@ -5,7 +5,8 @@
 # Steps: mapper, no-traj, no-guid, primal-star (train + export), table1, goal-range (evaluate what is
 # exported), pack (compact eval rows into docs/results/ and redraw docs/results.md). Without steps: all.
 # Every training step resumes an interrupted run (--resume) and skips a completed one, so the script can be
-# started again after a stop, here or on another machine with RUNS_DIR copied over.
+# started again after a stop, here or on another machine with RUNS_DIR copied over; a stage 1 exported to
+# policies/stage1/ (and committed) is not trained again where RUNS_DIR lacks it.
 # Budgets: STAGE1_STEPS agent-steps for stage 1 (the Fig. 3 / recipe budget), STAGE2_S seconds of stage 2.
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -28,12 +29,18 @@ train() {  # run_id preset [overrides...]
 }
 
 two_stages() {  # name stage1_preset stage2_preset
-  local name=$1 s1=$2 s2=$3
-  train "$name-s1" "$s1" --set run.seed=0 --set run.max_agent_steps="$STAGE1_STEPS" --set run.max_wall_time_s=null
+  # A completed stage 1 is exported to policies/stage1/<name>-s1 (weights and manifest, about 0.5 MB): commit it,
+  # and stage 2 starts from it in a later session on a machine that does not have RUNS_DIR.
+  local name=$1 s1=$2 s2=$3 kept=policies/stage1/$name-s1
+  if [[ -d $OUT/$name-s1 || ! -f $kept/weights.pt ]]; then
+    train "$name-s1" "$s1" --set run.seed=0 --set run.max_agent_steps="$STAGE1_STEPS" --set run.max_wall_time_s=null
+    [[ $(run_status "$OUT/$name-s1") == completed ]] || return 1
+    $BIN policy export "$OUT/$name-s1" --name "$name-s1" --to policies/stage1 --force
+  fi
   if [[ -d $OUT/$name-s2 ]]; then
     train "$name-s2" "$s2" --set run.seed=0 --set run.max_wall_time_s="$STAGE2_S"
   else
-    train "$name-s2" "$s2" --init-from "$OUT/$name-s1" --set run.seed=0 --set run.max_wall_time_s="$STAGE2_S"
+    train "$name-s2" "$s2" --init-from "$kept" --set run.seed=0 --set run.max_wall_time_s="$STAGE2_S"
   fi
   $BIN policy export "$OUT/$name-s2" --name "$name" --force
 }
