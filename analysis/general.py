@@ -63,10 +63,14 @@ def compact(runs_dir: Path, names: list[str] | None = None, compact_path: Path =
     return table
 
 
-#: Issue 12's two arms on the drawn-layout stage (jobs/general.yaml, carrot guidance, masked moves): from the
-#: paper's curriculum (the shipped `mapper`), and instead of it (jobs/general_stage1.yaml from scratch, run g1-cm-s0).
-ARMS = {"after the paper's curriculum (init: mapper)": "general-cm-s0",
-        "instead of it (init: drawn-layout stage 1)": "general-scratch-cm-s0"}
+#: Issue 12's question, "after the paper's curriculum or instead of it", in two panels (general_arms.png). Left,
+#: stage 1 at the paper's budget: the paper's 20_20 (the recipe experiment's runs, recipe.parquet) against drawn
+#: layouts from scratch (jobs/general_stage1.yaml). Right, the drawn-layout stage after the curriculum
+#: (jobs/general.yaml --init-from mapper, carrot guidance, masked moves): the paper's collision penalty, and the
+#: authors' code's -0.25 for agents and dynamic obstacles.
+STAGE1_PAPER = "shared-evo"            # recipe.parquet's variant: jobs/stage1.yaml, the paper presets' scheme
+STAGE1_DRAWN = {"drawn layouts, carrot + mask": "g1-cm-s0"}
+AFTER = {"collision -5 (paper)": "general-cm-s0", "agent/dynamic collision -0.25 (code)": "general-cmc-s0"}
 
 
 def blocks(table: pd.DataFrame, run: str, size: int = 13) -> pd.DataFrame:
@@ -128,20 +132,29 @@ def redraw() -> None:
         first, last = overall.iloc[0], overall.iloc[-1]
         lines.append(f"| {run} | {len(overall)} | {last.agent_steps:,.0f} | {first.success_all:.3f} | "
                      f"{last.success_all:.3f} | {first.entropy:.2f} / {last.entropy:.2f} |")
-    arms = {label: run for label, run in ARMS.items() if run in runs}
-    if arms:
-        fig, ax = plt.subplots(figsize=(6.5, 4))
-        for label, run in arms.items():
-            overall = table[table.run == run].drop_duplicates("generation").sort_values("generation")
-            smooth = overall.success_all.rolling(5, min_periods=1).mean()
-            ax.plot(overall.agent_steps / 1e6, smooth, label=f"{label}: {run}")
-        ax.set_xlabel("agent-steps on drawn layouts (millions)")
-        ax.set_ylabel("training success (5-generation mean)")
-        ax.set_title("jobs/general.yaml, carrot guidance, masked moves")
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4))
+    recipe = OUT / "recipe.parquet"
+    if recipe.exists():
+        paper = pd.read_parquet(recipe)
+        for run, rows in paper[paper.variant == STAGE1_PAPER].groupby("run"):
+            left.plot(rows.agent_steps / 1e6, rows.success.rolling(5, min_periods=1).mean(), color="tab:blue",
+                      alpha=0.6, label=f"20_20 (paper): {run}")
+    for label, run in {**STAGE1_DRAWN, **AFTER}.items():
+        if run not in runs:
+            continue
+        overall = table[table.run == run].drop_duplicates("generation").sort_values("generation")
+        ax = left if label in STAGE1_DRAWN else right
+        ax.plot(overall.agent_steps / 1e6, overall.success_all.rolling(5, min_periods=1).mean(), lw=2,
+                label=f"{label}: {run}")
+    left.set_title("stage 1 from scratch, 1.5 M agent-steps")
+    right.set_title("drawn-layout stage after the curriculum (init: mapper)")
+    for ax in (left, right):
+        ax.set_xlabel("agent-steps (millions)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(OUT / "general_arms.png", dpi=110)
+    left.set_ylabel("training success (5-generation mean)")
+    fig.tight_layout()
+    fig.savefig(OUT / "general_arms.png", dpi=110)
     for run in runs:
         lines += ["", f"### {run}: blocks of 13 generations", "", *blocks_markdown(blocks(table, run))]
     (OUT / "general_summary.md").write_text("\n".join(lines) + "\n")
