@@ -400,18 +400,40 @@ def make_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | N
     return summary, jobs
 
 
+def _acting_key(frame: pd.DataFrame) -> pd.Series:
+    """How a row's method acted ('sampled', 'greedy'), '' for a planner (no acting)."""
+    acting = frame["acting"] if "acting" in frame.columns else pd.Series("", index=frame.index)
+    return acting.astype(object).where(acting.notna(), "").astype(str)
+
+
 def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str]) -> list[Path]:
     """Copy the ``eval`` rows under ``source`` (an eval run directory, or a directory of them) into
     ``out_root/<suite>/eval/``: one Parquet file per setting (the compact form ``make results`` reads and the
-    repository keeps, e.g. ``docs/results/table1/``). A suite already there is replaced."""
+    repository keeps, e.g. ``docs/results/table1/``). Into a suite packed before, a method (with its way of
+    acting) in ``source`` replaces all of its rows there; the others' rows stay, so evaluations made in several
+    sittings (one method each, or sampled then greedy) add up. An episode twice in ``source`` (the same method,
+    acting, setting and episode in two runs) is a :class:`ReportError`, and nothing is written."""
     runs = [r for r in find_runs(source) if "eval" in r.tables]
     frame = read_runs(runs, "eval")
     if not len(frame):
         raise ReportError(f"--pack: no eval rows under {str(source)!r}; expected eval run directories")
+    episode = ["method", "acting", "setting", "episode"]
+    keyed = frame.assign(acting=_acting_key(frame))
+    twice = keyed[keyed.duplicated(["suite", *episode], keep=False)]
+    if len(twice):
+        first = twice.iloc[0]
+        raise ReportError(f"--pack: suite {first['suite']!r}, method {first['method']!r} "
+                          f"({first['acting'] or 'no acting'}), setting {first['setting']!r}, episode "
+                          f"{first['episode']} is in {str(source)!r} more than once (runs "
+                          f"{sorted(set(twice.run_id.astype(str)))}); expected each episode once")
     written = []
     for suite, rows in frame.groupby("suite", sort=True):
         target = Path(out_root) / slug(str(suite))
         if (target / "eval").is_dir():
+            old = results.read(target, "eval")
+            methods = set(zip(rows["method"], _acting_key(rows), strict=True))
+            keep = [pair not in methods for pair in zip(old["method"], _acting_key(old), strict=True)]
+            rows = pd.concat([old[keep], rows], ignore_index=True)
             shutil.rmtree(target / "eval")
         columns = [c for c in results.EVAL.column_names if c in rows.columns and c != "run_id"]
         records = [{k: (None if pd.isna(v) else v) for k, v in row.items()}

@@ -203,3 +203,54 @@ def test_a_compacted_file_rewritten_after_the_listing_is_caught(tmp_path):
     part.write_bytes(data)  # the compaction's delete has not happened yet
     assert results._read_twice(listing) and results._changed(run_dir / "episodes", listing)
     assert len(results.read(run_dir, "episodes")) == 4 + 2  # each row once
+
+
+def _eval_run(root, run_id, rows):
+    with results.ResultWriter(root / run_id, run_id, "eval") as writer:
+        writer.append("eval", rows)
+    return root / run_id
+
+
+def _row(method, acting, setting, episode, success=1.0):
+    return {"method": method, "acting": acting, "suite": "table1", "setting": setting, "map": "20_20",
+            "num_agents": 4, "num_dynamic": 2, "seed": 100 + episode, "episode": episode, "success_rate": success,
+            "all_success": success == 1.0, "collision_rate": 0.0, "collisions_static": 0, "collisions_agent": 0,
+            "collisions_dynamic": 0, "makespan": 30, "sum_of_costs": 90.0, "extra_time_ratio": 0.1,
+            "step_time_ms": 1.0, "status": "ok", "error": None}
+
+
+def test_pack_adds_up_sittings_a_method_replaces_its_own_rows_and_an_episode_twice_is_refused(tmp_path):
+    from mapper_pbt.report import ReportError, pack_eval
+
+    packed = tmp_path / "docs"
+    key = ["method", "acting", "setting", "episode"]
+
+    def rows_of():
+        frame = results.read(packed / "table1", "eval")
+        frame["acting"] = frame["acting"].astype(object).where(frame["acting"].notna(), "-")
+        return sorted(tuple(r) for r in frame[[*key, "success_rate"]].itertuples(index=False))
+
+    # Sitting 1: mapper sampled and LRA*, 2 episodes. Sitting 2: mapper greedy. Both stay.
+    pack_eval(_eval_run(tmp_path / "a", "t1-sampled", [
+        *(_row("mapper", "sampled", "s", e, 0.5) for e in (0, 1)), *(_row("lra_star", None, "s", e) for e in (0, 1))]),
+        packed)
+    pack_eval(_eval_run(tmp_path / "b", "t1-greedy", [_row("mapper", "greedy", "s", e, 0.25) for e in (0, 1)]),
+              packed)
+    assert rows_of() == sorted([("mapper", "sampled", "s", 0, 0.5), ("mapper", "sampled", "s", 1, 0.5),
+                                ("lra_star", "-", "s", 0, 1.0), ("lra_star", "-", "s", 1, 1.0),
+                                ("mapper", "greedy", "s", 0, 0.25), ("mapper", "greedy", "s", 1, 0.25)])
+    # Sitting 3: mapper sampled again with 3 episodes: its rows are replaced (not 2 + 3), the others stay.
+    pack_eval(_eval_run(tmp_path / "c", "t1-more", [_row("mapper", "sampled", "s", e, 0.75) for e in range(3)]),
+              packed)
+    after = rows_of()
+    assert [r for r in after if r[:2] == ("mapper", "sampled")] == [("mapper", "sampled", "s", e, 0.75)
+                                                                     for e in range(3)]
+    assert len(after) == 3 + 2 + 2
+    # Two runs in one source holding the same episode: refused, one line, and the packed rows are untouched.
+    source = tmp_path / "d"
+    _eval_run(source, "x", [_row("lra_star", None, "s", 0)])
+    _eval_run(source, "y", [_row("lra_star", None, "s", 0)])
+    with pytest.raises(ReportError, match=r"method 'lra_star' \(no acting\), setting 's', episode 0 .* more than "
+                                          r"once \(runs \['x', 'y'\]\)"):
+        pack_eval(source, packed)
+    assert rows_of() == after
