@@ -434,12 +434,20 @@ def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str]) 
             methods = set(zip(rows["method"], _acting_key(rows), strict=True))
             keep = [pair not in methods for pair in zip(old["method"], _acting_key(old), strict=True)]
             rows = pd.concat([old[keep], rows], ignore_index=True)
-            shutil.rmtree(target / "eval")
         columns = [c for c in results.EVAL.column_names if c in rows.columns and c != "run_id"]
         records = [{k: (None if pd.isna(v) else v) for k, v in row.items()}
                    for row in rows[columns].astype(object).to_dict("records")]
-        with results.ResultWriter(target, slug(str(suite)), "packed", flush_rows=10**9) as writer:
-            writer.append("eval", records)
+        # Written beside the suite first, then swapped in: a failed write leaves the packed rows as they were.
+        target.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}-packing-", dir=target.parent))
+        try:
+            with results.ResultWriter(staging, slug(str(suite)), "packed", flush_rows=10**9) as writer:
+                writer.append("eval", records)
+            if (target / "eval").is_dir():
+                shutil.rmtree(target / "eval")
+            (staging / "eval").rename(target / "eval")
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
         written.append(target)
     return written
 

@@ -5,8 +5,10 @@ and reading a run while its driver compacts it. Real files on local disk and on 
 
 from __future__ import annotations
 
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import pytest
 from servers import exported, moto_s3
@@ -254,3 +256,26 @@ def test_pack_adds_up_sittings_a_method_replaces_its_own_rows_and_an_episode_twi
                                           r"once \(runs \['x', 'y'\]\)"):
         pack_eval(source, packed)
     assert rows_of() == after
+
+
+def test_a_pack_that_cannot_be_written_leaves_the_packed_rows_as_they_were():
+    # A real full disk (a small tmpfs): the first pack fits, the second does not; its rows were to replace
+    # LRA*'s, and they must not have been deleted first.
+    import secrets
+
+    from faults import tmpfs
+
+    from mapper_pbt.report import pack_eval
+
+    with tmpfs("160k") as disk, tempfile.TemporaryDirectory() as scratch:
+        packed = disk / "docs"
+        pack_eval(_eval_run(Path(scratch) / "a", "small", [_row("lra_star", None, "s", e) for e in range(2)]),
+                  packed)
+        before = results.read(packed / "table1", "eval")
+        big = [{**_row("lra_star", None, "s", e), "map": secrets.token_hex(64)} for e in range(4000)]
+        with pytest.raises(Exception):  # noqa: B017 - whatever the full disk raises, the rows stay
+            pack_eval(_eval_run(Path(scratch) / "b", "big", big), packed)
+        after = results.read(packed / "table1", "eval")
+        assert after.sort_values("episode").reset_index(drop=True).equals(
+            before.sort_values("episode").reset_index(drop=True))
+        assert [p.name for p in packed.iterdir()] == ["table1"]  # no staging directory left behind
