@@ -79,15 +79,14 @@ def blocks(table: pd.DataFrame, run: str, size: int = 13) -> pd.DataFrame:
     own = table[table.run == run]
     if own.empty:
         return pd.DataFrame()
-    block = own.generation // size
-    per_family = own.assign(block=block).pivot_table(index="block", columns="family", values="success",
-                                                     aggfunc="mean")
+    own = own.assign(block=own.generation // size, weighted_ret=own.ret * own.episodes)
+    per_family = own.pivot_table(index="block", columns="family", values="success", aggfunc="mean")
     per_family.columns = [c.removeprefix("generate:") for c in per_family.columns]
-    overall = own.drop_duplicates("generation").assign(block=lambda f: f.generation // size)
+    overall = own.drop_duplicates("generation")
     summary = overall.groupby("block").agg(first=("generation", "min"), last=("generation", "max"),
                                            agent_steps=("agent_steps", "max"), all=("success_all", "mean"))
-    weighted = own.assign(block=block, w=own.ret * own.episodes)
-    ret = weighted.groupby("block").w.sum() / weighted.groupby("block").episodes.sum()
+    by_block = own.groupby("block")
+    ret = by_block.weighted_ret.sum() / by_block.episodes.sum()
     entropy = overall.groupby("block").entropy.mean()
     return summary.join(per_family).assign(ret=ret, entropy=entropy).reset_index(drop=True)
 
