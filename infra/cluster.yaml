@@ -81,6 +81,8 @@ head_setup_commands:
 worker_setup_commands: []
 
 head_start_ray_commands:
+  # `ray stop` ends every Ray process on the machine: right here, on a node the autoscaler dedicates to this
+  # cluster; never on a shared machine (stop a head you started there by its process id).
   - ray stop
   - >-
     ulimit -n 65536;

@@ -78,6 +78,7 @@ spec:
                 - name: OMP_NUM_THREADS
                   value: "1"
               lifecycle:
+                # `ray stop` ends every Ray process in this container, which holds only this Ray node.
                 preStop:
                   exec:
                     command: ["/bin/sh", "-c", "ray stop"]
