@@ -159,14 +159,27 @@ def test_act_samples_by_default_from_its_seed_and_greedy_is_the_argmax(policies_
 
 
 # ---------------------------------------------------------------------- eval, render and the Table I report
+_EVALUATED: dict[Path, tuple[list[str], tuple[int, int]]] = {}
+
+
+def evaluate_tiny(base: Path) -> tuple[list[str], tuple[int, int]]:
+    """The tiny suite evaluated into `base/eval/t1`, mapper sampled beside LRA*, then mapper greedy: once per
+    module, by whichever test asks first (so each test also runs alone). The eval command and the two exit codes."""
+    if base not in _EVALUATED:
+        suite = base / "tiny.yaml"
+        suite.write_text(SUITE)
+        common = ["eval", "--suite", str(suite), "--output", str(base / "eval"), "--run-id", "t1", "--workers", "0"]
+        codes = (cli.main([*common, "--method", "mapper", "--method", "lra_star"]),
+                 cli.main([*common, "--method", "mapper", "--greedy"]))
+        _EVALUATED[base] = (common, codes)
+    return _EVALUATED[base]
+
+
 def test_eval_by_name_samples_by_default_and_greedy_rows_join_them(policies_env, capsys):
     base, _, _ = policies_env
-    suite = base / "tiny.yaml"
-    suite.write_text(SUITE)
     out = base / "eval"
-    common = ["eval", "--suite", str(suite), "--output", str(out), "--run-id", "t1", "--workers", "0"]
-    assert cli.main([*common, "--method", "mapper", "--method", "lra_star"]) == 0
-    assert cli.main([*common, "--method", "mapper", "--greedy"]) == 0
+    common, codes = evaluate_tiny(base)
+    assert codes == (0, 0)
     capsys.readouterr()
     assert cli.main([*common, "--method", "mapper", "--greedy"]) == 2  # those rows are there already
     assert "already holds eval rows" in capsys.readouterr().err
@@ -197,8 +210,7 @@ def test_eval_by_name_samples_by_default_and_greedy_rows_join_them(policies_env,
 
 def test_make_results_regenerates_the_markdown_from_packed_rows(policies_env, tmp_path):
     base, _, _ = policies_env
-    if not (base / "eval" / "t1").is_dir():
-        pytest.skip("needs the rows of test_eval_by_name_samples_by_default_and_greedy_rows_join_them")
+    assert evaluate_tiny(base)[1] == (0, 0)
     packed = tmp_path / "docs" / "results"
     done = mapper_pbt("report", base / "eval" / "t1", "--pack", packed, timeout=120)
     assert done.returncode == 0, done.stderr
