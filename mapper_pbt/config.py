@@ -460,10 +460,12 @@ class RunConfig(_Section):
     max_agent_steps: int | None = Field(None, ge=1, description="Stop after the generation in which the "
                                         "population's agent-steps reach this (equal budgets across runs).")
     alert_window: int = Field(10, ge=2, description="Generations over which a member whose return rises while "
-                          "its success falls is flagged as reward hacking (the `alerts` table).")
+                          "its success falls is flagged as reward hacking (the `alerts` table); a slower fall is "
+                          "flagged over twice this window (mapper_pbt.population.alerts).")
     stop_on_alert: bool = Field(False, description="End the run after the generation in which the population's "
                                 "reward-hacking alert fires (its mean return rose while its mean success fell over "
-                                "run.alert_window generations); its checkpoints up to then are kept.")
+                                "run.alert_window generations, or slowly over twice that); its checkpoints up to "
+                                "then are kept.")
     compact_results: bool = Field(True, description="Merge each complete generation's result files into one "
                                   "file per table (results.compact): about 3 files per generation instead of 2 "
                                   "per member, which object storage and big populations need.")

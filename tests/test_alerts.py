@@ -1,5 +1,8 @@
 """The reward-hacking alert: a pure rule, and the coordinator's progress line and `alerts` rows."""
 
+import importlib.util
+from pathlib import Path
+
 from mapper_pbt import results
 from mapper_pbt.config import load_config
 from mapper_pbt.learning import checkpoint
@@ -18,6 +21,43 @@ def test_rule_fires_only_when_return_rises_and_success_falls():
     flat_noise = [(float(g % 2), 0.5 - 0.001 * g) for g in range(10)]  # success drop below the threshold
     assert reward_hacking(flat_noise, 10, 0) is None
 
+
+
+def test_a_slow_drift_fires_the_slow_rule_over_twice_the_window():
+    # The paper's plain A2C collapsing (docs/experiments/alerts.md): success 0.12 -> 0.00 over 40 generations,
+    # 0.015 a window of 10 (the fast rule wants 0.05), while the return climbs.
+    drift = [(-35.0 + 0.5 * g, max(0.0, 0.12 - 0.003 * g) + (0.004 if g % 2 else -0.004)) for g in range(40)]
+    fired = [(g, reward_hacking(drift[:g + 1], 10, -1)) for g in range(40)]
+    fired = [(g, a) for g, a in fired if a is not None]
+    assert fired, "the slow rule never fired on a fall of 0.12"
+    first_generation, first = fired[0]
+    assert first_generation == 19  # the first full slow window
+    assert first.kind == "slow reward hacking" and first.window == 20 and first.success_change < -0.025
+    assert first.message.startswith("slow reward hacking? population: return +")
+    assert all(a.kind == "slow reward hacking" for _, a in fired)  # never 0.05 within one window
+    assert reward_hacking(drift[:19], 10, -1) is None  # not a full slow window yet
+    # Noise about a steady success (what a learning run's plateau looks like) fires neither rule.
+    plateau = [(float(g % 3), 0.97 + (0.02 if g % 4 == 0 else -0.01)) for g in range(200)]
+    assert all(reward_hacking(plateau[:g + 1], 10, -1) is None for g in range(200))
+    # A drop that is large in share but tiny in absolute terms (0.02 -> 0.01, early noise) does not fire.
+    early = [(float(g), 0.02 if g < 10 else 0.01) for g in range(20)]
+    assert reward_hacking(early, 10, -1) is None
+
+
+def test_the_rule_on_this_projects_own_curves_catches_every_collapse_and_no_run_that_learnt():
+    spec = importlib.util.spec_from_file_location("alerts_analysis", Path(__file__).resolve().parents[1] /
+                                                  "analysis" / "alerts.py")
+    analysis = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(analysis)
+    table = analysis.replay(analysis.curves())
+    fired = table["fast alert"].notna() | table["slow alert"].notna()
+    collapsed = table["success last 20"] < table["success first 20"] - 0.05
+    assert collapsed.sum() >= 4 and table.learnt.sum() >= 15  # the compact curves are there
+    assert fired[collapsed].all(), table[collapsed & ~fired].run.tolist()
+    assert not fired[table.learnt].any(), table[table.learnt & fired].run.tolist()
+    # The paper's plain A2C (shared-paper) collapses slowly: only the slow rule sees it.
+    paper = table[table.run.str.startswith("shared-paper")]
+    assert len(paper) == 2 and paper["fast alert"].isna().all() and paper["slow alert"].notna().all()
 
 class Hacker:
     """Member 1's return climbs while its success falls from generation 4 on; member 0 is steady."""

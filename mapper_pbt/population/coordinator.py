@@ -529,7 +529,7 @@ class Coordinator:
         for member_id, point in sorted(points.items()):
             trend = self.trends.setdefault(member_id, [])
             trend.append(point)
-            del trend[:-window]
+            del trend[:-2 * window]  # the slow rule's window
             alert = reward_hacking(trend, window, member_id)
             if alert is not None and generation - self.last_alert.get(member_id, -(10**9)) >= window:
                 self.last_alert[member_id] = generation

@@ -254,7 +254,8 @@ ALERTS = TableSpec("alerts", (
     _c("run_id", "string"),
     _c("generation", "int64", "the generation at the end of the window"),
     _c("member_id", "int64", "-1: the population's mean"),
-    _c("kind", "string", "'reward hacking': return rose while success fell (mapper_pbt.alerts)"),
+    _c("kind", "string", "'reward hacking' (over run.alert_window) or 'slow reward hacking' (over twice it): "
+       "return rose while success fell (mapper_pbt.population.alerts)"),
     _c("window", "int64", "generations compared (first half against second half)"),
     _c("return_change", "float64", "mean return, second half minus first half"),
     _c("success_change", "float64", "mean success, second half minus first half"),
