@@ -37,7 +37,8 @@ FIGURES: dict[str, dict[str, str]] = {
                "shared-noevo": "shared-noevo", "self-noevo": "self-noevo", "shared-paper": "shared-paper"},
     "precision": {"shared-evo": "shared-evo", "shared-evo-bf16": "shared-evo"},
     "fig3": {"shared-evo": "MAPPER", "shared-evo-bf16": "MAPPER", "no-traj": "MAPPER w/o traj",
-             "no-guid": "MAPPER w/o guid", "primal-star": "PRIMAL*"},
+             "no-traj-bf16": "MAPPER w/o traj", "no-guid": "MAPPER w/o guid", "no-guid-bf16": "MAPPER w/o guid",
+             "primal-star": "PRIMAL*"},
 }
 
 
