@@ -39,7 +39,8 @@ for seed in $SEEDS; do
     $BIN train "$preset" --output "$OUT" "${mode[@]}" --quiet \
       --set run.seed=$seed --set run.max_agent_steps=$BUDGET --set run.max_wall_time_s=null \
       > "$OUT/$run.log" 2>&1
-    echo "$(date -u +%FT%TZ) end $run rc=$?"
+    rc=$?  # before the echo: its $(date) would reset $?
+    echo "$(date -u +%FT%TZ) end $run rc=$rc"
     [[ $seed == 0 ]] && keep "$OUT/$run" "$policy"
   done
 done

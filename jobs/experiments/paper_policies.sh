@@ -25,13 +25,15 @@ train() {  # run_id preset [overrides...]
   local mode=(--run-id "$run"); [[ -d $OUT/$run ]] && mode=(--resume "$run")
   echo "$(date -u +%FT%TZ) train $run ($state)"
   $BIN train "$preset" --output "$OUT" "${mode[@]}" --quiet "$@" > "$OUT/$run.log" 2>&1
-  echo "$(date -u +%FT%TZ) end $run rc=$?"
+  local rc=$?  # before the echo: its $(date) would reset $?
+  echo "$(date -u +%FT%TZ) end $run rc=$rc"
 }
 
 two_stages() {  # name stage1_preset stage2_preset
   # A completed stage 1 is exported to policies/stage1/<name>-s1 (weights and manifest, about 0.5 MB): commit it,
   # and stage 2 starts from it in a later session on a machine that does not have RUNS_DIR.
-  local name=$1 s1=$2 s2=$3 kept=policies/stage1/$name-s1
+  local name=$1 s1=$2 s2=$3
+  local kept=policies/stage1/$name-s1  # a second `local`: the first's assignments are not seen within it
   if [[ -d $OUT/$name-s1 || ! -f $kept/weights.pt ]]; then
     train "$name-s1" "$s1" --set run.seed=0 --set run.max_agent_steps="$STAGE1_STEPS" --set run.max_wall_time_s=null
     [[ $(run_status "$OUT/$name-s1") == completed ]] || return 1

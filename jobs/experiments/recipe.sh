@@ -41,6 +41,7 @@ for seed in $SEEDS; do
     $BIN train jobs/stage1.yaml --output "$OUT" "${mode[@]}" --quiet $overrides \
       --set run.seed=$seed --set run.max_agent_steps=$BUDGET --set run.max_wall_time_s=null $EXTRA \
       > "$OUT/$run.log" 2>&1
-    echo "$(date -u +%FT%TZ) end $run rc=$?"
+    rc=$?  # before the echo: its $(date) would reset $?
+    echo "$(date -u +%FT%TZ) end $run rc=$rc"
   done
 done
