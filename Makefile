@@ -23,6 +23,7 @@ run: setup
 lint: setup
 	$(BIN)/ruff check mapper_pbt tests analysis jobs
 	$(BIN)/lint-imports
+	$(BIN)/shellcheck -x --severity=warning jobs/experiments/*.sh .ci/run
 
 test: lint
 	$(BIN)/python -m pytest -q --durations=30

@@ -7,7 +7,7 @@
 # resumed, so the script can be started again after a stop (or on another machine with the runs copied over).
 # Then: python analysis/experiments.py OUTPUT_DIR --figure fig3
 set -uo pipefail
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../.." || exit 2
 OUT=${1:-/work/runs/recipe}
 BUDGET=${2:-1500000}
 source jobs/experiments/common.sh

@@ -9,7 +9,7 @@
 # policies/stage1/ (and committed) is not trained again where RUNS_DIR lacks it.
 # Budgets: STAGE1_STEPS agent-steps for stage 1 (the Fig. 3 / recipe budget), STAGE2_S seconds of stage 2.
 set -uo pipefail
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../.." || exit 2
 OUT=${1:-/work/runs/paper}; shift || true
 STEPS=${*:-"mapper no-traj no-guid primal-star table1 goal-range pack"}
 STAGE1_STEPS=${STAGE1_STEPS:-1500000}

@@ -7,7 +7,7 @@
 # Then: python analysis/experiments.py OUTPUT_DIR   (compact Parquet + figures in docs/experiments/)
 # Two queues may run side by side on disjoint run names (ONLY=...), never two on the same run.
 set -uo pipefail
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../.." || exit 2
 OUT=${1:-/work/runs/recipe}
 BUDGET=${2:-1500000}
 source jobs/experiments/common.sh
