@@ -42,6 +42,29 @@ FIGURES: dict[str, dict[str, str]] = {
 }
 
 
+def generation_rows(run_dir: Path) -> pd.DataFrame:
+    """One row per completed generation of the run in ``run_dir``: the population's mean success, return and
+    collision rate over the generation's episodes, the run's agent-steps and wall time at its end, its status,
+    CPU and precision; empty when the run has no completed generation."""
+    episodes = results.read(run_dir, "episodes")
+    selection = results.read(run_dir, "selection")
+    if episodes.empty or selection.empty:
+        return pd.DataFrame()
+    done = set(selection.generation)  # generations that completed (selection rows are written last)
+    episodes = episodes[episodes.generation.isin(done)]
+    per_gen = episodes.groupby("generation").agg(
+        success=("success_rate", "mean"), own_success=("own_success_rate", "mean"),
+        ret=("return", "mean"), collision_rate=("collision_rate", "mean"),
+        wall_time_s=("wall_time_s", "max"), episodes=("episode", "size")).reset_index()
+    steps = episodes.groupby(["generation", "member_id"]).env_steps.max().unstack().ffill().sum(axis=1)
+    per_gen["agent_steps"] = per_gen.generation.map(steps).astype("int64")
+    manifest = results.read(run_dir, "run")
+    per_gen["status"] = manifest.status.iloc[0] if len(manifest) else "unknown"
+    per_gen["cpu"] = _cpu(manifest)
+    per_gen["precision"] = _precision(manifest)
+    return per_gen
+
+
 def compact(runs_dir: Path, compact_path: Path = COMPACT) -> pd.DataFrame:
     """Compact every ``<variant>-s<seed>`` run under ``runs_dir`` into ``compact_path`` (one row per run and
     completed generation), keeping the rows of runs that are not under ``runs_dir``."""
@@ -50,25 +73,12 @@ def compact(runs_dir: Path, compact_path: Path = COMPACT) -> pd.DataFrame:
         match = _RUN.fullmatch(run_dir.name)
         if not match:
             continue
-        episodes = results.read(run_dir, "episodes")
-        selection = results.read(run_dir, "selection")
-        if episodes.empty or selection.empty:
+        per_gen = generation_rows(run_dir)
+        if per_gen.empty:
             continue
-        done = set(selection.generation)  # generations that completed (selection rows are written last)
-        episodes = episodes[episodes.generation.isin(done)]
-        per_gen = episodes.groupby("generation").agg(
-            success=("success_rate", "mean"), own_success=("own_success_rate", "mean"),
-            ret=("return", "mean"), collision_rate=("collision_rate", "mean"),
-            wall_time_s=("wall_time_s", "max"), episodes=("episode", "size")).reset_index()
-        steps = episodes.groupby(["generation", "member_id"]).env_steps.max().unstack().ffill().sum(axis=1)
-        per_gen["agent_steps"] = per_gen.generation.map(steps).astype("int64")
-        manifest = results.read(run_dir, "run")
         per_gen.insert(0, "seed", int(match["seed"]))
         per_gen.insert(0, "variant", match["variant"])
         per_gen.insert(0, "run", run_dir.name)
-        per_gen["status"] = manifest.status.iloc[0] if len(manifest) else "unknown"
-        per_gen["cpu"] = _cpu(manifest)
-        per_gen["precision"] = _precision(manifest)
         frames.append(per_gen)
     if not frames:
         raise SystemExit(f"{runs_dir}: no run directories named <variant>-s<seed> with finished generations")

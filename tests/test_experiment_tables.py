@@ -98,3 +98,24 @@ def test_the_drawn_layout_blocks_are_the_means_a_reader_would_compute():
     assert lines[0].startswith("| generations | agent-steps (end) | all | 32_32 | rooms |")
     assert lines[2] == "| 0-1 | 0.00 M | 0.600 | 0.900 | 0.300 | -28.8 | 0.90 |"
     assert lines[3].endswith("| 0.900 | - | -5.0 | 0.50 |")
+
+
+def test_the_stage2_table_keeps_other_policies_rows_and_its_blocks_are_plain_means(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("stage2", ROOT / "analysis" / "stage2.py")
+    stage2 = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(stage2)
+    table = tmp_path / "stage2_runs.parquet"
+    synthetic_run(tmp_path / "a-s2", "a-s2", "jobs/stage2.yaml", generations=3)
+    synthetic_run(tmp_path / "b-s2", "b-s2", "jobs/stage2.yaml", generations=12)
+    stage2.compact({"mapper-no-traj": tmp_path / "a-s2"}, compact_path=table)
+    frame = stage2.compact({"primal-star": tmp_path / "b-s2"}, compact_path=table)
+    assert frame.groupby("policy").generation.count().to_dict() == {"mapper-no-traj": 3, "primal-star": 12}
+    # The blocks: each policy's mean success over generations 0-9 and 10-11, as a reader would compute them.
+    blocks = stage2.blocks(frame).set_index("generations")
+    b = frame[frame.policy == "primal-star"]
+    assert blocks.loc["0-9", "primal-star"] == b[b.generation < 10].success.mean()
+    assert blocks.loc["10-19", "primal-star"] == b[b.generation >= 10].success.mean()
+    assert pd.isna(blocks.loc["10-19", "mapper-no-traj"])
+    with pytest.raises(SystemExit):  # argparse: exit 2, the message on stderr
+        stage2.main([str(tmp_path / "a-s2")])
+    assert "'" + str(tmp_path / "a-s2") + "': expected RUN_DIR=POLICY" in capsys.readouterr().err

@@ -1,0 +1,117 @@
+"""Compact results and figure of the shipped policies' stage-2 runs (jobs/experiments/paper_policies.sh; issue 8).
+
+    python analysis/stage2.py RUN_DIR=POLICY [...]   # compact these runs into docs/experiments/stage2_runs.parquet
+                                                     # (the rows of runs not named here are kept)
+    python analysis/stage2.py --redraw               # stage2_runs.png and stage2_runs_summary.md from it
+
+One row per (policy, completed generation), as analysis/experiments.py's table (its ``generation_rows``): the
+population's mean training success, return and collision rate, the run's agent-steps and wall time. `mapper`'s
+stage-2 run directory did not survive its machine; its curve is the shipped run's rows in stage2_init.parquet
+(per update, there), so the figure draws it from that table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from experiments import generation_rows  # noqa: E402  (analysis/ is a folder of scripts, not a package)
+
+from mapper_pbt.analysis.frames import markdown_table  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "docs" / "experiments"
+COMPACT = OUT / "stage2_runs.parquet"
+MAPPER_LABEL = "value_coef 0.001, the shipped run (53 generations)"  # its rows in stage2_init.parquet
+BLOCK = 10  # generations per row of the summary
+
+
+def compact(named: dict[str, Path], compact_path: Path = COMPACT) -> pd.DataFrame:
+    frames = []
+    for policy, run_dir in named.items():
+        rows = generation_rows(run_dir)
+        if rows.empty:
+            raise SystemExit(f"analysis/stage2.py: {run_dir}: no completed generation (expected a run directory)")
+        rows.insert(0, "run", run_dir.name)
+        rows.insert(0, "policy", policy)
+        frames.append(rows)
+    frame = pd.concat(frames, ignore_index=True)
+    if compact_path.exists():
+        kept = pd.read_parquet(compact_path)
+        frame = pd.concat([kept[~kept.policy.isin(set(named))], frame], ignore_index=True)
+    frame = frame.sort_values(["policy", "generation"], ignore_index=True)
+    frame.to_parquet(compact_path, index=False)
+    return frame
+
+
+def mapper_curve() -> pd.DataFrame:
+    """`mapper`'s shipped stage-2 run, one row per generation, from stage2_init.parquet (per update there)."""
+    table = OUT / "stage2_init.parquet"
+    if not table.exists():
+        return pd.DataFrame()
+    rows = pd.read_parquet(table)
+    rows = rows[rows.run == MAPPER_LABEL]
+    return (rows.groupby("generation").agg(success=("success", "mean"), ret=("return_mean", "mean"))
+            .reset_index().assign(policy="mapper"))
+
+
+def blocks(frame: pd.DataFrame) -> pd.DataFrame:
+    """Mean training success per block of BLOCK generations, a column per policy."""
+    frame = frame.assign(block=frame.generation // BLOCK)
+    table = frame.groupby(["block", "policy"]).success.mean().unstack("policy")
+    table.index = [f"{b * BLOCK}-{b * BLOCK + BLOCK - 1}" for b in table.index]
+    return table.rename_axis("generations").reset_index()
+
+
+def redraw(frame: pd.DataFrame) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = pd.concat([mapper_curve(), frame], ignore_index=True)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for policy, g in curves.groupby("policy", sort=True):
+        g = g.sort_values("generation")
+        ax.plot(g.generation, g.success.rolling(3, min_periods=1).mean(), label=policy)
+    ax.set_xlabel("stage-2 generation (K = 10 episodes per member)")
+    ax.set_ylabel("training success (3-generation mean)")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("stage 2 of the shipped policies, each from its own stage 1 (one seed)")
+    fig.tight_layout()
+    fig.savefig(OUT / "stage2_runs.png", dpi=110)
+    budget = (frame.groupby("policy").agg(generations=("generation", "size"), agent_steps=("agent_steps", "max"),
+                                          wall_min=("wall_time_s", "max"), cpu=("cpu", "last"))
+              .assign(wall_min=lambda t: t.wall_min / 60).reset_index())
+    text = ("<!-- written by analysis/stage2.py --redraw -->\n"
+            f"Training success per block of {BLOCK} generations:\n\n{markdown_table(blocks(curves))}\n\n"
+            f"Budgets (this table's runs; `mapper`: docs/experiments/stage2.md):\n\n{markdown_table(budget)}\n")
+    (OUT / "stage2_runs_summary.md").write_text(text)
+    print(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="*", metavar="RUN_DIR=POLICY")
+    parser.add_argument("--redraw", action="store_true")
+    args = parser.parse_args(argv)
+    named = {}
+    for item in args.runs:
+        run, sep, policy = item.rpartition("=")
+        if not sep or not run or not policy:
+            parser.error(f"{item!r}: expected RUN_DIR=POLICY")
+        named[policy] = Path(run)
+    frame = compact(named) if named else pd.read_parquet(COMPACT)
+    if args.redraw or not named:
+        redraw(frame)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
