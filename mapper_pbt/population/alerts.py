@@ -1,9 +1,9 @@
 """Reward hacking caught while it happens: a member whose return rises while its success falls.
 
 The failure this project hit once (stage 1 collapsing onto 'wait' while the return improved) and that the
-authors' own logs show (success 0.28 -> 0.02 with a rising return, code notes 'A warning'). A pure rule
-over per-generation summaries; the coordinator applies it after every generation, says so in the
-progress line and writes an ``alerts`` row. Imports neither torch nor ray.
+authors' own logs show (success 0.28 -> 0.02 with a rising return, code notes 'A warning'). Two pure rules
+over per-generation summaries, a fast and a slow one; the coordinator applies them after every generation, says
+so in the progress line and writes an ``alerts`` row. Imports neither torch nor ray.
 """
 
 from __future__ import annotations
