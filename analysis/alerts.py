@@ -3,7 +3,7 @@
     python analysis/alerts.py                  # docs/experiments/alerts_summary.md from the compact curves
     python analysis/alerts.py RUN_DIR [...]    # also each member of these run directories (printed)
 
-The rule (mapper_pbt.population.alerts.reward_hacking) is applied exactly as the coordinator applies it: one
+The rules (mapper_pbt.population.alerts.reward_hacking) are applied exactly as the coordinator applies them: one
 (mean return, mean success) point per generation, the rule on the history after every generation. The curves are
 the population means of docs/experiments/recipe.parquet (stage 1 runs: the recipe experiment and Fig. 3) and
 general.parquet (drawn-layout runs; its per-family rows are weighted by their episodes). Whether a run "learnt"

@@ -82,20 +82,31 @@ def compact(runs_dir: Path, compact_path: Path = COMPACT) -> pd.DataFrame:
         frames.append(per_gen)
     if not frames:
         raise SystemExit(f"{runs_dir}: no run directories named <variant>-s<seed> with finished generations")
-    frame = pd.concat(frames, ignore_index=True)
-    if compact_path.exists():
-        # Runs measured elsewhere (another machine, a run directory since removed) keep their rows; a run
-        # compacted again replaces its own.
-        kept = pd.read_parquet(compact_path)
-        if "cpu" not in kept:
-            kept["cpu"] = EARLIER_CPU
-        if "precision" not in kept:
-            kept["precision"] = "fp32"  # that machine had no native bf16: every run there trained in fp32
-        frame = pd.concat([kept[~kept.run.isin(set(frame.run))], frame], ignore_index=True)
+    frame = merge_kept(pd.concat(frames, ignore_index=True), compact_path, prepare=_earlier_columns)
     frame = frame.sort_values(["variant", "seed", "generation"], ignore_index=True)
     compact_path.parent.mkdir(parents=True, exist_ok=True)
     frame.to_parquet(compact_path, index=False)
     return frame
+
+
+def merge_kept(frame: pd.DataFrame, compact_path: Path, key: str = "run", prepare=None) -> pd.DataFrame:
+    """``frame`` with the rows already in the compact table at ``compact_path`` whose ``key`` it does not hold:
+    runs measured elsewhere (another machine, a run directory since removed) keep their rows, a run compacted
+    again replaces its own. ``prepare(kept)`` brings an older table's columns up to date first."""
+    if not compact_path.exists():
+        return frame
+    kept = pd.read_parquet(compact_path)
+    if prepare is not None:
+        kept = prepare(kept)
+    return pd.concat([kept[~kept[key].isin(set(frame[key]))], frame], ignore_index=True)
+
+
+def _earlier_columns(kept: pd.DataFrame) -> pd.DataFrame:
+    if "cpu" not in kept:
+        kept["cpu"] = EARLIER_CPU
+    if "precision" not in kept:
+        kept["precision"] = "fp32"  # that machine had no native bf16: every run there trained in fp32
+    return kept
 
 
 #: the machine of the rows compacted before the table had a ``cpu`` column (2026-12-15, recipe.md)

@@ -19,7 +19,7 @@ from pathlib import Path
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from experiments import generation_rows  # noqa: E402  (analysis/ is a folder of scripts, not a package)
+from experiments import generation_rows, merge_kept  # noqa: E402  (analysis/ is a folder of scripts, not a package)
 
 from mapper_pbt.analysis.frames import markdown_table  # noqa: E402
 
@@ -39,10 +39,7 @@ def compact(named: dict[str, Path], compact_path: Path = COMPACT) -> pd.DataFram
         rows.insert(0, "run", run_dir.name)
         rows.insert(0, "policy", policy)
         frames.append(rows)
-    frame = pd.concat(frames, ignore_index=True)
-    if compact_path.exists():
-        kept = pd.read_parquet(compact_path)
-        frame = pd.concat([kept[~kept.policy.isin(set(named))], frame], ignore_index=True)
+    frame = merge_kept(pd.concat(frames, ignore_index=True), compact_path, key="policy")
     frame = frame.sort_values(["policy", "generation"], ignore_index=True)
     frame.to_parquet(compact_path, index=False)
     return frame
