@@ -14,11 +14,15 @@ Reads the runs through mapper_pbt.results (the schemas' owner).
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import pandas as pd
 
-from mapper_pbt import results
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from experiments import merge_kept  # noqa: E402  (analysis/ is a folder of scripts, not a package)
+
+from mapper_pbt import results  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "experiments"
@@ -54,10 +58,7 @@ def compact(runs_dir: Path, names: list[str] | None = None, compact_path: Path =
     compacted again replaces its own rows."""
     names = names or sorted(p.name for p in runs_dir.iterdir() if (p / "episodes").is_dir())
     frames = [compact_run(runs_dir / name) for name in names]
-    table = pd.concat([f for f in frames if not f.empty], ignore_index=True)
-    if compact_path.exists():
-        kept = pd.read_parquet(compact_path)
-        table = pd.concat([kept[~kept.run.isin(set(table.run))], table], ignore_index=True)
+    table = merge_kept(pd.concat([f for f in frames if not f.empty], ignore_index=True), compact_path)
     compact_path.parent.mkdir(parents=True, exist_ok=True)
     table.to_parquet(compact_path, index=False)
     return table
