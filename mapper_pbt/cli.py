@@ -177,44 +177,56 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     args = build_parser().parse_args(argv)
     try:
-        if args.command == "train":
-            from .population.train import main_train
-
-            return main_train(args)
-        if args.command == "check":
-            from .world.preflight import main_check
-
-            return main_check(args)
-        if args.command == "eval":
-            from .evaluation.suite import main_eval
-
-            return main_eval(args)
-        if args.command == "bench":
-            from . import bench
-
-            return {"env": bench.main_env, "train": bench.main_train, "eval": bench.main_eval}[args.bench](args)
-        if args.command == "render":
-            from .evaluation.episode import main_render
-
-            return main_render(args)
-        if args.command == "policy":
-            from .learning.policies import main_policy
-
-            return main_policy(args)
-        if args.command == "report":
-            from .report import main_report
-
-            return main_report(args)
-        if args.command == "maps":
-            from .world.generators import main_maps
-
-            return main_maps(args)
+        code = _dispatch(args)
+        sys.stdout.flush()  # here, not at exit, so that a reader gone away is caught below
+        return code
     except MapperError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of stdout went away (`mapper-pbt policy list | head -3`): stop quietly, as coreutils do
+        # (status 128 + SIGPIPE), and keep the interpreter's last flush from tracing back.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the subcommand ``args`` names; its exit status."""
+    if args.command == "train":
+        from .population.train import main_train
+
+        return main_train(args)
+    if args.command == "check":
+        from .world.preflight import main_check
+
+        return main_check(args)
+    if args.command == "eval":
+        from .evaluation.suite import main_eval
+
+        return main_eval(args)
+    if args.command == "bench":
+        from . import bench
+
+        return {"env": bench.main_env, "train": bench.main_train, "eval": bench.main_eval}[args.bench](args)
+    if args.command == "render":
+        from .evaluation.episode import main_render
+
+        return main_render(args)
+    if args.command == "policy":
+        from .learning.policies import main_policy
+
+        return main_policy(args)
+    if args.command == "report":
+        from .report import main_report
+
+        return main_report(args)
+    if args.command == "maps":
+        from .world.generators import main_maps
+
+        return main_maps(args)
     return 1
 
 

@@ -77,6 +77,17 @@ def assert_one_line_error(out: subprocess.CompletedProcess, *words: str) -> None
         assert word in lines[0], (word, lines[0])
 
 
+def test_a_reader_that_goes_away_ends_the_command_quietly_with_the_sigpipe_status():
+    # `mapper-pbt maps list | head -1`: here the reader is gone before the command prints anything (it closes
+    # the pipe at once; the command takes a moment to import), which is when Python traced back at its last flush.
+    process = subprocess.Popen([sys.executable, "-m", "mapper_pbt.cli", "maps", "list"], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    process.stdout.close()
+    stderr = process.stderr.read()
+    assert process.wait(timeout=120) == 141, stderr
+    assert stderr == ""
+
+
 def test_bad_train_config_files_and_values_are_one_line_errors(tmp_path):
     binary = tmp_path / "binary.yaml"
     binary.write_bytes(bytes(range(256)))
