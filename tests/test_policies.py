@@ -110,6 +110,8 @@ def test_export_writes_weights_only_and_a_manifest_of_how_it_was_trained(shipped
     listed = mapper_pbt("policy", "list", "--root", root, "--json", timeout=60)
     rows = {row["name"]: row for row in json.loads(listed.stdout)["policies"]}
     assert rows["mapper"]["present"] and not rows["primal-star"]["present"]
+    assert [link["run_id"] for link in rows["mapper"]["lineage"]] == ["smoke"]
+    assert rows["mapper"]["lineage"][0]["wall_time_s"] == manifest["wall_time_s"]
     assert set(policies.SHIPPED) <= set(rows)
     again = mapper_pbt("policy", "export", run_dir, "--name", "mapper", "--to", root, timeout=60)
     assert again.returncode == 2 and "--force" in again.stderr
@@ -267,10 +269,35 @@ def test_init_from_a_shipped_policy_starts_every_member_from_its_weights(policie
     assert (init["kind"], init["name"], init["spec"]) == ("policy", "mapper", "mapper")
     assert init["source"]["run_id"] == "smoke" and init["source"]["generation"] == 1
     assert init["member_id"] == init["source"]["member_id"] is not None
+    # The record keeps what the weights had cost, so a policy trained over several sittings (a shipped policy
+    # continued with --init-from it) still says every sitting's budget: its lineage, newest run first.
+    first = policies.read_manifest(root / "mapper")
+    assert init["budget"] == {key: first[key] for key in ("agent_steps", "generations", "wall_time_s", "machine")}
+    assert init["budget"]["agent_steps"] > 0 and init["budget"]["wall_time_s"] > 0
+    continued = policies.read_manifest(policies.export(run_dir, "continued", root=base / "more"))
+    chain = policies.lineage(continued)
+    assert [(link["run_id"], link["kind"]) for link in chain] == [("init", "run"), ("smoke", "policy")]
+    assert chain[0]["generations"] == 1 and chain[1]["generations"] == first["generations"] == 2
+    assert chain[1]["wall_time_s"] == first["wall_time_s"] and chain[0]["wall_time_s"] > 0
     for member in (0, 1):
         weights = checkpoint.load_member(run_dir, 0, member)["learner"]["model"]
         for name, value in source.items():
             np.testing.assert_allclose(weights[name].numpy(), value, atol=1e-6, err_msg=f"member {member} {name}")
+
+
+def test_lineage_follows_init_from_through_policies_and_runs_and_says_none_where_an_old_record_is_silent():
+    # policy "b" was trained from shipped policy "a", whose run started from run "s1"'s directory (a record
+    # written before init_from kept budgets: no "budget" key).
+    old_run = {"spec": "/runs/s1", "kind": "run", "name": None, "source": {"run_id": "s1", "init_from": None}}
+    a_source = {"run_id": "s2", "init_from": old_run}
+    from_a = {"spec": "a", "kind": "policy", "name": "a", "source": a_source,
+              "budget": {"agent_steps": 100, "generations": 3, "wall_time_s": 60.0, "machine": {"cpu_count": 2}}}
+    b = {"agent_steps": 40, "generations": 2, "wall_time_s": 30.0, "machine": {"cpu_count": 16},
+         "source": {"run_id": "s2-more", "init_from": from_a}}
+    chain = policies.lineage(b)
+    assert [(c["run_id"], c["kind"], c["wall_time_s"]) for c in chain] == [
+        ("s2-more", "run", 30.0), ("s2", "policy", 60.0), ("s1", "run", None)]
+    assert chain[1]["machine"] == {"cpu_count": 2} and chain[2]["agent_steps"] is None
 
 
 def test_init_from_a_run_with_another_network_is_one_line_naming_both(shipped, tmp_path):

@@ -174,6 +174,44 @@ def _run_manifest(run_dir: Path | None) -> dict[str, Any]:
     return out
 
 
+#: the budget fields of a policy manifest (and of a run's ``budget_json``) that :func:`source_budget` carries over
+BUDGET_KEYS = ("agent_steps", "generations", "wall_time_s", "machine")
+
+
+def source_budget(ckpt: PolicyCheckpoint, manifest: Mapping[str, Any] | None = None) -> dict[str, Any] | None:
+    """What the weights of ``ckpt`` had cost when ``train --init-from`` read them: a shipped policy's budget from
+    its ``manifest``, a run's (or its checkpoint's) from the run manifest; None when neither says. Kept in the
+    new run's ``init_from``, so a policy trained over several sittings still records every sitting's budget
+    (:func:`lineage`)."""
+    if manifest:
+        return {key: manifest.get(key) for key in BUDGET_KEYS}
+    budget = _run_manifest(ckpt.run_dir).get("budget")
+    return None if not budget else {key: budget.get(key) for key in BUDGET_KEYS}
+
+
+def run_source(run_dir: Path | None) -> dict[str, Any] | None:
+    """A run's id and its own ``init_from``, as an ``init_from`` record's ``source`` when the weights come from a
+    run directory rather than a shipped policy (None for a bare checkpoint file)."""
+    run = _run_manifest(run_dir)
+    return {"run_id": run.get("run_id"), "init_from": run.get("init_from")} if run else None
+
+
+def lineage(manifest: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The training runs behind a policy manifest, its own first, then each ``--init-from`` source in turn: one
+    dict per run with ``run_id`` (or the policy or path it started from) and the budget fields (None where an
+    older record lacks them). The sum of ``wall_time_s`` over the entries is the policy's whole training time."""
+    chain = [{"run_id": (manifest.get("source") or {}).get("run_id"), "kind": "run",
+              **{key: manifest.get(key) for key in BUDGET_KEYS}}]
+    init = (manifest.get("source") or {}).get("init_from")
+    while init:
+        source = init.get("source") or {}
+        budget = init.get("budget") or {}
+        chain.append({"run_id": source.get("run_id") or init.get("name") or init.get("spec"),
+                      "kind": init.get("kind"), **{key: budget.get(key) for key in BUDGET_KEYS}})
+        init = source.get("init_from")
+    return chain
+
+
 def policy_manifest(ckpt: PolicyCheckpoint, name: str) -> dict[str, Any]:
     """What :func:`export` writes to ``manifest.json`` for ``ckpt`` (module doc)."""
     from ..seeds import member_seed
@@ -346,7 +384,8 @@ def main_policy(args: Any) -> int:
             manifest = read_manifest(present[name])
             rows.append({"name": name, "present": True, "method": manifest.get("method"),
                          "generation": manifest.get("generation"), "agent_steps": manifest.get("agent_steps"),
-                         "run_id": (manifest.get("source") or {}).get("run_id"), "path": str(present[name])})
+                         "run_id": (manifest.get("source") or {}).get("run_id"), "path": str(present[name]),
+                         "lineage": lineage(manifest)})
         else:
             rows.append({"name": name, "present": False, "how": SHIPPED[name]})
     if args.json:
@@ -355,7 +394,9 @@ def main_policy(args: Any) -> int:
     print(f"policies in {root}:")
     for row in rows:
         if row["present"]:
-            print(f"  {row['name']:16s} {row['method'] or ''} run {row['run_id']}, generation {row['generation']}")
+            timed = [link["wall_time_s"] for link in row["lineage"] if link["wall_time_s"] is not None]
+            print(f"  {row['name']:16s} {row['method'] or ''} run {row['run_id']}, generation {row['generation']}, "
+                  f"{sum(timed) / 60:.0f} min of training recorded by {len(timed)} of its {len(row['lineage'])} runs")
         else:
             print(f"  {row['name']:16s} not exported yet: {row['how']}")
     return 0

@@ -158,7 +158,9 @@ def initial_weights(spec: str, config: Config) -> tuple[dict[str, np.ndarray], d
               "name": shipped.name if shipped is not None else None, "path": str(ckpt.path.resolve()),
               "run_dir": None if ckpt.run_dir is None else str(ckpt.run_dir.resolve()),
               "generation": ckpt.generation, "member_id": ckpt.member_id,
-              "source": manifest.get("source"), "method": manifest.get("method")}
+              "source": manifest.get("source") if shipped is not None else policies.run_source(ckpt.run_dir),
+              "method": manifest.get("method"),
+              "budget": policies.source_budget(ckpt, manifest)}
     for key in ("observation.trajectory", "guidance.enabled"):
         section, field = key.split(".")
         trained = getattr(getattr(ckpt.config.env, section), field)
