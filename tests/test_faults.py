@@ -111,18 +111,29 @@ def start(*args, stderr):
 
 
 def kill_tree(pid):
-    """SIGKILL ``pid`` and wait until its descendants (its embedded Ray) are gone too."""
-    tree = children(pid)
-    os.kill(pid, signal.SIGKILL)
-    deadline = time.monotonic() + 60
-    while any(os.path.exists(f"/proc/{p}") and "zombie" not in open(f"/proc/{p}/status").read().lower()
-              for p in tree) and time.monotonic() < deadline:
-        time.sleep(0.5)
-    for p in tree:  # a Ray process that outlived its driver by a minute: it must not write into the resume
+    """SIGKILL ``pid`` and every descendant (its embedded Ray) at once, as when the machine running a local job
+    dies, and wait until they are gone. Nothing of that Ray may write into the resume that follows. (Waiting for
+    the tree to end by itself after the driver's death took a minute: Ray's dashboard and runtime-env agents
+    outlive their driver.)"""
+    tree = [pid, *children(pid)]
+    for p in tree:
         try:
             os.kill(p, signal.SIGKILL)
         except ProcessLookupError:
             pass
+    deadline = time.monotonic() + 60
+    while any(alive(p) for p in tree[1:]) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(alive(p) for p in tree[1:]), f"still running a minute after SIGKILL: {tree}"
+
+
+def alive(pid):
+    """``pid`` runs (neither gone nor a zombie)."""
+    try:
+        with open(f"/proc/{pid}/status") as status:
+            return "zombie" not in status.read().lower()
+    except FileNotFoundError:
+        return False
 
 
 def test_one_run_per_directory_and_dead_coordinators_and_drivers_say_how_to_resume(tmp_path):
