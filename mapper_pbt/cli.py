@@ -45,6 +45,9 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
                         "stochastic policy; the `acting` column says which)")
     p.add_argument("--sample", action="store_true", help="sample actions (the default; kept for old scripts)")
     p.add_argument("--workers", type=int, default=None, help="parallel episode workers (default: CPUs)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the evaluation --run-id names: play only the episodes whose rows are not there "
+                        "yet (after a stop, on another machine with the run copied over, or with more --episodes)")
 
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:

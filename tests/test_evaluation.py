@@ -147,6 +147,54 @@ def test_a_trained_checkpoint_runs_beside_lra_star(tmp_path, capsys):
     assert len(results.read(tmp_path / "out" / "e1", "eval")) == len(frame)
 
 
+def test_resume_plays_only_the_missing_episodes_and_ends_as_one_uninterrupted_evaluation(tmp_path, capsys):
+    run_dir = fake_run(tmp_path, "train1")
+    suite = write(tmp_path / "tiny.yaml", TINY_SUITE)
+    out = str(tmp_path / "out")
+    both = ["--suite", str(suite), "--method", "lra_star", "--method", f"mapper={run_dir}", "--workers", "0"]
+    assert run_cli(*both, "--output", out, "--run-id", "whole") == 0  # the oracle: 3 + 2 episodes at once
+    # A first sitting of 1 episode per setting, then --resume with the suite's own count: only the rest is played.
+    assert run_cli(*both, "--output", out, "--run-id", "parts", "--episodes", "1") == 0
+    first = results.read(tmp_path / "out" / "parts", "eval")
+    assert len(first) == 2 * 2 and first["weights_digest"].notna().sum() == 2  # the policy's rows carry it
+    capsys.readouterr()
+    assert run_cli(*both, "--output", out, "--run-id", "parts", "--resume") == 0
+    text = capsys.readouterr().out
+    assert "resuming parts: 4 of the plan's 10 episodes are there already" in text
+    parts = results.read(tmp_path / "out" / "parts", "eval")
+    whole = results.read(tmp_path / "out" / "whole", "eval")
+    key = ["method", "setting", "episode"]
+    assert not parts.duplicated(key).any()
+    measured = [c for c in whole.columns if c not in ("run_id", "step_time_ms")]
+    assert parts[measured].equals(whole[measured])  # the same episodes, played the same, once each
+    kept = parts.merge(first[[*key, "step_time_ms"]], on=key)  # the first sitting's rows were not played again
+    assert len(kept) == 4 and (kept.step_time_ms_x == kept.step_time_ms_y).all()
+    # Nothing left: says so, plays nothing, exit 0.
+    assert run_cli(*both, "--output", out, "--run-id", "parts", "--resume") == 0
+    assert "10 of the plan's 10 episodes are there already" in capsys.readouterr().out
+    assert len(results.read(tmp_path / "out" / "parts", "eval")) == 10
+
+
+def test_resume_refuses_other_weights_under_the_same_name_and_a_missing_run_in_one_line(tmp_path, capsys):
+    suite = write(tmp_path / "tiny.yaml", TINY_SUITE)
+    out = str(tmp_path / "out")
+    first, other = fake_run(tmp_path, "a", best=1), fake_run(tmp_path, "b", best=0)  # members differ in weights
+    assert run_cli("--suite", str(suite), "--method", f"mapper={first}", "--workers", "0", "--output", out,
+                   "--run-id", "e", "--episodes", "1") == 0
+    before = results.read(tmp_path / "out" / "e", "eval")
+    capsys.readouterr()
+    code = run_cli("--suite", str(suite), "--method", f"mapper={other}", "--workers", "0", "--output", out,
+                   "--run-id", "e", "--resume")
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "weights digest" in err and "'mapper'" in err
+    assert results.read(tmp_path / "out" / "e", "eval").equals(before)
+    for args, expected in ((["--run-id", "nope", "--resume"], "does not exist"),
+                           (["--resume"], "expected --run-id")):
+        code = run_cli("--suite", str(suite), "--method", "lra_star", "--workers", "0", "--output", out, *args)
+        err = capsys.readouterr().err
+        assert code == 2 and expected in err and len(err.strip().splitlines()) == 1
+
+
 def test_a_run_directory_resolves_to_the_best_member_of_the_latest_complete_generation(tmp_path):
     run_dir = fake_run(tmp_path, "r", best=1)
     assert resolve(run_dir)[0] == checkpoint.member_path(run_dir, 0, 1)

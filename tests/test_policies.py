@@ -26,7 +26,7 @@ from mapper_pbt import cli, results
 from mapper_pbt.analysis import frames as report
 from mapper_pbt.learning import checkpoint, policies
 from mapper_pbt.learning.model import ActorCritic
-from mapper_pbt.learning.policy_io import load_checkpoint
+from mapper_pbt.learning.policy_io import load_checkpoint, weights_digest
 
 pytestmark = pytest.mark.ray
 
@@ -100,6 +100,14 @@ def test_export_writes_weights_only_and_a_manifest_of_how_it_was_trained(shipped
     assert (manifest["generation"], manifest["member_id"]) == (1, best.member_id) == (best.generation, best.member_id)
     for name, value in best.weights.items():
         np.testing.assert_array_equal(state[name].numpy(), value)
+    # The weights' digest (in every eval row) is the same for the policy and the checkpoint it came from, and
+    # changes with any parameter.
+    digest = weights_digest(policies.load_policy_checkpoint(directory).weights)
+    assert digest == weights_digest(best.weights)
+    changed = dict(best.weights)
+    first = sorted(changed)[0]
+    changed[first] = np.nextafter(changed[first], np.inf)
+    assert weights_digest(changed) != digest
     assert manifest["config"]["run"]["seed"] == manifest["seed"] == config.run.seed
     assert manifest["member_seed"] is not None and manifest["method"] == "MAPPER"
     assert manifest["git_revision"] == results.read(run_dir, "run")["git_revision"].iloc[0]

@@ -10,6 +10,8 @@
         with a progress bar on stderr; an episode that raises is recorded with status 'failed' and its
         error, and the suite goes on
     rows  -> <output>/<run_id>/eval/setting=<name>/     (results.EVAL)
+        --resume: only the episodes whose rows are not there yet (:func:`remaining`), so an evaluation
+        stopped part way (or copied to another machine, or given more --episodes) goes on where it was
     print the mean success per method x setting, and the throughput in agent-steps/s
 
 Fixed test sets: episode e of setting s is played in a fresh one-world BatchedWorld seeded
@@ -39,6 +41,7 @@ A suite file::
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import sys
@@ -272,6 +275,7 @@ class EvalChunk:
     env: EnvConfig
     episodes: tuple[tuple[int, int], ...]  # (episode index, world seed)
     greedy: bool = False
+    weights_digest: str | None = None  # a learned policy's parameters (policy_io.weights_digest)
 
     @property
     def checkpoint(self) -> str | None:
@@ -294,7 +298,8 @@ def _base_row(chunk: EvalChunk, episode: int, seed: int) -> dict[str, Any]:
     world = chunk.env.world
     return {"run_id": chunk.run_id, "method": chunk.method, "suite": chunk.suite, "setting": chunk.setting,
             "map": chunk.map, "num_agents": world.num_agents, "num_dynamic": world.num_dynamic, "seed": seed,
-            "episode": episode, "checkpoint": chunk.checkpoint, "acting": chunk.acting}
+            "episode": episode, "checkpoint": chunk.checkpoint, "acting": chunk.acting,
+            "weights_digest": chunk.weights_digest}
 
 
 def _failed_row(chunk: EvalChunk, episode: int, seed: int, error: BaseException) -> dict[str, Any]:
@@ -370,7 +375,7 @@ class Plan:
 def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = False) -> Plan:
     """Check every method against every setting and cut the suite into chunks; EvaluationError listing
     every problem found, before anything runs."""
-    from ..learning.policy_io import check_compatible, load_checkpoint, training_env
+    from ..learning.policy_io import check_compatible, load_checkpoint, training_env, weights_digest
     from ..world.map_source import MapSource
 
     names = [m.name for m in methods]
@@ -399,7 +404,7 @@ def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = Fa
         sizes[setting.name] = world.num_agents * (grid.height + grid.width)
     chunks: list[EvalChunk] = []
     for method in methods:
-        ckpt = trained = None
+        ckpt = trained = digest = None
         spec = method.spec
         if not method.builtin:
             try:
@@ -407,7 +412,7 @@ def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = Fa
             except MapperError as error:
                 problems.append(f"method {method.name!r}: {error}")
                 continue
-            trained, spec = training_env(ckpt), str(ckpt.path)
+            trained, spec, digest = training_env(ckpt), str(ckpt.path), weights_digest(ckpt.weights)
         for setting in suite.settings:
             try:
                 env = method_env(method, setting, suite, trained)
@@ -419,7 +424,7 @@ def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = Fa
             seeds = [(e, episode_seed(suite.seed, setting.name, e)) for e in range(setting.episodes)]
             for start in range(0, len(seeds), suite.episodes_per_chunk):
                 chunks.append(EvalChunk(run_id, suite.name, method.name, spec, setting.name, setting.map, env,
-                                       tuple(seeds[start : start + suite.episodes_per_chunk]), greedy))
+                                       tuple(seeds[start : start + suite.episodes_per_chunk]), greedy, digest))
     if problems:
         raise EvaluationError("the suite cannot start:\n  " + "\n  ".join(problems))
     # Longest first, so the big settings do not straggle at the end.
@@ -506,6 +511,47 @@ def _check_fresh(run_dir: Any, suite: str, methods: Sequence[Method], greedy: bo
                               + "; expected a new --run-id (or another method name)")
 
 
+def remaining(the_plan: Plan, existing: Any) -> Plan:
+    """``eval --resume``: the plan less the episodes whose rows ``existing`` (the run directory's eval rows)
+    holds already, ok or failed, each for its method, acting and setting; chunks left empty are dropped. An
+    EvaluationError naming the first mismatch when those rows were played otherwise: other weights under the
+    same method name (by their digest, wherever the checkpoint now lies; by the checkpoint's path for rows
+    written before the digest existed), or another seed for the same episode (the suite file changed)."""
+    if not len(existing):
+        return the_plan
+
+    def column(name: str) -> list[Any]:
+        values = rows[name].astype(object)
+        return list(values.where(values.notna(), None))
+
+    rows = existing[existing["suite"] == the_plan.suite.name]
+    done = {(m, a, str(s), int(e)): (int(seed), c, d) for m, a, s, e, seed, c, d in zip(
+        rows["method"].astype(str), column("acting"), rows["setting"].astype(str), rows["episode"], rows["seed"],
+        column("checkpoint"), column("weights_digest"), strict=True)}
+    chunks: list[EvalChunk] = []
+    for chunk in the_plan.chunks:
+        left = []
+        for episode, seed in chunk.episodes:
+            found = done.get((chunk.method, chunk.acting, chunk.setting, episode))
+            if found is None:
+                left.append((episode, seed))
+                continue
+            where = f"method {chunk.method!r}, setting {chunk.setting!r}, episode {episode}"
+            same = found[2] == chunk.weights_digest if found[2] is not None else found[1] == chunk.checkpoint
+            if not same:
+                theirs, ours = (found[2], chunk.weights_digest) if found[2] is not None else (found[1],
+                                                                                              chunk.checkpoint)
+                what = "weights digest" if found[2] is not None else "checkpoint"
+                raise EvaluationError(f"--resume: {where} was played by {what} {theirs!r}, this evaluation's is "
+                                      f"{ours!r} ({chunk.checkpoint}); expected the same policy (or a new --run-id)")
+            if found[0] != seed:
+                raise EvaluationError(f"--resume: {where} was played with seed {found[0]}, the suite now gives "
+                                      f"{seed}; expected the same suite file (or a new --run-id)")
+        if left:
+            chunks.append(dataclasses.replace(chunk, episodes=tuple(left)))
+    return Plan(the_plan.suite, the_plan.methods, tuple(chunks))
+
+
 def summarize(rows: Sequence[Mapping[str, Any]], suite: Suite) -> str:
     """The mean success per method (rows) x setting (columns), with failed episodes counted apart."""
     import pandas as pd
@@ -582,8 +628,26 @@ def main_eval(args: Any) -> int:
     run_dir = location(args.output) / run_id
     if args.greedy and args.sample:
         raise ConfigError("--greedy and --sample: expected one (learned policies sample by default)")
-    _check_fresh(run_dir, suite.name, methods, greedy=args.greedy)
+    resume = getattr(args, "resume", False)
+    if resume and not args.run_id:
+        raise ConfigError("--resume: expected --run-id RUN_ID, the evaluation to continue")
+    if not resume:
+        _check_fresh(run_dir, suite.name, methods, greedy=args.greedy)
     the_plan = plan(suite, methods, run_id, greedy=args.greedy)
+    if resume:
+        from ..results.tables import read
+
+        if not run_dir.is_dir():
+            raise ConfigError(f"--resume {run_id!r}: {str(run_dir)!r} does not exist; expected an earlier "
+                              "evaluation's run directory (drop --resume to start one)")
+        whole = the_plan.episodes
+        before = read(run_dir, "eval")
+        the_plan = remaining(the_plan, before)
+        print(f"resuming {run_id}: {whole - the_plan.episodes} of the plan's {whole} episodes are there already",
+              flush=True)
+        if not the_plan.chunks:
+            print(summarize(before[before["suite"] == suite.name].to_dict("records"), suite))
+            return 0
     check_writable(run_dir)  # after the plan's checks (which write nothing), before Ray
     where = "in this process" if args.workers == 0 else "on Ray"
     print(f"eval {run_id}: suite {suite.name!r}, {len(suite.settings)} settings x {len(methods)} methods "
@@ -594,7 +658,11 @@ def main_eval(args: Any) -> int:
     writer = ResultWriter(run_dir, run_id, "eval")
     outcome = run_plan(the_plan, writer, address=args.address, workers=args.workers,
                        progress=Progress(the_plan.episodes))
-    print(summarize(outcome["rows"], suite))
+    if resume:  # the summary of the whole evaluation, the rows of earlier sittings with this one's
+        rows = read(run_dir, "eval")
+        print(summarize(rows[rows["suite"] == suite.name].to_dict("records"), suite))
+    else:
+        print(summarize(outcome["rows"], suite))
     wall, steps = outcome["wall_s"], outcome["agent_steps"]
     episodes = len(outcome["rows"])
     wall = max(wall, 1e-9)

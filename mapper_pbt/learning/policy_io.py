@@ -22,6 +22,7 @@ switch an evaluation must reproduce for the policy (the ablations differ exactly
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from collections.abc import Mapping
@@ -45,6 +46,18 @@ class PolicyError(MapperError, ValueError):
 
 _MEMBER_FILE = re.compile(r"member_(\d+)\.pt")
 _GENERATION_DIR = re.compile(r"generation=(\d+)")
+
+
+def weights_digest(weights: Mapping[str, Any]) -> str:
+    """The sha256 over a network's parameters (name, dtype, shape and bytes, in name order): the same for the same
+    weights wherever they are stored (a member checkpoint, the policy exported from it, a copy on another machine),
+    and different when any parameter differs. ``eval`` rows carry it, so ``eval --resume`` knows a policy."""
+    digest = hashlib.sha256()
+    for name in sorted(weights):
+        value = np.ascontiguousarray(np.asarray(weights[name]))
+        digest.update(f"{name}|{value.dtype.str}|{value.shape}|".encode())
+        digest.update(value.tobytes())
+    return digest.hexdigest()
 
 
 @dataclass(frozen=True)

@@ -246,6 +246,8 @@ EVAL = TableSpec("eval", (
     _o("checkpoint", "string"),
     _o("steps", "int64"),
     _o("acting", "string", "a learned policy's actions: sampled (the default) or greedy; null for planners"),
+    _o("weights_digest", "string", "a learned policy's parameters, sha256 (policy_io.weights_digest); null for "
+       "planners and for rows written before it existed"),
 ), partition="setting",
    sort_keys=("setting", "method", "map", "num_agents", "num_dynamic", "seed", "episode"))
 
