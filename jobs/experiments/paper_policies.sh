@@ -4,17 +4,24 @@
 #   bash jobs/experiments/paper_policies.sh [RUNS_DIR] [STEP ...]
 # Steps: mapper, no-traj, no-guid, primal-star (train + export), table1, goal-range (evaluate what is
 # exported), pack (compact eval rows into docs/results/ and redraw docs/results.md). Without steps: all.
-# Every training step resumes an interrupted run (--resume) and skips a completed one, so the script can be
-# started again after a stop, here or on another machine with RUNS_DIR copied over; a stage 1 exported to
-# policies/stage1/ (and committed) is not trained again where RUNS_DIR lacks it.
+# more-mapper, more-no-traj, more-no-guid, more-primal-star: another sitting of that policy's stage 2, MORE_S
+# seconds --init-from the shipped policy (its run directory may be gone), exported over it; the policy's
+# manifest keeps every sitting's budget (`mapper-pbt policy list` sums them).
+# Every training step resumes an interrupted run (--resume) and skips a completed one, and every evaluation
+# resumes its run (eval --resume), so the script can be started again after a stop, here or on another
+# machine with RUNS_DIR copied over; a stage 1 exported to policies/stage1/ (and committed) is not trained
+# again where RUNS_DIR lacks it.
 # Budgets: STAGE1_STEPS agent-steps for stage 1 (the Fig. 3 / recipe budget), STAGE2_S seconds of stage 2.
+# METHODS: what table1 and goal-range evaluate (default: LRA* and the paper's four learned policies).
 set -uo pipefail
 cd "$(dirname "$0")/../.." || exit 2
 OUT=${1:-/work/runs/paper}; shift || true
 STEPS=${*:-"mapper no-traj no-guid primal-star table1 goal-range pack"}
 STAGE1_STEPS=${STAGE1_STEPS:-1500000}
 STAGE2_S=${STAGE2_S:-7200}
+MORE_S=${MORE_S:-2400}
 EPISODES=${EPISODES:-}          # empty: the suites' 100 episodes per setting
+METHODS=${METHODS:-"lra_star mapper mapper-no-traj mapper-no-guid primal-star"}
 source jobs/experiments/common.sh
 mkdir -p "$OUT"
 
@@ -47,9 +54,35 @@ two_stages() {  # name stage1_preset stage2_preset
   $BIN policy export "$OUT/$name-s2" --name "$name" --force
 }
 
+more() {  # name stage2_preset: one more sitting of the shipped policy's stage 2
+  local name=$1 s2=$2
+  # The run is named after the weights it starts from (a stop and a restart continue it; once exported, the
+  # next sitting is a new run) and seeded by the sittings so far (its worlds are not the earlier sittings').
+  local tag seed
+  tag=$($PY -c "import json; print(json.load(open('policies/$name/manifest.json'))['weights_sha256'][:8])") || return 1
+  seed=$($PY -c "from mapper_pbt.learning import policies
+print(len(policies.lineage(policies.read_manifest('policies/$name'))))") || return 1
+  local run=$name-s2-from-$tag
+  if [[ -d $OUT/$run ]]; then
+    train "$run" "$s2" --set run.seed="$seed" --set run.max_wall_time_s="$MORE_S"
+  else
+    train "$run" "$s2" --init-from "$name" --set run.seed="$seed" --set run.max_wall_time_s="$MORE_S"
+  fi
+  [[ $(run_status "$OUT/$run") == completed ]] || return 1
+  $BIN policy export "$OUT/$run" --name "$name" --force
+}
+
+evaluate() {  # run_id suite method-args...: a new evaluation, or the rest of an interrupted one
+  local run=$1 suite=$2; shift 2
+  local mode=(); [[ -d $OUT/$run ]] && mode=(--resume)
+  $BIN eval --suite "$suite" "$@" --output "$OUT" --run-id "$run" "${mode[@]}" "${episodes[@]}" \
+    >> "$OUT/$run.log" 2>&1
+}
+
 episodes=(); [[ -n $EPISODES ]] && episodes=(--episodes "$EPISODES")
-learned() { for n in mapper mapper-no-traj mapper-no-guid primal-star; do
-  [[ -f policies/$n/weights.pt ]] && printf -- "--method %s " "$n"; done; }
+learned() { for n in $METHODS; do
+  [[ $n != lra_star && -f policies/$n/weights.pt ]] && printf -- "--method %s " "$n"; done; }
+planners() { for n in $METHODS; do [[ $n == lra_star ]] && printf -- "--method %s " "$n"; done; }
 
 for step in $STEPS; do
   case $step in
@@ -59,14 +92,18 @@ for step in $STEPS; do
     primal-star) two_stages primal-star jobs/primal_star.yaml jobs/primal_star_stage2.yaml ;;
     table1|goal-range)
       suite=jobs/eval/table1.yaml; [[ $step == goal-range ]] && suite=jobs/eval/goal_range.yaml
-      # shellcheck disable=SC2046
-      $BIN eval --suite "$suite" --method lra_star $(learned) --output "$OUT" --run-id "$step-sampled" \
-        "${episodes[@]}" > "$OUT/$step-sampled.log" 2>&1
+      if [[ -n $(planners)$(learned) ]]; then
+        # shellcheck disable=SC2046
+        evaluate "$step-sampled" "$suite" $(planners) $(learned)
+      fi
       if [[ -n $(learned) ]]; then
         # shellcheck disable=SC2046
-        $BIN eval --suite "$suite" $(learned) --greedy --output "$OUT" --run-id "$step-greedy" \
-          "${episodes[@]}" > "$OUT/$step-greedy.log" 2>&1
+        evaluate "$step-greedy" "$suite" $(learned) --greedy
       fi ;;
+    more-mapper) more mapper jobs/stage2.yaml ;;
+    more-no-traj) more mapper-no-traj jobs/ablation_no_traj_stage2.yaml ;;
+    more-no-guid) more mapper-no-guid jobs/ablation_no_guid_stage2.yaml ;;
+    more-primal-star) more primal-star jobs/primal_star_stage2.yaml ;;
     pack)
       for run in table1-sampled table1-greedy goal-range-sampled goal-range-greedy; do
         [[ -d $OUT/$run ]] && $BIN report "$OUT/$run" --pack docs/results
