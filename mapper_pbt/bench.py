@@ -227,18 +227,26 @@ def main_env(args: Any) -> int:
     return 0
 
 
+#: ``before``'s paths: the controller's options that differ from the evaluation's default (both on is the default)
+EVAL_PATHS = {"nchw": {"channels_last": False}, "full-forward": {"infer_resting": True}}
+_EVAL_LABELS = {"nchw": "network in NCHW memory format (before)",
+                "full-forward": "forward over every agent, resting ones too (before)"}
+
+
 def bench_eval(method: str, world: dict[str, Any], episodes: int, repeats: int, greedy: bool = False,
-               seed: int = 0) -> dict[str, Any]:
+               seed: int = 0, before: str = "nchw") -> dict[str, Any]:
     """A learned policy's evaluation episodes (seeds ``seed`` .. ``seed + episodes - 1``) played by the
-    evaluation controller (agents resting on their goal get no forward) and by the one that runs the
-    forward over every agent (``infer_resting``, the code before), alternated ``repeats`` times after a
-    warm-up of both: agent-steps per CPU-second (controller plus world), CPU-time medians and their ratio,
-    and whether the two played the same episodes."""
+    evaluation controller (channels_last network, no forward for agents resting on their goal) and by an
+    earlier path (``before``: :data:`EVAL_PATHS`), alternated ``repeats`` times after a warm-up of both:
+    agent-steps per CPU-second (controller plus world), CPU-time medians and their ratio, and whether the two
+    played the same episodes."""
     from .errors import ConfigError
 
     for flag, value in (("--episodes", episodes), ("--repeats", repeats)):
         if value < 1:
             raise ConfigError(f"{flag} {value}: expected an integer >= 1")
+    if before not in EVAL_PATHS:
+        raise ConfigError(f"--before {before!r}: expected one of {sorted(EVAL_PATHS)}")
     import dataclasses
 
     import torch
@@ -248,9 +256,8 @@ def bench_eval(method: str, world: dict[str, Any], episodes: int, repeats: int, 
 
     torch.set_num_threads(1)
     env = training_env(method, world=world, where="bench eval world options")
-    paths = {"resting_skipped": False, "full_forward": True}
-    controllers = {name: policy_controller(method, env, greedy=greedy, infer_resting=full)
-                   for name, full in paths.items()}
+    paths = {"default": {}, "before": EVAL_PATHS[before]}
+    controllers = {name: policy_controller(method, env, greedy=greedy, **options) for name, options in paths.items()}
 
     def episodes_of(controller: Any) -> dict[str, Any]:
         played, cpu, wall, agent_steps, decide = [], time.process_time(), time.perf_counter(), 0, 0.0
@@ -278,19 +285,19 @@ def bench_eval(method: str, world: dict[str, Any], episodes: int, repeats: int, 
     for _ in range(repeats):
         for name, controller in controllers.items():
             runs[name].append(episodes_of(controller))
-    metrics = warm["resting_skipped"]["metrics"]
+    metrics = warm["default"]["metrics"]
     out: dict[str, Any] = {
         "benchmark": "eval", "method": method, "world": dict(world), "acting": "greedy" if greedy else "sampled",
-        "episodes": episodes, "repeats": repeats, "seed": seed,
+        "episodes": episodes, "repeats": repeats, "seed": seed, "against": before,
         "steps_per_episode": [m.steps if m else None for m in metrics],
         "success_rate": float(np.mean([m.success_rate for m in metrics if m])) if any(metrics) else None,
-        "same_episodes": same(warm["resting_skipped"]["metrics"], warm["full_forward"]["metrics"])}
+        "same_episodes": same(warm["default"]["metrics"], warm["before"]["metrics"])}
     for name in paths:
         rates = [r["agent_steps_per_cpu_s"] for r in runs[name]]
         out[name] = {"agent_steps_per_cpu_s": rates, "median": float(np.median(rates)),
                      "decide_share": float(sum(r["decide_s"] for r in runs[name])
                                            / max(sum(r["wall_s"] for r in runs[name]), 1e-9))}
-    out["ratio"] = out["resting_skipped"]["median"] / out["full_forward"]["median"]
+    out["ratio"] = out["default"]["median"] / out["before"]["median"]
     return out
 
 
@@ -299,8 +306,7 @@ def format_eval(result: dict[str, Any]) -> str:
     lines = [f"eval bench: {result['method']} ({result['acting']}) on {w.get('map')}, {w.get('num_agents')} agents, "
              f"{w.get('num_dynamic')} dynamic obstacles; {result['episodes']} episodes x {result['repeats']} "
              f"alternations; steps per episode {result['steps_per_episode']}, success {result['success_rate']:.3f}"]
-    for name, label in (("resting_skipped", "no forward for resting agents (default)"),
-                        ("full_forward", "forward over every agent (before)")):
+    for name, label in (("default", "evaluation controller (default)"), ("before", _EVAL_LABELS[result["against"]])):
         r = result[name]
         lines.append(f"  {label}: agent-steps per CPU-second median {r['median']:,.0f} (runs "
                      + " / ".join(f"{v:,.0f}" for v in r["agent_steps_per_cpu_s"])
@@ -311,12 +317,13 @@ def format_eval(result: dict[str, Any]) -> str:
 
 
 def main_eval(args: Any) -> int:
-    """``mapper-pbt bench eval``: a learned policy's evaluation episodes, resting agents skipped or not."""
+    """``mapper-pbt bench eval``: a learned policy's evaluation episodes, the default controller vs ``--before``."""
     world: dict[str, Any] = {"map": args.map, "num_agents": args.agents, "num_dynamic": args.dynamic,
                              "goal_range": args.goal_range}
     if args.time_limit is not None:
         world["time_limit"] = args.time_limit
-    result = bench_eval(args.method, world, args.episodes, args.repeats, greedy=args.greedy, seed=args.seed)
+    result = bench_eval(args.method, world, args.episodes, args.repeats, greedy=args.greedy, seed=args.seed,
+                        before=getattr(args, "before", "nchw"))
     print(format_eval(result))
     if args.json:
         print(json.dumps(result))

@@ -77,8 +77,8 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     t.add_argument("--seconds", type=float, default=20.0)
     t.add_argument("--json", action="store_true")
-    v = bsub.add_parser("eval", help="a learned policy's evaluation episodes: resting agents skipped (the "
-                        "default) against a forward over every agent, alternated")
+    v = bsub.add_parser("eval", help="a learned policy's evaluation episodes: the evaluation controller against "
+                        "an earlier path (--before), alternated")
     v.add_argument("--method", default="mapper", help="a shipped policy name, policy directory, run directory "
                    "or checkpoint file (default: mapper)")
     v.add_argument("--map", default="60_65_easy")
@@ -90,6 +90,9 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--repeats", type=int, default=3, help="alternations of the two paths (default 3)")
     v.add_argument("--seed", type=int, default=0, help="first episode seed")
     v.add_argument("--greedy", action="store_true", help="argmax actions (default: sampled, as eval)")
+    v.add_argument("--before", default="nchw",
+                   help="the path compared with: nchw (the network in NCHW memory format, as evaluation ran "
+                        "before 2026-12-22; default) or full-forward (a forward over every agent, resting ones too)")
     v.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 

@@ -28,13 +28,17 @@ def test_bench_env_prints_figures_and_a_json_last_line():
     assert set(result["time_share"]) >= {"dynamic", "move", "observation"}
 
 
-def test_bench_eval_times_the_shipped_policy_both_ways_on_the_same_episodes():
+@pytest.mark.parametrize("before", ["nchw", "full-forward"])
+def test_bench_eval_times_the_shipped_policy_both_ways_on_the_same_episodes(before):
     out = cli("bench", "eval", "--method", "mapper", "--map", "20_20", "--agents", "6", "--dynamic", "2",
-              "--goal-range", "6", "--episodes", "1", "--repeats", "1", "--json")
+              "--goal-range", "6", "--episodes", "1", "--repeats", "1", "--before", before, "--json")
     assert "ratio default / before" in out.stdout
     result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["against"] == before
+    # The slower paths play the same episodes (NCHW's logits differ from channels_last's by about 1e-7: an
+    # action flips only if a draw falls that close to a boundary, which these few steps do not meet).
     assert result["same_episodes"] is True and result["success_rate"] > 0  # agents reach goals and rest
-    assert result["resting_skipped"]["median"] > 0 and result["full_forward"]["median"] > 0
+    assert result["default"]["median"] > 0 and result["before"]["median"] > 0
 
 
 def test_bench_eval_refuses_a_bad_count_in_one_line(capsys):
@@ -42,6 +46,8 @@ def test_bench_eval_refuses_a_bad_count_in_one_line(capsys):
 
     assert command.main(["bench", "eval", "--episodes", "0"]) == 2
     assert capsys.readouterr().err.strip() == "error: --episodes 0: expected an integer >= 1"
+    assert command.main(["bench", "eval", "--before", "gpu"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --before 'gpu': expected one of ['full-forward', 'nchw']"
 
 
 def test_render_writes_an_animated_gif(tmp_path):

@@ -360,7 +360,7 @@ def load_policy(spec: str | os.PathLike[str] = "mapper", seed: int = 0, greedy: 
 
     ckpt = load_checkpoint(spec)
     check_compatible(ckpt, ckpt.config.env)  # the weights fit the network of its own config
-    policy = Policy(ckpt.config.model, ckpt.image_shape, vector_dim=ckpt.vector_dim, channels_last=False)
+    policy = Policy(ckpt.config.model, ckpt.image_shape, vector_dim=ckpt.vector_dim, channels_last=True)
     policy.set_weights(ckpt.weights)
     return TrainedPolicy(ckpt, policy, greedy=bool(greedy), seed=int(seed))
 

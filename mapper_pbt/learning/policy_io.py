@@ -241,10 +241,13 @@ def check_compatible(spec: str | Path | PolicyCheckpoint, env_config: EnvConfig)
     return ckpt
 
 
-def _build_policy(ckpt: PolicyCheckpoint):
+def _build_policy(ckpt: PolicyCheckpoint, channels_last: bool = True):
+    """The inference network of ``ckpt``. ``channels_last``: the convolutions' memory format training uses too;
+    the evaluation controller runs 1.3-1.5x faster with it than in NCHW on this project's 2-core machine
+    (``mapper-pbt bench eval --before nchw``; docs/experiments/speed.md), and the logits agree to about 1e-7."""
     from .learner import LearnerError, Policy
 
-    policy = Policy(ckpt.config.model, ckpt.image_shape, vector_dim=ckpt.vector_dim, channels_last=False)
+    policy = Policy(ckpt.config.model, ckpt.image_shape, vector_dim=ckpt.vector_dim, channels_last=channels_last)
     try:
         policy.set_weights(ckpt.weights)
     except LearnerError as error:
@@ -283,9 +286,11 @@ class PolicyController:
 
 
 def policy_controller(path: str | Path | PolicyCheckpoint, env_config: EnvConfig, seed: int = 0,
-                      greedy: bool = True, infer_resting: bool = False) -> PolicyController:
+                      greedy: bool = True, infer_resting: bool = False,
+                      channels_last: bool = True) -> PolicyController:
     """A controller acting with the policy of ``path`` (a member file or a run directory) in worlds of
-    ``env_config``; :class:`PolicyError` first when it cannot run them (:func:`check_compatible`)."""
+    ``env_config``; :class:`PolicyError` first when it cannot run them (:func:`check_compatible`).
+    ``infer_resting`` and ``channels_last=False`` are the slower paths, kept for ``bench eval``."""
     ckpt = check_compatible(path, env_config)
-    return PolicyController(_build_policy(ckpt), seed=seed, greedy=greedy, checkpoint=ckpt,
+    return PolicyController(_build_policy(ckpt, channels_last), seed=seed, greedy=greedy, checkpoint=ckpt,
                             infer_resting=infer_resting)
