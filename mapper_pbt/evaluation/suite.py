@@ -537,15 +537,16 @@ def remaining(the_plan: Plan, existing: Any) -> Plan:
                 left.append((episode, seed))
                 continue
             where = f"method {chunk.method!r}, setting {chunk.setting!r}, episode {episode}"
-            same = found[2] == chunk.weights_digest if found[2] is not None else found[1] == chunk.checkpoint
-            if not same:
-                theirs, ours = (found[2], chunk.weights_digest) if found[2] is not None else (found[1],
-                                                                                              chunk.checkpoint)
-                what = "weights digest" if found[2] is not None else "checkpoint"
+            played_seed, played_checkpoint, played_digest = found
+            if played_digest is not None:
+                what, theirs, ours = "weights digest", played_digest, chunk.weights_digest
+            else:
+                what, theirs, ours = "checkpoint", played_checkpoint, chunk.checkpoint
+            if theirs != ours:
                 raise EvaluationError(f"--resume: {where} was played by {what} {theirs!r}, this evaluation's is "
                                       f"{ours!r} ({chunk.checkpoint}); expected the same policy (or a new --run-id)")
-            if found[0] != seed:
-                raise EvaluationError(f"--resume: {where} was played with seed {found[0]}, the suite now gives "
+            if played_seed != seed:
+                raise EvaluationError(f"--resume: {where} was played with seed {played_seed}, the suite now gives "
                                       f"{seed}; expected the same suite file (or a new --run-id)")
         if left:
             chunks.append(dataclasses.replace(chunk, episodes=tuple(left)))
