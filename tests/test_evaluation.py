@@ -188,6 +188,12 @@ def test_resume_refuses_other_weights_under_the_same_name_and_a_missing_run_in_o
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and "weights digest" in err and "'mapper'" in err
     assert results.read(tmp_path / "out" / "e", "eval").equals(before)
+    reseeded = write(tmp_path / "reseeded.yaml", TINY_SUITE.replace("seed: 3", "seed: 4"))
+    code = run_cli("--suite", str(reseeded), "--method", f"mapper={first}", "--workers", "0", "--output", out,
+                   "--run-id", "e", "--resume")
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "was played with seed" in err
+    assert results.read(tmp_path / "out" / "e", "eval").equals(before)
     for args, expected in ((["--run-id", "nope", "--resume"], "does not exist"),
                            (["--resume"], "expected --run-id")):
         code = run_cli("--suite", str(suite), "--method", "lra_star", "--workers", "0", "--output", out, *args)
