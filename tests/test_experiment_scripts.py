@@ -1,16 +1,20 @@
 """The experiment scripts in jobs/experiments/ as they are run (bash, the real CLI, an embedded Ray): the evaluation
-steps of paper_policies.sh start an evaluation, and started again they play only what is missing."""
+steps of paper_policies.sh start an evaluation, and started again they play only what is missing; its more-<policy>
+step trains a shipped policy one more sitting and exports it over itself, with both sittings' budgets."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from runs import TINY
 
 from mapper_pbt import results
+from mapper_pbt.learning import policies
 
 pytestmark = [pytest.mark.ray, pytest.mark.subprocess]
 
@@ -40,3 +44,26 @@ def test_paper_policies_evaluation_steps_resume_where_they_stopped(tmp_path):
     assert sorted(both["episode"].value_counts()) == [12, 12]
     kept = both[both["episode"] == 0].reset_index(drop=True)
     assert kept.equals(rows.reset_index(drop=True))
+
+
+def test_paper_policies_more_continues_a_shipped_policy_and_its_manifest_keeps_both_sittings(tmp_path, smoke_run):
+    # The smoke run's policy stands in for the shipped `mapper`, in a policies directory of the test's own.
+    root = tmp_path / "policies"
+    exported = subprocess.run([sys.executable, "-m", "mapper_pbt.cli", "policy", "export", str(smoke_run.run_dir),
+                               "--name", "mapper", "--to", str(root)], capture_output=True, text=True, timeout=120)
+    assert exported.returncode == 0, exported.stderr
+    first = json.loads((root / "mapper" / "manifest.json").read_text())
+    tiny = ["curriculum.0.world.map=20_20", "curriculum.0.world.num_agents=2", "curriculum.0.world.num_dynamic=2",
+            "curriculum.0.world.goal_range=5", *[s for s in TINY if not s.startswith("run.")], "run.max_generations=1"]
+    done = paper_policies(tmp_path / "runs", "more-mapper", MAPPER_PBT_POLICIES=str(root), TRAIN_SETS=" ".join(tiny))
+    assert done.returncode == 0, done.stdout + done.stderr
+    run_id = f"mapper-s2-from-{first['weights_sha256'][:8]}"  # named after the weights it started from
+    assert (tmp_path / "runs" / run_id / "run").is_dir()
+    after = policies.read_manifest(root / "mapper")  # exported over the policy
+    assert after["weights_sha256"] != first["weights_sha256"] and after["source"]["run_id"] == run_id
+    assert after["source"]["init_from"]["name"] == "mapper"
+    assert after["config"]["a2c"]["value_coef"] == 0.001  # jobs/stage2.yaml, the preset of mapper's stage 2
+    assert after["seed"] == 1  # seeded by the sittings before it (one), so its worlds are not the first's
+    chain = policies.lineage(after)
+    assert [link["run_id"] for link in chain] == [run_id, "smoke"]
+    assert chain[1]["wall_time_s"] == first["wall_time_s"] and chain[1]["generations"] == first["generations"]

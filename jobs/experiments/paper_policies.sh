@@ -13,6 +13,8 @@
 # again where RUNS_DIR lacks it.
 # Budgets: STAGE1_STEPS agent-steps for stage 1 (the Fig. 3 / recipe budget), STAGE2_S seconds of stage 2.
 # METHODS: what table1 and goal-range evaluate (default: LRA* and the paper's four learned policies).
+# TRAIN_SETS: extra overrides for every training step ("population.size=8 a2c.lr=1e-4": a bigger machine, a
+# smoke test). MAPPER_PBT_POLICIES: the policies directory read and written (default: the checkout's policies/).
 set -uo pipefail
 cd "$(dirname "$0")/../.." || exit 2
 OUT=${1:-/work/runs/paper}; shift || true
@@ -24,6 +26,8 @@ EPISODES=${EPISODES:-}          # empty: the suites' 100 episodes per setting
 METHODS=${METHODS:-"lra_star mapper mapper-no-traj mapper-no-guid primal-star"}
 source jobs/experiments/common.sh
 mkdir -p "$OUT"
+POLICIES=${MAPPER_PBT_POLICIES:-policies}
+train_sets=(); for item in ${TRAIN_SETS:-}; do train_sets+=(--set "$item"); done
 
 train() {  # run_id preset [overrides...]
   local run=$1 preset=$2; shift 2
@@ -31,7 +35,7 @@ train() {  # run_id preset [overrides...]
   if [[ $state == completed ]]; then echo "skip $run (completed)"; return 0; fi
   local mode=(--run-id "$run"); [[ -d $OUT/$run ]] && mode=(--resume "$run")
   echo "$(date -u +%FT%TZ) train $run ($state)"
-  $BIN train "$preset" --output "$OUT" "${mode[@]}" --quiet "$@" > "$OUT/$run.log" 2>&1
+  $BIN train "$preset" --output "$OUT" "${mode[@]}" --quiet "$@" "${train_sets[@]}" >> "$OUT/$run.log" 2>&1
   local rc=$?  # before the echo: its $(date) would reset $?
   echo "$(date -u +%FT%TZ) end $run rc=$rc"
 }
@@ -40,11 +44,11 @@ two_stages() {  # name stage1_preset stage2_preset
   # A completed stage 1 is exported to policies/stage1/<name>-s1 (weights and manifest, about 0.5 MB): commit it,
   # and stage 2 starts from it in a later session on a machine that does not have RUNS_DIR.
   local name=$1 s1=$2 s2=$3
-  local kept=policies/stage1/$name-s1  # a second `local`: the first's assignments are not seen within it
+  local kept=$POLICIES/stage1/$name-s1  # a second `local`: the first's assignments are not seen within it
   if [[ -d $OUT/$name-s1 || ! -f $kept/weights.pt ]]; then
     train "$name-s1" "$s1" --set run.seed=0 --set run.max_agent_steps="$STAGE1_STEPS" --set run.max_wall_time_s=null
     [[ $(run_status "$OUT/$name-s1") == completed ]] || return 1
-    $BIN policy export "$OUT/$name-s1" --name "$name-s1" --to policies/stage1 --force
+    $BIN policy export "$OUT/$name-s1" --name "$name-s1" --to "$POLICIES/stage1" --force
   fi
   if [[ -d $OUT/$name-s2 ]]; then
     train "$name-s2" "$s2" --set run.seed=0 --set run.max_wall_time_s="$STAGE2_S"
@@ -59,9 +63,9 @@ more() {  # name stage2_preset: one more sitting of the shipped policy's stage 2
   # The run is named after the weights it starts from (a stop and a restart continue it; once exported, the
   # next sitting is a new run) and seeded by the sittings so far (its worlds are not the earlier sittings').
   local tag seed
-  tag=$($PY -c "import json; print(json.load(open('policies/$name/manifest.json'))['weights_sha256'][:8])") || return 1
+  tag=$($PY -c "import json; print(json.load(open('$POLICIES/$name/manifest.json'))['weights_sha256'][:8])") || return 1
   seed=$($PY -c "from mapper_pbt.learning import policies
-print(len(policies.lineage(policies.read_manifest('policies/$name'))))") || return 1
+print(len(policies.lineage(policies.read_manifest('$POLICIES/$name'))))") || return 1
   local run=$name-s2-from-$tag
   if [[ -d $OUT/$run ]]; then
     train "$run" "$s2" --set run.seed="$seed" --set run.max_wall_time_s="$MORE_S"
@@ -81,7 +85,7 @@ evaluate() {  # run_id suite method-args...: a new evaluation, or the rest of an
 
 episodes=(); [[ -n $EPISODES ]] && episodes=(--episodes "$EPISODES")
 learned() { for n in $METHODS; do
-  [[ $n != lra_star && -f policies/$n/weights.pt ]] && printf -- "--method %s " "$n"; done; }
+  [[ $n != lra_star && -f $POLICIES/$n/weights.pt ]] && printf -- "--method %s " "$n"; done; }
 planners() { for n in $METHODS; do [[ $n == lra_star ]] && printf -- "--method %s " "$n"; done; }
 
 for step in $STEPS; do
