@@ -410,8 +410,9 @@ def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str]) 
     """Copy the ``eval`` rows under ``source`` (an eval run directory, or a directory of them) into
     ``out_root/<suite>/eval/``: one Parquet file per setting (the compact form ``make results`` reads and the
     repository keeps, e.g. ``docs/results/table1/``). Into a suite packed before, a method (with its way of
-    acting) in ``source`` replaces all of its rows there; the others' rows stay, so evaluations made in several
-    sittings (one method each, or sampled then greedy) add up. An episode twice in ``source`` (the same method,
+    acting) in ``source`` replaces its rows of each setting ``source`` has for it; every other row stays (other
+    methods, other acting, and this method's settings that ``source`` lacks, as in an evaluation stopped part
+    way), so evaluations made in several sittings add up. An episode twice in ``source`` (the same method,
     acting, setting and episode in two runs) is a :class:`ReportError`, and nothing is written."""
     runs = [r for r in find_runs(source) if "eval" in r.tables]
     frame = read_runs(runs, "eval")
@@ -431,8 +432,8 @@ def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str]) 
         target = Path(out_root) / slug(str(suite))
         if (target / "eval").is_dir():
             old = results.read(target, "eval")
-            methods = set(zip(rows["method"], _acting_key(rows), strict=True))
-            keep = [pair not in methods for pair in zip(old["method"], _acting_key(old), strict=True)]
+            replaced = set(zip(rows["method"], _acting_key(rows), rows["setting"], strict=True))
+            keep = [key not in replaced for key in zip(old["method"], _acting_key(old), old["setting"], strict=True)]
             rows = pd.concat([old[keep], rows], ignore_index=True)
         columns = [c for c in results.EVAL.column_names if c in rows.columns and c != "run_id"]
         records = [{k: (None if pd.isna(v) else v) for k, v in row.items()}

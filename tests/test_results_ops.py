@@ -221,7 +221,7 @@ def _row(method, acting, setting, episode, success=1.0):
             "step_time_ms": 1.0, "status": "ok", "error": None}
 
 
-def test_pack_adds_up_sittings_a_method_replaces_its_own_rows_and_an_episode_twice_is_refused(tmp_path):
+def test_pack_adds_up_sittings_a_method_replaces_its_own_rows_per_setting_and_an_episode_twice_is_refused(tmp_path):
     from mapper_pbt.report import ReportError, pack_eval
 
     packed = tmp_path / "docs"
@@ -248,6 +248,11 @@ def test_pack_adds_up_sittings_a_method_replaces_its_own_rows_and_an_episode_twi
     assert [r for r in after if r[:2] == ("mapper", "sampled")] == [("mapper", "sampled", "s", e, 0.75)
                                                                      for e in range(3)]
     assert len(after) == 3 + 2 + 2
+    # Sitting 4: an evaluation stopped part way, mapper sampled in another setting only: its rows of "s" stay.
+    pack_eval(_eval_run(tmp_path / "e", "t1-part", [_row("mapper", "sampled", "t", 0, 1.0)]), packed)
+    after = rows_of()
+    assert [r for r in after if r[:2] == ("mapper", "sampled")] == sorted(
+        [("mapper", "sampled", "s", e, 0.75) for e in range(3)] + [("mapper", "sampled", "t", 0, 1.0)])
     # Two runs in one source holding the same episode: refused, one line, and the packed rows are untouched.
     source = tmp_path / "d"
     _eval_run(source, "x", [_row("lra_star", None, "s", 0)])
