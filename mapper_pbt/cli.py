@@ -7,6 +7,7 @@ with exit status 2; no traceback from inside the library.
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 
@@ -199,41 +200,23 @@ def main(argv: list[str] | None = None) -> int:
         return 141
 
 
+#: Each command's module (imported when the command runs, so ``--help`` and a light command stay fast) and
+#: function; ``bench`` picks its function by subcommand.
+_COMMANDS = {"train": ("population.train", "main_train"), "check": ("world.preflight", "main_check"),
+             "eval": ("evaluation.suite", "main_eval"), "render": ("evaluation.episode", "main_render"),
+             "policy": ("learning.policies", "main_policy"), "report": ("report", "main_report"),
+             "maps": ("world.generators", "main_maps"), "bench": ("bench", None)}
+
+
 def _dispatch(args: argparse.Namespace) -> int:
     """Run the subcommand ``args`` names; its exit status."""
-    if args.command == "train":
-        from .population.train import main_train
-
-        return main_train(args)
-    if args.command == "check":
-        from .world.preflight import main_check
-
-        return main_check(args)
-    if args.command == "eval":
-        from .evaluation.suite import main_eval
-
-        return main_eval(args)
-    if args.command == "bench":
-        from . import bench
-
-        return {"env": bench.main_env, "train": bench.main_train, "eval": bench.main_eval}[args.bench](args)
-    if args.command == "render":
-        from .evaluation.episode import main_render
-
-        return main_render(args)
-    if args.command == "policy":
-        from .learning.policies import main_policy
-
-        return main_policy(args)
-    if args.command == "report":
-        from .report import main_report
-
-        return main_report(args)
-    if args.command == "maps":
-        from .world.generators import main_maps
-
-        return main_maps(args)
-    return 1
+    if args.command not in _COMMANDS:
+        return 1
+    module_name, function = _COMMANDS[args.command]
+    module = importlib.import_module(f".{module_name}", __package__)
+    if function is None:  # bench env | train | eval
+        function = f"main_{args.bench}"
+    return getattr(module, function)(args)
 
 
 if __name__ == "__main__":
