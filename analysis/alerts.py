@@ -5,8 +5,9 @@
 
 The rules (mapper_pbt.population.alerts.reward_hacking) are applied exactly as the coordinator applies them: one
 (mean return, mean success) point per generation, the rule on the history after every generation. The curves are
-the population means of docs/experiments/recipe.parquet (stage 1 runs: the recipe experiment and Fig. 3) and
-general.parquet (drawn-layout runs; its per-family rows are weighted by their episodes). Whether a run "learnt"
+the population means of docs/experiments/recipe.parquet (stage 1 runs: the recipe experiment and Fig. 3),
+general.parquet (drawn-layout runs; its per-family rows are weighted by their episodes) and stage2_runs.parquet
+(the stage 2 of the ablations and PRIMAL*). Whether a run "learnt"
 is read off its curve: its last 20 generations' success against its first 20.
 """
 
@@ -35,7 +36,8 @@ def curves() -> pd.DataFrame:
     weighted = general.assign(ret=general.ret * general.episodes, success=general.success * general.episodes)
     sums = weighted.groupby(["run", "generation"])[["ret", "success", "episodes"]].sum()
     general = sums[["ret", "success"]].div(sums.episodes, axis=0).reset_index()
-    return pd.concat([recipe, general], ignore_index=True).sort_values(["run", "generation"], kind="stable")
+    stage2 = pd.read_parquet(OUT / "stage2_runs.parquet")[["run", "generation", "ret", "success"]]
+    return pd.concat([recipe, general, stage2], ignore_index=True).sort_values(["run", "generation"], kind="stable")
 
 
 def first_alerts(points: Sequence[tuple[float, float]], window: int = WINDOW) -> dict[str, int | None]:
@@ -82,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", nargs="*", type=Path, help="run directories whose members to replay as well")
     args = parser.parse_args(argv)
     table = replay(curves())
-    text = ("<!-- written by analysis/alerts.py from recipe.parquet and general.parquet -->\n"
+    text = ("<!-- written by analysis/alerts.py from recipe.parquet, general.parquet and stage2_runs.parquet -->\n"
             f"Population alerts replayed with run.alert_window = {WINDOW} (generation of the first alert, "
             "- for none):\n\n" + markdown_table(table) + "\n")
     (OUT / "alerts_summary.md").write_text(text)
