@@ -37,6 +37,8 @@ def curves() -> pd.DataFrame:
     sums = weighted.groupby(["run", "generation"])[["ret", "success", "episodes"]].sum()
     general = sums[["ret", "success"]].div(sums.episodes, axis=0).reset_index()
     stage2 = pd.read_parquet(OUT / "stage2_runs.parquet")[["run", "generation", "ret", "success"]]
+    # Stage-2 run ids can be Fig. 3's too (`primal-star-s2` is PRIMAL*'s stage 2 there, seed 2 here): keep apart.
+    stage2 = stage2.assign(run="stage2/" + stage2.run.astype(str))
     return pd.concat([recipe, general, stage2], ignore_index=True).sort_values(["run", "generation"], kind="stable")
 
 
