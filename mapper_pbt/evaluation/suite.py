@@ -519,12 +519,12 @@ def remaining(the_plan: Plan, existing: Any) -> Plan:
     written before the digest existed), or another seed for the same episode (the suite file changed)."""
     if not len(existing):
         return the_plan
+    rows = existing[existing["suite"] == the_plan.suite.name]
 
     def column(name: str) -> list[Any]:
         values = rows[name].astype(object)
         return list(values.where(values.notna(), None))
 
-    rows = existing[existing["suite"] == the_plan.suite.name]
     done = {(m, a, str(s), int(e)): (int(seed), c, d) for m, a, s, e, seed, c, d in zip(
         rows["method"].astype(str), column("acting"), rows["setting"].astype(str), rows["episode"], rows["seed"],
         column("checkpoint"), column("weights_digest"), strict=True)}
@@ -659,11 +659,8 @@ def main_eval(args: Any) -> int:
     writer = ResultWriter(run_dir, run_id, "eval")
     outcome = run_plan(the_plan, writer, address=args.address, workers=args.workers,
                        progress=Progress(the_plan.episodes))
-    if resume:  # the summary of the whole evaluation, the rows of earlier sittings with this one's
-        rows = read(run_dir, "eval")
-        print(summarize(rows[rows["suite"] == suite.name].to_dict("records"), suite))
-    else:
-        print(summarize(outcome["rows"], suite))
+    earlier = before[before["suite"] == suite.name].to_dict("records") if resume else []
+    print(summarize(earlier + outcome["rows"], suite))  # a resumed evaluation: every sitting's rows
     wall, steps = outcome["wall_s"], outcome["agent_steps"]
     episodes = len(outcome["rows"])
     wall = max(wall, 1e-9)

@@ -174,40 +174,39 @@ def _run_manifest(run_dir: Path | None) -> dict[str, Any]:
     return out
 
 
-#: the budget fields of a policy manifest (and of a run's ``budget_json``) that :func:`source_budget` carries over
+#: the budget fields of a policy manifest (and of a run's ``budget_json``) that an ``init_from`` record carries over
 BUDGET_KEYS = ("agent_steps", "generations", "wall_time_s", "machine")
 
 
-def source_budget(ckpt: PolicyCheckpoint, manifest: Mapping[str, Any] | None = None) -> dict[str, Any] | None:
-    """What the weights of ``ckpt`` had cost when ``train --init-from`` read them: a shipped policy's budget from
-    its ``manifest``, a run's (or its checkpoint's) from the run manifest; None when neither says. Kept in the
-    new run's ``init_from``, so a policy trained over several sittings still records every sitting's budget
-    (:func:`lineage`)."""
+def _budget(fields: Mapping[str, Any]) -> dict[str, Any]:
+    return {key: fields.get(key) for key in BUDGET_KEYS}
+
+
+def init_source(ckpt: PolicyCheckpoint, manifest: Mapping[str, Any] | None = None
+                ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    """Where the weights of ``ckpt`` came from and what they had cost when ``train --init-from`` read them, as
+    (source, budget) for the new run's ``init_from`` record: a shipped policy's from its ``manifest``; a run's (or
+    its checkpoint's) from the run manifest (its id and own ``init_from``, its budget); None where neither says.
+    So a policy trained over several sittings still records every sitting's budget (:func:`lineage`)."""
     if manifest:
-        return {key: manifest.get(key) for key in BUDGET_KEYS}
-    budget = _run_manifest(ckpt.run_dir).get("budget")
-    return None if not budget else {key: budget.get(key) for key in BUDGET_KEYS}
-
-
-def run_source(run_dir: Path | None) -> dict[str, Any] | None:
-    """A run's id and its own ``init_from``, as an ``init_from`` record's ``source`` when the weights come from a
-    run directory rather than a shipped policy (None for a bare checkpoint file)."""
-    run = _run_manifest(run_dir)
-    return {"run_id": run.get("run_id"), "init_from": run.get("init_from")} if run else None
+        return manifest.get("source"), _budget(manifest)
+    run = _run_manifest(ckpt.run_dir)
+    if not run:
+        return None, None
+    budget = run.get("budget")
+    return {"run_id": run.get("run_id"), "init_from": run.get("init_from")}, (_budget(budget) if budget else None)
 
 
 def lineage(manifest: Mapping[str, Any]) -> list[dict[str, Any]]:
     """The training runs behind a policy manifest, its own first, then each ``--init-from`` source in turn: one
     dict per run with ``run_id`` (or the policy or path it started from) and the budget fields (None where an
     older record lacks them). The sum of ``wall_time_s`` over the entries is the policy's whole training time."""
-    chain = [{"run_id": (manifest.get("source") or {}).get("run_id"), "kind": "run",
-              **{key: manifest.get(key) for key in BUDGET_KEYS}}]
+    chain = [{"run_id": (manifest.get("source") or {}).get("run_id"), "kind": "run", **_budget(manifest)}]
     init = (manifest.get("source") or {}).get("init_from")
     while init:
         source = init.get("source") or {}
-        budget = init.get("budget") or {}
         chain.append({"run_id": source.get("run_id") or init.get("name") or init.get("spec"),
-                      "kind": init.get("kind"), **{key: budget.get(key) for key in BUDGET_KEYS}})
+                      "kind": init.get("kind"), **_budget(init.get("budget") or {})})
         init = source.get("init_from")
     return chain
 

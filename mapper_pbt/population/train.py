@@ -154,13 +154,12 @@ def initial_weights(spec: str, config: Config) -> tuple[dict[str, np.ndarray], d
     shipped = policies.find(spec)
     manifest = policies.read_manifest(shipped) if shipped is not None else {}
     kind = "policy" if shipped is not None else ("run" if location(spec).is_dir() else "checkpoint")
+    origin, budget = policies.init_source(ckpt, manifest if shipped is not None else None)
     record = {"spec": str(spec), "kind": kind,
               "name": shipped.name if shipped is not None else None, "path": str(ckpt.path.resolve()),
               "run_dir": None if ckpt.run_dir is None else str(ckpt.run_dir.resolve()),
               "generation": ckpt.generation, "member_id": ckpt.member_id,
-              "source": manifest.get("source") if shipped is not None else policies.run_source(ckpt.run_dir),
-              "method": manifest.get("method"),
-              "budget": policies.source_budget(ckpt, manifest)}
+              "source": origin, "method": manifest.get("method"), "budget": budget}
     for key in ("observation.trajectory", "guidance.enabled"):
         section, field = key.split(".")
         trained = getattr(getattr(ckpt.config.env, section), field)
