@@ -406,6 +406,20 @@ def _acting_key(frame: pd.DataFrame) -> pd.Series:
     return acting.astype(object).where(acting.notna(), "").astype(str)
 
 
+def _swap_in(new: Path, target: Path, aside: Path) -> None:
+    """Put the directory ``new`` at ``target``; an existing ``target`` is first renamed to ``aside`` (on the same
+    file system) and renamed back if ``new`` cannot take its place, so ``target`` is never lost."""
+    had = target.is_dir()
+    if had:
+        target.rename(aside)
+    try:
+        new.rename(target)
+    except BaseException:
+        if had:
+            aside.rename(target)
+        raise
+
+
 def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str]) -> list[Path]:
     """Copy the ``eval`` rows under ``source`` (an eval run directory, or a directory of them) into
     ``out_root/<suite>/eval/``: one Parquet file per setting (the compact form ``make results`` reads and the
@@ -438,15 +452,14 @@ def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str]) 
         columns = [c for c in results.EVAL.column_names if c in rows.columns and c != "run_id"]
         records = [{k: (None if pd.isna(v) else v) for k, v in row.items()}
                    for row in rows[columns].astype(object).to_dict("records")]
-        # Written beside the suite first, then swapped in: a failed write leaves the packed rows as they were.
+        # Written beside the suite first, then swapped in by two renames (the old rows are moved aside, not
+        # deleted, until the new ones are in place): a failed write or rename leaves the packed rows as they were.
         target.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{target.name}-packing-", dir=target.parent))
         try:
             with results.ResultWriter(staging, slug(str(suite)), "packed", flush_rows=10**9) as writer:
                 writer.append("eval", records)
-            if (target / "eval").is_dir():
-                shutil.rmtree(target / "eval")
-            (staging / "eval").rename(target / "eval")
+            _swap_in(staging / "eval", target / "eval", staging / "replaced")
         finally:
             shutil.rmtree(staging, ignore_errors=True)
         written.append(target)

@@ -284,3 +284,22 @@ def test_a_pack_that_cannot_be_written_leaves_the_packed_rows_as_they_were():
         assert after.sort_values("episode").reset_index(drop=True).equals(
             before.sort_values("episode").reset_index(drop=True))
         assert [p.name for p in packed.iterdir()] == ["table1"]  # no staging directory left behind
+
+
+def test_a_swap_whose_new_rows_cannot_be_moved_in_puts_the_old_ones_back(tmp_path):
+    # The last step of a pack: the old rows are moved aside (not deleted) before the new ones are renamed in; if
+    # that rename fails (here: the new directory is gone), the old rows are where they were, whole.
+    from mapper_pbt.report import _swap_in
+
+    target = tmp_path / "table1" / "eval"
+    target.mkdir(parents=True)
+    (target / "rows.parquet").write_bytes(b"old rows")
+    with pytest.raises(FileNotFoundError):
+        _swap_in(tmp_path / "missing", target, tmp_path / "aside")
+    assert (target / "rows.parquet").read_bytes() == b"old rows"
+    assert not (tmp_path / "aside").exists()
+    new = tmp_path / "new"
+    new.mkdir()
+    (new / "rows.parquet").write_bytes(b"new rows")
+    _swap_in(new, target, tmp_path / "aside")
+    assert (target / "rows.parquet").read_bytes() == b"new rows" and not new.exists()
