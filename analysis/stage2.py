@@ -8,11 +8,17 @@ One row per (policy, completed generation), as analysis/experiments.py's table (
 population's mean training success, return and collision rate, the run's agent-steps and wall time. `mapper`'s
 stage-2 run directory did not survive its machine; its curve is the shipped run's rows in stage2_init.parquet
 (per update, there), so the figure draws it from that table.
+
+A policy trained over several sittings (``paper_policies.sh more-<policy>``: a run ``--init-from`` the shipped
+policy of the same name) has a run per sitting; each is compacted under its own run id (compacting a run again
+replaces its rows), and its ``start_generation`` is the generations its source had (the run manifest's
+``init_from.budget``), so the sittings draw as one curve.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -21,6 +27,7 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from experiments import generation_rows, merge_kept  # noqa: E402  (analysis/ is a folder of scripts, not a package)
 
+from mapper_pbt import results  # noqa: E402
 from mapper_pbt.analysis.frames import markdown_table  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,11 +45,29 @@ def compact(named: dict[str, Path], compact_path: Path = COMPACT) -> pd.DataFram
             raise SystemExit(f"analysis/stage2.py: {run_dir}: no completed generation (expected a run directory)")
         rows.insert(0, "run", run_dir.name)
         rows.insert(0, "policy", policy)
+        rows["start_generation"] = start_generation(run_dir, policy)
         frames.append(rows)
-    frame = merge_kept(pd.concat(frames, ignore_index=True), compact_path, key="policy")
-    frame = frame.sort_values(["policy", "generation"], ignore_index=True)
+    frame = merge_kept(pd.concat(frames, ignore_index=True), compact_path, key="run", prepare=_earlier_columns)
+    frame = frame.sort_values(["policy", "start_generation", "generation"], ignore_index=True)
     frame.to_parquet(compact_path, index=False)
     return frame
+
+
+def start_generation(run_dir: Path, policy: str) -> int:
+    """Generations of the policy's earlier sittings: what the run's source had cost when the run started from
+    the shipped policy of the same name, else 0 (a stage 2 from a stage-1 policy starts at generation 0)."""
+    manifest = results.read(run_dir, "run")
+    raw = manifest.init_from_json.iloc[0] if len(manifest) and "init_from_json" in manifest else None
+    source = json.loads(raw) if isinstance(raw, str) else None
+    if not source or source.get("kind") != "policy" or source.get("name") != policy:
+        return 0
+    return int((source.get("budget") or {}).get("generations") or 0)
+
+
+def _earlier_columns(kept: pd.DataFrame) -> pd.DataFrame:
+    if "start_generation" not in kept:
+        kept["start_generation"] = 0  # rows compacted before sittings were: each a policy's only run
+    return kept
 
 
 def mapper_curve() -> pd.DataFrame:
@@ -56,9 +81,15 @@ def mapper_curve() -> pd.DataFrame:
             .reset_index().assign(policy="mapper"))
 
 
+def _stage2_generation(frame: pd.DataFrame) -> pd.Series:
+    """A row's generation counted from the start of the policy's stage 2 (over its sittings)."""
+    start = frame["start_generation"] if "start_generation" in frame else 0
+    return (frame.generation + start).astype("int64")
+
+
 def blocks(frame: pd.DataFrame) -> pd.DataFrame:
     """Mean training success per block of BLOCK generations, a column per policy."""
-    frame = frame.assign(block=frame.generation // BLOCK)
+    frame = frame.assign(block=_stage2_generation(frame) // BLOCK)
     table = frame.groupby(["block", "policy"]).success.mean().unstack("policy")
     table.index = [f"{b * BLOCK}-{b * BLOCK + BLOCK - 1}" for b in table.index]
     return table.rename_axis("generations").reset_index()
@@ -71,24 +102,29 @@ def redraw(frame: pd.DataFrame) -> None:
     import matplotlib.pyplot as plt
 
     curves = pd.concat([mapper_curve(), frame], ignore_index=True)
+    curves = curves.assign(start_generation=curves.get("start_generation", 0)).fillna({"start_generation": 0})
     fig, ax = plt.subplots(figsize=(7, 4))
     for policy, g in curves.groupby("policy", sort=True):
-        g = g.sort_values("generation")
-        ax.plot(g.generation, g.success.rolling(3, min_periods=1).mean(), label=policy)
+        g = g.assign(x=_stage2_generation(g)).sort_values("x")
+        ax.plot(g.x, g.success.rolling(3, min_periods=1).mean(), label=policy)
+        for start in sorted(set(g.start_generation) - {0}):  # where a later sitting began
+            ax.axvline(start, color=ax.lines[-1].get_color(), ls=":", lw=0.8)
     ax.set_xlabel("stage-2 generation (K = 10 episodes per member)")
     ax.set_ylabel("training success (3-generation mean)")
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title("stage 2 of the shipped policies, each from its own stage 1 (one seed)")
+    ax.set_title("stage 2 of the shipped policies, each from its own stage 1 (one seed; dotted: a new sitting)")
     fig.tight_layout()
     fig.savefig(OUT / "stage2_runs.png", dpi=110)
-    budget = (frame.groupby("policy").agg(generations=("generation", "size"), agent_steps=("agent_steps", "max"),
-                                          wall_min=("wall_time_s", "max"), cpu=("cpu", "last"))
+    budget = (frame.groupby(["policy", "run"], sort=False)
+              .agg(start_generation=("start_generation", "first"), generations=("generation", "size"),
+                   agent_steps=("agent_steps", "max"), wall_min=("wall_time_s", "max"), cpu=("cpu", "last"))
               .assign(wall_min=lambda t: t.wall_min / 60).reset_index())
     text = ("<!-- written by analysis/stage2.py --redraw -->\n"
             f"Training success per block of {BLOCK} generations:\n\n{markdown_table(blocks(curves))}\n\n"
-            f"Budgets (this table's runs; `mapper`: docs/experiments/stage2.md):\n\n{markdown_table(budget)}\n")
+            "Budgets (this table's runs; `mapper`'s first sitting: docs/experiments/stage2.md):\n\n"
+            f"{markdown_table(budget)}\n")
     (OUT / "stage2_runs_summary.md").write_text(text)
     print(text)
 
@@ -104,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         if not sep or not run or not policy:
             parser.error(f"{item!r}: expected RUN_DIR=POLICY")
         named[policy] = Path(run)
-    frame = compact(named) if named else pd.read_parquet(COMPACT)
+    frame = compact(named) if named else _earlier_columns(pd.read_parquet(COMPACT))
     if args.redraw or not named:
         redraw(frame)
     return 0

@@ -51,13 +51,15 @@ def cli(*args: object, timeout: float = 300) -> subprocess.CompletedProcess:
 
 
 def synthetic_run(run_dir: Path, run_id: str, config_path: str, generations: int = 3, members: int = 3,
-                  k: int = 2, seed: int = 0) -> None:
-    """A finished run of ``config_path`` without training: plausible episodes, updates and selection rows."""
+                  k: int = 2, seed: int = 0, init_from: dict | None = None) -> None:
+    """A finished run of ``config_path`` without training: plausible episodes, updates and selection rows
+    (``init_from``: the manifest's record of where its weights came from, as ``train --init-from`` writes)."""
     rng = np.random.default_rng(seed)
     start = dt.datetime(2026, 1, 1, tzinfo=dt.UTC)
     with results.ResultWriter(run_dir, run_id) as writer:
         writer.write_manifest(load_config(config_path).model_dump_json(), start, status="completed",
-                              end_time=start + dt.timedelta(seconds=60), git_revision="0" * 40)
+                              end_time=start + dt.timedelta(seconds=60), git_revision="0" * 40,
+                              init_from_json=init_from)
         for g in range(generations):
             returns = dict.fromkeys(range(members), 0.0)
             for m in range(members):

@@ -116,6 +116,17 @@ def test_the_stage2_table_keeps_other_policies_rows_and_its_blocks_are_plain_mea
     assert blocks.loc["0-9", "primal-star"] == b[b.generation < 10].success.mean()
     assert blocks.loc["10-19", "primal-star"] == b[b.generation >= 10].success.mean()
     assert pd.isna(blocks.loc["10-19", "mapper-no-traj"])
+    # A second sitting of primal-star (a run --init-from the shipped primal-star, whose budget had 12
+    # generations) adds its rows after the first's; a stage 2 from a stage-1 policy starts at 0.
+    synthetic_run(tmp_path / "b-more", "b-more", "jobs/stage2.yaml", generations=4, seed=1,
+                  init_from={"kind": "policy", "name": "primal-star", "budget": {"generations": 12}})
+    frame = stage2.compact({"primal-star": tmp_path / "b-more"}, compact_path=table)
+    starts = frame.groupby("run").start_generation.unique().map(list).to_dict()
+    assert starts == {"a-s2": [0], "b-s2": [0], "b-more": [12]}
+    more = frame[frame.run == "b-more"]
+    assert stage2.blocks(frame).set_index("generations").loc["10-19", "primal-star"] == pd.concat(
+        [b[b.generation >= 10].success, more.success]).mean()  # generations 10-11, then 12-15 of the next sitting
+    assert stage2.start_generation(tmp_path / "b-more", "mapper") == 0  # another policy's weights: no sitting
     with pytest.raises(SystemExit):  # argparse: exit 2, the message on stderr
         stage2.main([str(tmp_path / "a-s2")])
     assert "'" + str(tmp_path / "a-s2") + "': expected RUN_DIR=POLICY" in capsys.readouterr().err
