@@ -420,14 +420,36 @@ def _swap_in(new: Path, target: Path, aside: Path) -> None:
         raise
 
 
-def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str]) -> list[Path]:
+def mixed_weights(rows: pd.DataFrame) -> list[str]:
+    """One line per (suite, method, acting) of ``rows`` whose settings were measured with different weights
+    (``weights_digest``): after a policy is trained further and only some settings are evaluated again, or
+    rows from before digests were recorded beside rows with one. Planners (no acting) have no weights."""
+    if "weights_digest" not in rows.columns:
+        rows = rows.assign(weights_digest=None)
+    lines = []
+    keyed = rows.assign(acting=_acting_key(rows))
+    for (suite, method, acting), group in keyed[keyed.acting != ""].groupby(["suite", "method", "acting"],
+                                                                             sort=True, observed=True):
+        digest = group.weights_digest.astype(object).where(group.weights_digest.notna(), "unrecorded")
+        per_weights = group.assign(weights=digest.astype(str).str[:8]).groupby("weights").setting.nunique()
+        if len(per_weights) > 1:
+            parts = ", ".join(f"{w} in {n} setting{'s' if n != 1 else ''}" for w, n in per_weights.items())
+            lines.append(f"suite {suite!r}, {method} ({acting}): rows of {len(per_weights)} sets of weights "
+                         f"({parts}); evaluate the other settings again to compare one policy")
+    return lines
+
+
+def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str],
+              notes: list[str] | None = None) -> list[Path]:
     """Copy the ``eval`` rows under ``source`` (an eval run directory, or a directory of them) into
     ``out_root/<suite>/eval/``: one Parquet file per setting (the compact form ``make results`` reads and the
     repository keeps, e.g. ``docs/results/table1/``). Into a suite packed before, a method (with its way of
     acting) in ``source`` replaces its rows of each setting ``source`` has for it; every other row stays (other
     methods, other acting, and this method's settings that ``source`` lacks, as in an evaluation stopped part
     way), so evaluations made in several sittings add up. An episode twice in ``source`` (the same method,
-    acting, setting and episode in two runs) is a :class:`ReportError`, and nothing is written."""
+    acting, setting and episode in two runs) is a :class:`ReportError`, and nothing is written. ``notes``, when
+    given, gets a line (:func:`mixed_weights`) for each method whose packed settings now hold rows of
+    different weights."""
     runs = [r for r in find_runs(source) if "eval" in r.tables]
     frame = read_runs(runs, "eval")
     if not len(frame):
@@ -449,6 +471,8 @@ def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str]) 
             replaced = set(zip(rows["method"], _acting_key(rows), rows["setting"], strict=True))
             keep = [key not in replaced for key in zip(old["method"], _acting_key(old), old["setting"], strict=True)]
             rows = pd.concat([old[keep], rows], ignore_index=True)
+        if notes is not None:
+            notes.extend(mixed_weights(rows))
         columns = [c for c in results.EVAL.column_names if c in rows.columns and c != "run_id"]
         records = [{k: (None if pd.isna(v) else v) for k, v in row.items()}
                    for row in rows[columns].astype(object).to_dict("records")]
@@ -469,8 +493,11 @@ def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str]) 
 def main_report(args: Any) -> int:
     """The ``report`` command; 0 when every notebook ran, 1 when one failed (its error is in summary.md)."""
     if getattr(args, "pack", None):
-        for target in pack_eval(args.run_dir, args.pack):
+        notes: list[str] = []
+        for target in pack_eval(args.run_dir, args.pack, notes):
             print(f"packed {target}")
+        for line in notes:
+            print(f"note: {line}", file=sys.stderr)
         return 0
     _, jobs = make_report(args.run_dir, getattr(args, "output", None), markdown=getattr(args, "markdown", None))
     failed = [j for j in jobs if j.status != "ok"]

@@ -303,3 +303,30 @@ def test_a_swap_whose_new_rows_cannot_be_moved_in_puts_the_old_ones_back(tmp_pat
     (new / "rows.parquet").write_bytes(b"new rows")
     _swap_in(new, target, tmp_path / "aside")
     assert (target / "rows.parquet").read_bytes() == b"new rows" and not new.exists()
+
+
+def test_pack_names_a_method_whose_settings_now_hold_rows_of_different_weights(tmp_path):
+    # A policy trained further and evaluated again on one setting only: the packed suite then mixes two
+    # policies under one name. The real CLI says so on stderr (and still packs); planners have no weights.
+    import subprocess
+    import sys
+
+    old, new = "a" * 64, "b" * 64
+
+    def pack(run_dir):
+        return subprocess.run([sys.executable, "-m", "mapper_pbt.cli", "report", str(run_dir), "--pack",
+                               str(tmp_path / "docs")], capture_output=True, text=True, timeout=120)
+
+    first = pack(_eval_run(tmp_path / "a", "t1", [
+        *({**_row("mapper", "sampled", s, e), "weights_digest": old} for s in ("s", "t") for e in (0, 1)),
+        *(_row("lra_star", None, s, 0) for s in ("s", "t"))]))
+    assert first.returncode == 0 and "note:" not in first.stderr, first.stderr
+    second = pack(_eval_run(tmp_path / "b", "t1-more", [
+        {**_row("mapper", "sampled", "s", e), "weights_digest": new} for e in (0, 1)]))
+    assert second.returncode == 0 and "packed" in second.stdout
+    notes = [line for line in second.stderr.splitlines() if line.startswith("note:")]
+    assert notes == ["note: suite 'table1', mapper (sampled): rows of 2 sets of weights (aaaaaaaa in 1 setting, "
+                     "bbbbbbbb in 1 setting); evaluate the other settings again to compare one policy"]
+    third = pack(_eval_run(tmp_path / "c", "t1-rest", [
+        {**_row("mapper", "sampled", "t", e), "weights_digest": new} for e in (0, 1)]))
+    assert third.returncode == 0 and "note:" not in third.stderr  # every setting of the new weights again
