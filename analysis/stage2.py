@@ -37,9 +37,11 @@ MAPPER_LABEL = "value_coef 0.001, the shipped run (53 generations)"  # its rows 
 BLOCK = 10  # generations per row of the summary
 
 
-def compact(named: dict[str, Path], compact_path: Path = COMPACT) -> pd.DataFrame:
+def compact(named: dict[str, Path] | list[tuple[str, Path]], compact_path: Path = COMPACT) -> pd.DataFrame:
+    """Compact the runs (policy -> run directory, or (policy, run directory) pairs: a policy's several sittings
+    in one call) into ``compact_path``, keeping the rows of every other run there."""
     frames = []
-    for policy, run_dir in named.items():
+    for policy, run_dir in (named.items() if isinstance(named, dict) else named):
         rows = generation_rows(run_dir)
         if rows.empty:
             raise SystemExit(f"analysis/stage2.py: {run_dir}: no completed generation (expected a run directory)")
@@ -135,12 +137,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", nargs="*", metavar="RUN_DIR=POLICY")
     parser.add_argument("--redraw", action="store_true")
     args = parser.parse_args(argv)
-    named = {}
+    named = []
     for item in args.runs:
         run, sep, policy = item.rpartition("=")
         if not sep or not run or not policy:
             parser.error(f"{item!r}: expected RUN_DIR=POLICY")
-        named[policy] = Path(run)
+        named.append((policy, Path(run)))
     frame = compact(named) if named else _earlier_columns(pd.read_parquet(COMPACT))
     if args.redraw or not named:
         redraw(frame)

@@ -120,7 +120,8 @@ def test_the_stage2_table_keeps_other_policies_rows_and_its_blocks_are_plain_mea
     # generations) adds its rows after the first's; a stage 2 from a stage-1 policy starts at 0.
     synthetic_run(tmp_path / "b-more", "b-more", "jobs/stage2.yaml", generations=4, seed=1,
                   init_from={"kind": "policy", "name": "primal-star", "budget": {"generations": 12}})
-    frame = stage2.compact({"primal-star": tmp_path / "b-more"}, compact_path=table)
+    frame = stage2.compact([("primal-star", tmp_path / "b-s2"), ("primal-star", tmp_path / "b-more")],
+                           compact_path=table)  # both sittings in one call: neither hides the other
     starts = frame.groupby("run").start_generation.unique().map(list).to_dict()
     assert starts == {"a-s2": [0], "b-s2": [0], "b-more": [12]}
     more = frame[frame.run == "b-more"]
