@@ -185,13 +185,21 @@ def test_a_stored_tree_with_removed_fields_loads_without_them():
         load_stored(stored, "stored")
 
 
-def test_the_shipped_policy_manifest_holds_the_removed_fields_and_loads():
+def test_a_policy_manifest_written_before_fields_were_removed_still_loads(tmp_path):
     import json
     from pathlib import Path
 
     from mapper_pbt.learning.policies import load_policy_checkpoint
 
-    directory = Path(__file__).resolve().parent.parent / "policies" / "mapper"
+    # The manifest `mapper` was first shipped with (2026-12-15), kept as it was written: its config still has
+    # fields removed since. Beside the shipped weights (the same network) it loads as a policy.
+    import shutil
+
+    root = Path(__file__).resolve().parent.parent
+    directory = tmp_path / "mapper-2026-12-15"
+    directory.mkdir()
+    shutil.copy(root / "tests" / "data" / "mapper-manifest-2026-12-15.json", directory / "manifest.json")
+    shutil.copy(root / "policies" / "mapper" / "weights.pt", directory / "weights.pt")
     tree = json.loads((directory / "manifest.json").read_text())["config"]
     assert "greedy_eval" in tree["a2c"] and "checkpoint_every" in tree["run"]  # written before they went
     ckpt = load_policy_checkpoint(directory)

@@ -347,18 +347,23 @@ def test_resume_continues_a_run_directory_copied_to_another_place(shipped, ray_h
     assert budget["agent_steps"] > manifest_of(source)["budget"]["agent_steps"]
 
 
-def test_the_shipped_mapper_general_is_mappers_policy_with_carrot_guidance_and_masked_moves():
-    # What docs/experiments/general.md says it is: mapper's policy weights bit for bit (only the value head
-    # was trained), acting with the authors' code's carrot guidance and with blocked moves masked.
+def test_the_shipped_mapper_general_is_mappers_first_policy_with_carrot_guidance_and_masked_moves():
+    # What docs/experiments/general.md says it is: the policy weights of mapper's first stage-2 sitting (only
+    # the value head was trained on them), acting with the authors' code's carrot guidance and with blocked
+    # moves masked. `mapper` has since trained a second sitting from those same weights.
     repo = Path(__file__).resolve().parent.parent / "policies"
     general = policies.load_policy_checkpoint(repo / "mapper-general")
     paper = policies.load_policy_checkpoint(repo / "mapper")
     assert general.config.env.guidance.mode == "carrot" and general.config.model.mask_blocked_moves
     assert paper.config.env.guidance.mode == "waypoints" and not paper.config.model.mask_blocked_moves
-    differ = {k for k in paper.weights if not np.array_equal(paper.weights[k], general.weights[k])}
-    assert differ and all(k.startswith("value_head.") for k in differ)
     manifest = policies.read_manifest(repo / "mapper-general")
     assert manifest["method"] == "MAPPER-general" and manifest["source"]["init_from"]["name"] == "mapper"
+    first = manifest["source"]["init_from"]["source"]  # the mapper it started from: its first sitting's export
+    assert (first["run_id"], first["generation"]) == ("mapper-s2", 52)
+    sittings = [m["run_id"] for m in policies.lineage(policies.read_manifest(repo / "mapper"))]
+    assert sittings[:2] == ["mapper-s2-from-2663c83c", "mapper-s2"]  # the same first sitting, then one more
+    differ = {k for k in paper.weights if not np.array_equal(paper.weights[k], general.weights[k])}
+    assert any(not k.startswith("value_head.") for k in differ)  # so they are no longer mapper's weights
 
 
 def test_training_env_plays_a_policy_in_another_world_and_keeps_how_it_sees():
