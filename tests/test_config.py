@@ -186,10 +186,9 @@ def test_a_stored_tree_with_removed_fields_loads_without_them():
 
 
 def test_a_policy_manifest_written_before_fields_were_removed_still_loads(tmp_path):
-    import json
-
     # The manifest `mapper` was first shipped with (2026-12-15), kept as it was written: its config still has
     # fields removed since. Beside the shipped weights (the same network) it loads as a policy.
+    import json
     import shutil
     from pathlib import Path
 
