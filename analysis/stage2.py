@@ -85,8 +85,7 @@ def mapper_curve() -> pd.DataFrame:
 
 def _stage2_generation(frame: pd.DataFrame) -> pd.Series:
     """A row's generation counted from the start of the policy's stage 2 (over its sittings)."""
-    start = frame["start_generation"] if "start_generation" in frame else 0
-    return (frame.generation + start).astype("int64")
+    return (frame.generation + frame.start_generation).astype("int64")
 
 
 def blocks(frame: pd.DataFrame) -> pd.DataFrame:
@@ -103,8 +102,7 @@ def redraw(frame: pd.DataFrame) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    curves = pd.concat([mapper_curve(), frame], ignore_index=True)
-    curves = curves.assign(start_generation=curves.get("start_generation", 0)).fillna({"start_generation": 0})
+    curves = pd.concat([mapper_curve(), frame], ignore_index=True).fillna({"start_generation": 0})  # mapper's 1st
     fig, ax = plt.subplots(figsize=(7, 4))
     for policy, g in curves.groupby("policy", sort=True):
         g = g.assign(x=_stage2_generation(g)).sort_values("x")
