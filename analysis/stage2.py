@@ -18,7 +18,6 @@ replaces its rows), and its ``start_generation`` is the generations its source h
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -27,8 +26,8 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from experiments import generation_rows, merge_kept  # noqa: E402  (analysis/ is a folder of scripts, not a package)
 
-from mapper_pbt import results  # noqa: E402
 from mapper_pbt.analysis.frames import markdown_table  # noqa: E402
+from mapper_pbt.learning import policies  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "experiments"
@@ -58,9 +57,7 @@ def compact(named: dict[str, Path] | list[tuple[str, Path]], compact_path: Path 
 def start_generation(run_dir: Path, policy: str) -> int:
     """Generations of the policy's earlier sittings: what the run's source had cost when the run started from
     the shipped policy of the same name, else 0 (a stage 2 from a stage-1 policy starts at generation 0)."""
-    manifest = results.read(run_dir, "run")
-    raw = manifest.init_from_json.iloc[0] if len(manifest) and "init_from_json" in manifest else None
-    source = json.loads(raw) if isinstance(raw, str) else None
+    source = policies.run_manifest(run_dir).get("init_from")
     if not source or source.get("kind") != "policy" or source.get("name") != policy:
         return 0
     return int((source.get("budget") or {}).get("generations") or 0)

@@ -155,7 +155,10 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _run_manifest(run_dir: Path | None) -> dict[str, Any]:
+def run_manifest(run_dir: Path | None) -> dict[str, Any]:
+    """A run directory's manifest as a dict: ``run_id``, ``git_revision``, ``status``, start and end times, and the
+    decoded ``package_versions``, ``budget`` and ``init_from`` records where the run wrote them; ``{}`` for None or
+    a run without a manifest row."""
     if run_dir is None:
         return {}
     frame = results.read(run_dir, "run")
@@ -190,7 +193,7 @@ def init_source(ckpt: PolicyCheckpoint, manifest: Mapping[str, Any] | None = Non
     So a policy trained over several sittings still records every sitting's budget (:func:`lineage`)."""
     if manifest:
         return manifest.get("source"), _budget(manifest)
-    run = _run_manifest(ckpt.run_dir)
+    run = run_manifest(ckpt.run_dir)
     if not run:
         return None, None
     budget = run.get("budget")
@@ -217,7 +220,7 @@ def policy_manifest(ckpt: PolicyCheckpoint, name: str) -> dict[str, Any]:
 
     state = checkpoint.load_state(ckpt.path)
     counters = state.get("counters") or {}
-    run = _run_manifest(ckpt.run_dir)
+    run = run_manifest(ckpt.run_dir)
     budget = run.get("budget") or {}
     wall_time_s = budget.get("wall_time_s")
     generation = ckpt.generation
