@@ -1,6 +1,7 @@
 """The experiment scripts in jobs/experiments/ as they are run (bash, the real CLI, an embedded Ray): the evaluation
 steps of paper_policies.sh start an evaluation, and started again they play only what is missing; its more-<policy>
-step trains a shipped policy one more sitting and exports it over itself, with both sittings' budgets."""
+step trains a shipped policy one more sitting (bounded by wall time or by agent-steps) and exports it over itself,
+with both sittings' budgets."""
 
 from __future__ import annotations
 
@@ -54,8 +55,10 @@ def test_paper_policies_more_continues_a_shipped_policy_and_its_manifest_keeps_b
     assert exported.returncode == 0, exported.stderr
     first = json.loads((root / "mapper" / "manifest.json").read_text())
     tiny = ["curriculum.0.world.map=20_20", "curriculum.0.world.num_agents=2", "curriculum.0.world.num_dynamic=2",
-            "curriculum.0.world.goal_range=5", *[s for s in TINY if not s.startswith("run.")], "run.max_generations=1"]
-    done = paper_policies(tmp_path / "runs", "more-mapper", MAPPER_PBT_POLICIES=str(root), TRAIN_SETS=" ".join(tiny))
+            "curriculum.0.world.goal_range=5", *[s for s in TINY if not s.startswith("run.")]]
+    # MORE_STEPS bounds the sitting by agent-steps (one is reached by the first generation) instead of MORE_S.
+    done = paper_policies(tmp_path / "runs", "more-mapper", MAPPER_PBT_POLICIES=str(root), TRAIN_SETS=" ".join(tiny),
+                          MORE_STEPS="1")
     assert done.returncode == 0, done.stdout + done.stderr
     run_id = f"mapper-s2-from-{first['weights_sha256'][:8]}"  # named after the weights it started from
     assert (tmp_path / "runs" / run_id / "run").is_dir()
@@ -64,6 +67,8 @@ def test_paper_policies_more_continues_a_shipped_policy_and_its_manifest_keeps_b
     assert after["source"]["init_from"]["name"] == "mapper"
     assert after["config"]["a2c"]["value_coef"] == 0.001  # jobs/stage2.yaml, the preset of mapper's stage 2
     assert after["seed"] == 1  # seeded by the sittings before it (one), so its worlds are not the first's
+    assert after["config"]["run"]["max_agent_steps"] == 1 and after["config"]["run"]["max_wall_time_s"] is None
+    assert after["generations"] == 1  # stopped by the agent-steps bound, after the generation that reached it
     chain = policies.lineage(after)
     assert [link["run_id"] for link in chain] == [run_id, "smoke"]
     assert chain[1]["wall_time_s"] == first["wall_time_s"] and chain[1]["generations"] == first["generations"]

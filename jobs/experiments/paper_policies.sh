@@ -6,7 +6,9 @@
 # exported), pack (compact eval rows into docs/results/ and redraw docs/results.md). Without steps: all.
 # more-mapper, more-no-traj, more-no-guid, more-primal-star: another sitting of that policy's stage 2, MORE_S
 # seconds --init-from the shipped policy (its run directory may be gone), exported over it; the policy's
-# manifest keeps every sitting's budget (`mapper-pbt policy list` sums them).
+# manifest keeps every sitting's budget (`mapper-pbt policy list` sums them). MORE_STEPS (agent-steps) instead
+# of MORE_S bounds the sitting by agent-steps, not wall time: an equal budget on another machine (an ablation
+# brought to `mapper`'s stage-2 agent-steps, docs/experiments/stage2.md).
 # Every training step resumes an interrupted run (--resume) and skips a completed one, and every evaluation
 # resumes its run (eval --resume), so the script can be started again after a stop, here or on another
 # machine with RUNS_DIR copied over; a stage 1 exported to policies/stage1/ (and committed) is not trained
@@ -22,6 +24,7 @@ STEPS=${*:-"mapper no-traj no-guid primal-star table1 goal-range pack"}
 STAGE1_STEPS=${STAGE1_STEPS:-1500000}
 STAGE2_S=${STAGE2_S:-7200}
 MORE_S=${MORE_S:-2400}
+MORE_STEPS=${MORE_STEPS:-}      # set: the more-<policy> sitting stops at these agent-steps (MORE_S unused)
 EPISODES=${EPISODES:-}          # empty: the suites' 100 episodes per setting
 METHODS=${METHODS:-"lra_star mapper mapper-no-traj mapper-no-guid primal-star"}
 source jobs/experiments/common.sh
@@ -67,10 +70,12 @@ more() {  # name stage2_preset: one more sitting of the shipped policy's stage 2
   seed=$($PY -c "from mapper_pbt.learning import policies
 print(len(policies.lineage(policies.read_manifest('$POLICIES/$name'))))") || return 1
   local run=$name-s2-from-$tag
+  local budget=(--set run.max_wall_time_s="$MORE_S")
+  [[ -n $MORE_STEPS ]] && budget=(--set run.max_agent_steps="$MORE_STEPS" --set run.max_wall_time_s=null)
   if [[ -d $OUT/$run ]]; then
-    train "$run" "$s2" --set run.seed="$seed" --set run.max_wall_time_s="$MORE_S"
+    train "$run" "$s2" --set run.seed="$seed" "${budget[@]}"
   else
-    train "$run" "$s2" --init-from "$name" --set run.seed="$seed" --set run.max_wall_time_s="$MORE_S"
+    train "$run" "$s2" --init-from "$name" --set run.seed="$seed" "${budget[@]}"
   fi
   [[ $(run_status "$OUT/$run") == completed ]] || return 1
   $BIN policy export "$OUT/$run" --name "$name" --force
