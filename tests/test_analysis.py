@@ -98,6 +98,10 @@ def produced(tmp_path_factory: pytest.TempPathFactory, smoke_run: SimpleNamespac
     code = cli_main(["eval", "--suite", str(suite), "--method", "lra_star", "--method", "random", "--method",
                      f"mapper={runs / 'smoke'}", "--output", str(runs), "--run-id", "ev", "--workers", "0"])
     assert code == 0, "`mapper-pbt eval` failed in the analysis fixture"
+    # The same policy greedy, its own run: the tables and Fig. 4 draw it as a second column / curve.
+    code = cli_main(["eval", "--suite", str(suite), "--method", f"mapper={runs / 'smoke'}", "--greedy",
+                     "--output", str(runs), "--run-id", "ev-greedy", "--workers", "0"])
+    assert code == 0, "`mapper-pbt eval --greedy` failed in the analysis fixture"
     synthetic_run(runs / "notraj", "notraj", "jobs/ablation_no_traj.yaml")
     out = root / "report"
     made = cli("report", runs, "--output", out)
@@ -142,6 +146,9 @@ def test_report_executes_every_notebook_and_saves_the_figures(produced):
     assert "MAPPER w/o traj" in curves and "| smoke | MAPPER |" in curves  # grouped by the runs' configs
     replay, _ = _outputs(produced.out / "replay.ipynb")
     assert "checkpoint" in replay and "smoke" in replay
+    sweep, _ = _outputs(produced.out / "goal_range.ipynb")
+    assert "mapper (sampled)" in sweep and "mapper (greedy)" in sweep  # one curve per acting
+    assert "mapper (greedy)" in (produced.out / "table1.md").read_text()
 
 
 @pytest.mark.notebook
