@@ -331,6 +331,13 @@ class A2CConfig(_Section):
     entropy_coef: float = Field(0.01, ge=0.0, description="Entropy bonus weight (the code: 0.01).")
     value_coef: float = Field(0.5, ge=0.0, description="Value-loss weight (standard A2C; the code's 0.001 is an "
                               "option).")
+    entropy_reduction: Literal["mean", "episode_sum"] = Field("mean", description="How the entropy bonus "
+                                                              "adds over a batch: 'mean' over its active "
+                                                              "samples (default), or 'episode_sum', the "
+                                                              "authors' code: summed over each agent's "
+                                                              "episode, averaged over the episodes (agent "
+                                                              "trajectories) in the batch, so a 60-step "
+                                                              "episode weighs its entropy 60 times.")
     critic_warmup_updates: int = Field(0, ge=0, le=10**7, description="A learner's first N updates train the "
                                        "value head alone (loss (R - V)^2, every other weight untouched), so a "
                                        "policy started from another task's weights (--init-from) meets "

@@ -263,6 +263,14 @@ def _softmax(logits: np.ndarray) -> np.ndarray:
     return shifted / shifted.sum(axis=1, keepdims=True)
 
 
+def episode_segments(active: np.ndarray, dones: np.ndarray) -> int:
+    """How many agent trajectories (pieces of one agent's episode) the ``[T, B]`` batch holds: an active
+    sample starts one where it is the first step, or the step before it was inactive or ended (``dones``)."""
+    starts = active.copy()
+    starts[1:] &= ~active[:-1] | dones[:-1]
+    return max(int(starts.sum()), 1)
+
+
 class A2CLearner:
     """n-step advantage actor-critic with one Adam optimiser (lr = ``a2c_cfg.lr``).
 
@@ -271,6 +279,9 @@ class A2CLearner:
         R      = n-step return, bootstrapped with V(bootstrap observation)   (numpy, no gradient)
         A      = R - V(o)                        (detached: the policy term does not train the critic)
         loss   = mean_S(-log pi(a | o) * A) + value_coef * mean_S((R - V(o))^2) - entropy_coef * mean_S(H)
+
+    (``a2c.entropy_reduction = 'episode_sum'``, the authors' code: the last term is entropy_coef x sum_S(H) / the
+    number of agent trajectories in the batch, :func:`episode_segments`.)
 
     The value term is the squared error (R - V)^2 with the gradient flowing into V (the authors' code
     writes it as mean(A^2); with A not detached the two are the same). Returns flow from step t + 1 into
@@ -350,7 +361,12 @@ class A2CLearner:
                                         self._tensor(vectors))
         log_probs = F.log_softmax(logits.float(), dim=1)
         values = values.float()
-        entropy = -(log_probs.exp() * log_probs).sum(dim=1).mean()
+        entropies = -(log_probs.exp() * log_probs).sum(dim=1)
+        entropy = entropies.mean()
+        if self.a2c_cfg.entropy_reduction == "episode_sum":
+            entropy_bonus = entropies.sum() / episode_segments(batch.active, batch.dones)
+        else:
+            entropy_bonus = entropy
         advantage = (target - values).detach()
         if self.a2c_cfg.normalize_advantage and advantage.numel() > 1:
             advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
@@ -359,7 +375,7 @@ class A2CLearner:
         if critic_only:
             loss = value_loss
         else:
-            loss = policy_loss + self.a2c_cfg.value_coef * value_loss - self.a2c_cfg.entropy_coef * entropy
+            loss = policy_loss + self.a2c_cfg.value_coef * value_loss - self.a2c_cfg.entropy_coef * entropy_bonus
         terms = {"policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy,
                  "return_mean": target.mean(), "value_mean": values.mean()}
         return loss, {k: v.detach() for k, v in terms.items()}

@@ -92,10 +92,31 @@ class MemberError(MapperError, ValueError):
     """A member was given an unusable argument (stage index, state)."""
 
 
+def _pad_horizon(batch: RolloutBatch, horizon: int) -> RolloutBatch:
+    """``batch`` with inactive steps appended up to ``horizon`` (episodes of different lengths, ``a2c.returns
+    = 'monte_carlo'``): an inactive step takes part in no loss term and passes no return back (done)."""
+    extra = horizon - batch.horizon
+    if extra == 0:
+        return batch
+
+    def pad(array: np.ndarray, fill: Any) -> np.ndarray:
+        tail = np.full((extra, *array.shape[1:]), fill, dtype=array.dtype)
+        return np.concatenate([array, tail], axis=0)
+
+    return RolloutBatch(images=pad(batch.images, 0.0), vectors=pad(batch.vectors, 0.0),
+                        actions=pad(batch.actions, 0), rewards=pad(batch.rewards, 0.0),
+                        dones=pad(batch.dones, True), active=pad(batch.active, False),
+                        bootstrap_images=batch.bootstrap_images, bootstrap_vectors=batch.bootstrap_vectors,
+                        bootstrap_active=batch.bootstrap_active)
+
+
 def concat_batches(batches: list[RolloutBatch]) -> RolloutBatch:
-    """Several workers' batches of one horizon as one batch, side by side along the agent axis."""
+    """Several workers' batches as one batch, side by side along the agent axis. Batches of different horizons
+    (whole episodes of different lengths) are padded with inactive steps to the longest first."""
     if len(batches) == 1:
         return batches[0]
+    horizon = max(b.horizon for b in batches)
+    batches = [_pad_horizon(b, horizon) for b in batches]
     return RolloutBatch(**{
         name: np.concatenate([getattr(b, name) for b in batches], axis=0 if name.startswith("bootstrap") else 1)
         for name in ("images", "vectors", "actions", "rewards", "dones", "active", "bootstrap_images",

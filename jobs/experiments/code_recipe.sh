@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The measurement that decides how training learns the hard layouts (issue 24, docs/experiments/code_recipe.md):
+# stage 1 at equal agent-step budgets, the authors' code's recipe (jobs/code_stage1.yaml) with and without the
+# blocked-move mask, then success fitness and the explore step on the masked recipe. The paper's recipe is
+# docs/experiments/recipe.parquet's shared-evo rows (jobs/stage1.yaml, the same budget and population).
+#   bash jobs/experiments/code_recipe.sh [OUTPUT_DIR] [BUDGET_AGENT_STEPS]
+#   ONLY='^code-s' bash jobs/experiments/code_recipe.sh ... & ONLY='^code-mask-s' bash ... &   # two queues
+# Completed runs are skipped, interrupted ones resumed. Then:
+#   python analysis/code_recipe.py OUTPUT_DIR   (compact Parquet, figure and table in docs/experiments/)
+set -uo pipefail
+cd "$(dirname "$0")/../.." || exit 2
+OUT=${1:-/work/runs/code}
+BUDGET=${2:-1500000}
+source jobs/experiments/common.sh
+mkdir -p "$OUT"
+MASK="--set model.mask_blocked_moves=true"
+# name | seeds | overrides of jobs/code_stage1.yaml
+VARIANTS=(
+  "code|0 1 2|"
+  "code-mask|0 1 2|$MASK"
+  "code-mask-success|0 1|$MASK --set evolution.fitness=success_return"
+  "code-mask-explore|0 1|$MASK --set evolution.explore.enabled=true"
+)
+ONLY=${ONLY:-.}  # a regular expression on the run name: run only those
+EXTRA=${EXTRA:-}  # overrides added to every run started here
+for entry in "${VARIANTS[@]}"; do
+  name=${entry%%|*}; rest=${entry#*|}; seeds=${rest%%|*}; overrides=${rest#*|}
+  for seed in $seeds; do
+    run="$name-s$seed"
+    [[ $run =~ $ONLY ]] || continue
+    status=$(run_status "$OUT/$run")
+    if [[ $status == completed ]]; then echo "skip $run (completed)"; continue; fi
+    mode=(--run-id "$run"); [[ -d $OUT/$run ]] && mode=(--resume "$run")
+    echo "$(date -u +%FT%TZ) start $run ($status)"
+    # shellcheck disable=SC2086
+    $BIN train jobs/code_stage1.yaml --output "$OUT" "${mode[@]}" --quiet $overrides \
+      --set run.seed=$seed --set run.max_agent_steps=$BUDGET --set run.max_wall_time_s=null $EXTRA \
+      > "$OUT/$run.log" 2>&1
+    rc=$?
+    echo "$(date -u +%FT%TZ) end $run rc=$rc"
+  done
+done
