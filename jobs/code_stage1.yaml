@@ -16,7 +16,8 @@ env:
     # model.mask_blocked_moves needs it off): a deviation from the code, listed in docs/deviations.md.
   guidance:
     mode: carrot                # the code: A* every step on the static map plus the agents and obstacles in
-    carrot_lookahead: 3         # view, the waypoint 3 path cells ahead (the paper: static A*, waypoints every 5)
+                                # view, the waypoint 3 path cells ahead (carrot_lookahead's default; the paper:
+                                # A* on the static map once, waypoints every 5 cells)
   reward:
     preset: code                # the code's table: move -0.01, wait -0.02, static collision -5, agent and
                                 # dynamic -0.25, oscillation -0.3 also when waiting, off-route factor 0.5
@@ -34,13 +35,13 @@ evolution:
   # own, a quirk the notes say not to copy)
 
 population:
-  interaction: shared           # one network per agent, as the code: 4 members, each with one slot of every
-  size: 4                       # world of 4 agents
+  interaction: shared           # one network per agent, as the code: the default 4 members, each with one
+                                # slot of every world of 4 agents
 
 curriculum:
   - name: stage1
     world:
       map: "20_20"              # paper and code stage 1
-      num_agents: 4
-      num_dynamic: 10
+      num_agents: 4             # paper and code stage 1
+      num_dynamic: 10           # paper and code stage 1
       goal_range: 7             # the paper's 7 (the code trained with 6 or 7)

@@ -11,7 +11,7 @@ env:
     dynamic_patience: null      # the code's obstacles keep a goal until they reach it
   guidance:
     mode: carrot                # the code: A* every step around what is in view, waypoint 3 cells ahead
-    carrot_lookahead: 3
+                                # (carrot_lookahead's default)
   reward:
     preset: code                # the code's reward table (jobs/code_stage1.yaml)
 
@@ -34,6 +34,6 @@ curriculum:
   - name: stage2
     world:
       map: "32_32"              # paper and code stage 2
-      num_agents: 20
-      num_dynamic: 30
+      num_agents: 20            # paper and code stage 2
+      num_dynamic: 30           # paper and code stage 2
       goal_range: null          # goals anywhere

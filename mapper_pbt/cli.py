@@ -45,6 +45,11 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
                    help="learned policies take the most likely action (default: sampled, as the paper's "
                         "stochastic policy; the `acting` column says which)")
     p.add_argument("--sample", action="store_true", help="sample actions (the default; kept for old scripts)")
+    p.add_argument("--act", action="append", metavar="FIELD=VALUE",
+                   help="learned policies act otherwise than they were trained (guidance.mode, "
+                        "guidance.carrot_lookahead, model.mask_blocked_moves, observation.trail_order, ...; "
+                        "repeatable): each becomes the method 'NAME [acting: ...]' and its rows carry "
+                        "acting_override. Default: every policy acts as it was trained")
     p.add_argument("--workers", type=int, default=None, help="parallel episode workers (default: CPUs)")
     p.add_argument("--resume", action="store_true",
                    help="continue the evaluation --run-id names: play only the episodes whose rows are not there "

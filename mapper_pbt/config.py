@@ -11,6 +11,7 @@ expected. This module imports neither torch nor ray.
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
@@ -392,6 +393,54 @@ class A2CConfig(_Section):
         return data
 
 
+#: evolution.explore's defaults: what may move and within which bounds. The learning rate and the entropy
+#: weight span a decade or two around the paper's and the code's values; the penalties span the paper's
+#: (-5 for every kind) and the code's (-0.25 for agents and dynamic obstacles) tables.
+EXPLORE_BOUNDS: dict[str, tuple[float, float]] = {
+    "lr": (1e-5, 3e-3), "entropy_coef": (1e-4, 0.1), "collision_static": (-10.0, -0.5),
+    "collision_agent": (-5.0, -0.05), "collision_dynamic": (-5.0, -0.05)}
+
+
+class ExploreConfig(_Section):
+    """Population-based training's explore step (beyond the paper; Jaderberg et al. 2017, as Ray Tune's
+    ``PopulationBasedTraining`` does it): a member replaced by selection takes the winner's weights *and* its
+    hyperparameters, each perturbed: with ``resample_probability`` drawn afresh within its bounds (log-uniform
+    for a positive range, uniform otherwise), else multiplied by one of ``perturbation_factors`` and clipped to
+    the bounds. The collision penalties shape only the reward the member learns from; the world's reward, the
+    reported returns and so selection by return stay the config's."""
+
+    enabled: bool = Field(False, description="Perturb a replaced member's hyperparameters (off: the paper).")
+    parameters: tuple[Literal["lr", "entropy_coef", "collision_static", "collision_agent", "collision_dynamic"],
+                      ...] = Field(("lr", "entropy_coef", "collision_static", "collision_agent",
+                                    "collision_dynamic"), min_length=1,
+                                   description="Which hyperparameters move (the others stay the config's).")
+    bounds: dict[str, tuple[float, float]] = Field(default_factory=lambda: dict(EXPLORE_BOUNDS),
+                                                   description="(low, high) of each parameter; a value is "
+                                                   "clipped into it. Defaults: EXPLORE_BOUNDS.")
+    perturbation_factors: tuple[float, ...] = Field((0.8, 1.2), min_length=1, description="Factors drawn "
+                                                    "uniformly (Ray Tune's default 0.8 and 1.2).")
+    resample_probability: float = Field(0.25, ge=0.0, le=1.0, description="Chance of a fresh draw within the "
+                                        "bounds instead of a factor (Ray Tune's default 0.25).")
+
+    @model_validator(mode="after")
+    def _check(self) -> ExploreConfig:
+        bounds = {**EXPLORE_BOUNDS, **self.bounds}
+        for name, pair in bounds.items():
+            if name not in EXPLORE_BOUNDS:
+                raise ValueError(f"evolution.explore.bounds: {name!r} unknown; expected some of "
+                                 f"{', '.join(EXPLORE_BOUNDS)}")
+            low, high = pair
+            if not (math.isfinite(low) and math.isfinite(high) and low < high):
+                raise ValueError(f"evolution.explore.bounds.{name} = {list(pair)}: expected finite low < high")
+            if name in ("lr", "entropy_coef") and low <= 0.0:
+                raise ValueError(f"evolution.explore.bounds.{name} = {list(pair)}: expected low > 0")
+        for factor in self.perturbation_factors:
+            if not (math.isfinite(factor) and factor > 0.0):
+                raise ValueError(f"evolution.explore.perturbation_factors: {factor!r}: expected numbers > 0")
+        object.__setattr__(self, "bounds", bounds)
+        return self
+
+
 class EvolutionConfig(_Section):
     """Evolutionary selection (Algorithm 1)."""
 
@@ -401,6 +450,12 @@ class EvolutionConfig(_Section):
     reset_optimizer: bool = Field(False, description="A replaced member gets fresh Adam state instead of the "
                                   "winner's (default: weights and optimiser state move together).")
     enabled: bool = Field(True, description="False trains the members independently (no selection).")
+    fitness: Literal["return", "success", "success_return"] = Field(
+        "return", description="What Algorithm 1 ranks the members by (beyond the paper): 'return' (the paper's "
+        "accumulated return R_i, default), 'success' (mean success over the K episodes: a member that learns to "
+        "avoid collisions instead of reaching goals cannot spread) or 'success_return' (success, the return "
+        "breaking ties). Recorded in the selection table (fitness, fitness_kind).")
+    explore: ExploreConfig = ExploreConfig()
 
 
 class PopulationConfig(_Section):
@@ -529,6 +584,21 @@ class Config(_Section):
             if pop.num_rollout_workers != 0:
                 raise ValueError(f"population.num_rollout_workers = {pop.num_rollout_workers}: interaction "
                                  "'shared' steps each member's worlds in the member's own process; expected 0")
+        explore = self.evolution.explore
+        if explore.enabled:
+            if not self.evolves:
+                raise ValueError("evolution.explore.enabled = true: explore acts on the members selection "
+                                 "replaces; expected evolution.enabled true and run.algorithm 'mapper'")
+            start = {"lr": self.a2c.lr, "entropy_coef": self.a2c.entropy_coef,
+                     **{name: getattr(self.env.reward, name) for name in
+                        ("collision_static", "collision_agent", "collision_dynamic")}}
+            field = {"lr": "a2c.lr", "entropy_coef": "a2c.entropy_coef"}
+            for name in explore.parameters:
+                low, high = explore.bounds[name]
+                if not low <= start[name] <= high:
+                    raise ValueError(f"{field.get(name, 'env.reward.' + name)} = {start[name]:g}: outside "
+                                     f"evolution.explore.bounds.{name} [{low:g}, {high:g}]; expected a value "
+                                     "inside the bounds it is explored in")
         if pop.rollout_device == "learner" and pop.num_rollout_workers != 0:
             raise ValueError(f"population.rollout_device = 'learner': rollout-worker actors "
                              f"(num_rollout_workers = {pop.num_rollout_workers}) run on their own CPUs; expected "

@@ -14,6 +14,7 @@
     suite seed, setting, episode ──evaluation_seed──> an evaluation world seed (bit 46 set: EVAL_SEED_DOMAIN)
     controller seed, world seed, episode index ──lra_star_rng──> LRA*'s priority ties and side-steps
     a seed ──action_rng──> a policy's action sampling (PolicyController, shipped policies)
+    coordinator seed, generation, member ──explore_rng──> evolution.explore's perturbation of a replaced member
 
 Seeds are integers of any size; each derivation masks them to what its generator takes (63 bits for a
 ``SeedSequence`` entry, 48 bits of a world seed, 32 of a controller seed), exactly as the code it replaced, so
@@ -77,6 +78,17 @@ def coordinator_seeds(seed: int) -> tuple[int, int]:
     """(selection seed, opponent seed) of the coordinator."""
     selection_seed, opponent_seed = np.random.SeedSequence([int(seed) & _U63, _COORDINATOR_SALT]).generate_state(2)
     return int(selection_seed), int(opponent_seed)
+
+
+#: Mixed into the explore step's streams (``explore_rng``).
+_EXPLORE_SALT = 0xE7B10E
+
+
+def explore_rng(seed: int, generation: int, member_id: int) -> np.random.Generator:
+    """The draws of ``evolution.explore`` for member ``member_id`` replaced in ``generation``: a function of
+    the coordinator's seed and those two alone, so a resumed run perturbs exactly as the uninterrupted one and
+    Algorithm 1's own draws are untouched."""
+    return np.random.default_rng([int(seed) & _U63, _EXPLORE_SALT, int(generation), int(member_id)])
 
 
 def episode_rng(world_seed: int, episode: int) -> np.random.Generator:

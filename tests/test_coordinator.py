@@ -90,6 +90,19 @@ def test_selection_rule_is_applied_and_only_replaced_members_copy(tmp_path):
     assert checkpoint.latest_complete(tmp_path) == 0
 
 
+def test_success_fitness_selects_by_success_and_records_it(tmp_path):
+    """evolution.fitness = success: the member with the best return but no success is not the winner, and the
+    selection rows carry both the return and the ranked value."""
+    fakes = [FakeMember(0, tmp_path, 100.0, success=0.0), FakeMember(1, tmp_path, 1.0, success=0.8),
+             FakeMember(2, tmp_path, 2.0, success=0.4)]
+    summary = make(tmp_path, fakes, "evolution.fitness=success").step()
+    assert summary["best_member_id"] == 1
+    rows = results.read(tmp_path, "selection")
+    assert rows.accumulated_return.tolist() == [100.0, 1.0, 2.0]
+    assert rows.fitness.tolist() == [0.0, 0.8, 0.4] and set(rows.fitness_kind) == {"success"}
+    assert rows.p_replace.iloc[0] == pytest.approx(1 - np.exp(-2.0))  # (0 - 0.8) / 0.8 spread
+
+
 def test_equal_returns_replace_nobody(tmp_path):
     fakes = [FakeMember(i, tmp_path, 5.0) for i in range(3)]
     summary = make(tmp_path, fakes).step()

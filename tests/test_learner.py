@@ -34,7 +34,7 @@ def make_batch(rng: np.random.Generator, horizon: int = 6, batch: int = 5, done_
 
 
 def clone(batch: RolloutBatch) -> RolloutBatch:
-    return RolloutBatch(**{k: v.copy() for k, v in vars(batch).items()})
+    return RolloutBatch(**{k: None if v is None else v.copy() for k, v in vars(batch).items()})
 
 
 def weights_equal(a: dict, b: dict) -> bool:

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mapper_pbt.population.selection import SelectionError, select
+from mapper_pbt.population.selection import SelectionError, fitness_values, select
 
 returns_lists = st.lists(st.floats(-1e4, 1e4, allow_nan=False), min_size=1, max_size=12)
 
@@ -140,7 +140,8 @@ def test_precision_with_large_returns_and_a_small_spread():
 def test_rows_carry_the_results_table_columns():
     rows = select([1.0, 2.0], 2.0, np.random.default_rng(0)).to_rows()
     assert set(rows[0]) == {"member_id", "accumulated_return", "normalized_return", "p_replace", "draw",
-                            "replaced", "source_member_id", "best_member_id"}
+                            "replaced", "source_member_id", "best_member_id", "fitness", "fitness_kind"}
+    assert rows[1]["fitness"] == 2.0 and rows[1]["fitness_kind"] == "return"
 
 
 @pytest.mark.parametrize("returns, eta, message", [
@@ -153,3 +154,61 @@ def test_rows_carry_the_results_table_columns():
 def test_bad_inputs_are_named(returns, eta, message):
     with pytest.raises(SelectionError, match=message):
         select(returns, eta, np.random.default_rng(0))
+
+
+# ------------------------------------------------------------------ evolution.fitness
+def test_success_fitness_ranks_a_return_gamer_last():
+    """The reward hack the issue names: member 0 avoids collisions and never arrives (highest return, no
+    success); ranked by return it spreads, ranked by success it is the one replaced."""
+    returns = {0: 50.0, 1: 10.0, 2: 20.0}
+    success = {0: 0.0, 1: 0.9, 2: 0.6}
+    by_return = select(returns, 2.0, np.random.default_rng(0))
+    assert by_return.best_member_id == 0
+    ranked = fitness_values("success", returns, success)
+    by_success = select(returns, 2.0, np.random.default_rng(0), fitness=ranked, fitness_kind="success")
+    assert by_success.best_member_id == 1
+    # the formula on the ranked values: spread 0.9, p_0 = 1 - exp(2 (0 - 0.9) / 0.9) = 1 - e^-2
+    assert by_success.records[0].p_replace == pytest.approx(1 - math.exp(-2))
+    assert [r.accumulated_return for r in by_success.records] == [50.0, 10.0, 20.0]  # the returns stay
+    assert [r.fitness for r in by_success.records] == [0.0, 0.9, 0.6]
+    assert {row["fitness_kind"] for row in by_success.to_rows()} == {"success"}
+
+
+def test_success_return_breaks_ties_by_the_return_at_full_strength():
+    returns = {0: 5.0, 1: 9.0, 2: 1.0}
+    ranked = fitness_values("success_return", returns, {0: 1.0, 1: 1.0, 2: 1.0})
+    result = select(returns, 2.0, np.random.default_rng(3), fitness=ranked, fitness_kind="success_return")
+    plain = select(returns, 2.0, np.random.default_rng(3))
+    # equal success: the ranking and the probabilities are those of the returns alone
+    assert result.best_member_id == plain.best_member_id == 1
+    np.testing.assert_allclose([r.p_replace for r in result.records], [r.p_replace for r in plain.records],
+                               rtol=1e-6)
+
+
+@settings(max_examples=200, deadline=None)
+@given(returns=st.lists(st.floats(-1e4, 1e4, allow_nan=False), min_size=2, max_size=8),
+       successes=st.lists(st.integers(0, 40), min_size=8, max_size=8))
+def test_success_return_orders_by_success_first(returns, successes):
+    """Lexicographic: a member of higher success always ranks above one of lower success, whatever the
+    returns; among equal successes the higher return ranks higher (returns closer than 1e-6 of their spread
+    may tie: the tie-break's resolution)."""
+    ids = range(len(returns))
+    success = {i: successes[i] / 40 for i in ids}
+    ranked = fitness_values("success_return", dict(enumerate(returns)), success)
+    for a in ids:
+        for b in ids:
+            if success[a] > success[b]:
+                assert ranked[a] > ranked[b]
+            elif success[a] == success[b] and returns[a] - returns[b] > 1e-6 * (max(returns) - min(returns)):
+                assert ranked[a] > ranked[b]
+
+
+def test_fitness_bad_inputs_are_named():
+    with pytest.raises(SelectionError, match="evolution.fitness = 'speed'"):
+        fitness_values("speed", {0: 1.0}, {0: 1.0})
+    with pytest.raises(SelectionError, match=r"no value for member\(s\) \[1\]"):
+        fitness_values("success", {0: 1.0, 1: 2.0}, {0: 1.0})
+    with pytest.raises(SelectionError, match=r"mean_successes\[0\] = nan"):
+        fitness_values("success", {0: 1.0}, {0: float("nan")})
+    with pytest.raises(SelectionError, match="fitness: members"):
+        select({0: 1.0, 1: 2.0}, 2.0, np.random.default_rng(0), fitness={0: 1.0})

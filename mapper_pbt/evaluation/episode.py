@@ -38,9 +38,10 @@ def _is_policy(spec: str) -> bool:
     return Path(spec).exists() or is_name(spec)
 
 
-def load_controller(spec: str, env_config: EnvConfig, seed: int = 0, greedy: bool = False) -> Controller:
+def load_controller(spec: str, env_config: EnvConfig, seed: int = 0, greedy: bool = False,
+                    act: tuple[tuple[str, Any], ...] = ()) -> Controller:
     """'random', 'lra_star', a shipped policy name, or a checkpoint file / run directory of a trained
-    policy."""
+    policy; ``act``: a trained policy's acting override (``learning.acting``)."""
     if spec == "random":
         return random_controller(seed)
     if spec == "lra_star":
@@ -50,7 +51,7 @@ def load_controller(spec: str, env_config: EnvConfig, seed: int = 0, greedy: boo
     if _is_policy(spec):
         from ..learning.policy_io import policy_controller
 
-        return policy_controller(spec, env_config, seed=seed, greedy=greedy)
+        return policy_controller(spec, env_config, seed=seed, greedy=greedy, act=act)
     from ..learning.policies import known_names
 
     raise ConfigError(f"policy {spec!r}: expected 'random', 'lra_star', a shipped policy ({', '.join(known_names())}"

@@ -60,6 +60,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from .. import run_ids
 from ..config import EnvConfig, ObservationConfig, WorldConfig, validate
 from ..errors import ConfigError, MapperError
+from ..learning import acting
 from ..results.files import check_writable
 from ..results.storage import is_uri, location
 from ..results.tables import ResultWriter, failed_eval_row
@@ -276,6 +277,8 @@ class EvalChunk:
     episodes: tuple[tuple[int, int], ...]  # (episode index, world seed)
     greedy: bool = False
     weights_digest: str | None = None  # a learned policy's parameters (policy_io.weights_digest)
+    act: tuple[tuple[str, Any], ...] = ()  # eval --act: the acting override the worker applies
+    acting_override: str | None = None  # the `acting_override` column: how it acts otherwise than trained
 
     @property
     def checkpoint(self) -> str | None:
@@ -299,7 +302,7 @@ def _base_row(chunk: EvalChunk, episode: int, seed: int) -> dict[str, Any]:
     return {"run_id": chunk.run_id, "method": chunk.method, "suite": chunk.suite, "setting": chunk.setting,
             "map": chunk.map, "num_agents": world.num_agents, "num_dynamic": world.num_dynamic, "seed": seed,
             "episode": episode, "checkpoint": chunk.checkpoint, "acting": chunk.acting,
-            "weights_digest": chunk.weights_digest}
+            "weights_digest": chunk.weights_digest, "acting_override": chunk.acting_override}
 
 
 def _failed_row(chunk: EvalChunk, episode: int, seed: int, error: BaseException) -> dict[str, Any]:
@@ -330,7 +333,7 @@ def run_chunk(chunk: EvalChunk) -> dict[str, Any]:
 
         torch.set_num_threads(1)  # parallelism comes from the workers; one thread each on shared cores
         try:
-            policy = load_controller(chunk.spec, chunk.env, greedy=chunk.greedy)
+            policy = load_controller(chunk.spec, chunk.env, greedy=chunk.greedy, act=chunk.act)
         except Exception as error:  # recorded per episode; the suite goes on
             return {"rows": [_failed_row(chunk, e, s, error) for e, s in chunk.episodes], "decide_s": 0.0,
                     "world_s": 0.0}
@@ -372,9 +375,10 @@ class Plan:
         return sum(len(t.episodes) for t in self.chunks)
 
 
-def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = False) -> Plan:
+def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = False,
+         act: tuple[tuple[str, Any], ...] = ()) -> Plan:
     """Check every method against every setting and cut the suite into chunks; EvaluationError listing
-    every problem found, before anything runs."""
+    every problem found, before anything runs. ``act``: every learned method acts with this override."""
     from ..learning.policy_io import check_compatible, load_checkpoint, training_env, weights_digest
     from ..world.map_source import MapSource
 
@@ -404,15 +408,16 @@ def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = Fa
         sizes[setting.name] = world.num_agents * (grid.height + grid.width)
     chunks: list[EvalChunk] = []
     for method in methods:
-        ckpt = trained = digest = None
+        ckpt = trained = digest = override = None
         spec = method.spec
         if not method.builtin:
             try:
-                ckpt = load_checkpoint(method.spec)
+                ckpt = load_checkpoint(method.spec, act)
             except MapperError as error:
                 problems.append(f"method {method.name!r}: {error}")
                 continue
             trained, spec, digest = training_env(ckpt), str(ckpt.path), weights_digest(ckpt.weights)
+            override = acting.label(ckpt.acting_override) or None
         for setting in suite.settings:
             try:
                 env = method_env(method, setting, suite, trained)
@@ -424,7 +429,8 @@ def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = Fa
             seeds = [(e, episode_seed(suite.seed, setting.name, e)) for e in range(setting.episodes)]
             for start in range(0, len(seeds), suite.episodes_per_chunk):
                 chunks.append(EvalChunk(run_id, suite.name, method.name, spec, setting.name, setting.map, env,
-                                       tuple(seeds[start : start + suite.episodes_per_chunk]), greedy, digest))
+                                       tuple(seeds[start : start + suite.episodes_per_chunk]), greedy, digest,
+                                       act if ckpt is not None else (), override))
     if problems:
         raise EvaluationError("the suite cannot start:\n  " + "\n  ".join(problems))
     # Longest first, so the big settings do not straggle at the end.
@@ -621,6 +627,10 @@ def main_eval(args: Any) -> int:
     """The ``eval`` command (module doc); returns the exit status."""
     suite = load_suite(args.suite).with_episodes(args.episodes)
     methods = [parse_method(m) for m in args.method]
+    act = acting.parse(getattr(args, "act", None) or ())
+    if act:  # acting otherwise than trained is its own method: its rows never mix with the trained acting's
+        methods = [m if m.builtin else dataclasses.replace(m, name=f"{m.name} [acting: {acting.label(act)}]")
+                   for m in methods]
     run_id = args.run_id or time.strftime("eval-%Y%m%d-%H%M%S")
     if not run_ids.is_valid(run_id):
         raise ConfigError(f"--run-id {run_id!r}: expected {run_ids.EXPECTED}")
@@ -634,7 +644,7 @@ def main_eval(args: Any) -> int:
         raise ConfigError("--resume: expected --run-id RUN_ID, the evaluation to continue")
     if not resume:
         _check_fresh(run_dir, suite.name, methods, greedy=args.greedy)
-    the_plan = plan(suite, methods, run_id, greedy=args.greedy)
+    the_plan = plan(suite, methods, run_id, greedy=args.greedy, act=act)
     if resume:
         from ..results.tables import read
 

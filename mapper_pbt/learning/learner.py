@@ -33,6 +33,12 @@ from ..world.actions import NUM_ACTIONS
 from .model import ActorCritic
 from .returns import nstep_returns
 
+#: The collision penalties a learner can hold apart from the world's (``evolution.explore``), in the order of
+#: the world's collision kinds 1..3.
+PENALTIES = ("collision_static", "collision_agent", "collision_dynamic")
+#: A learner's own hyperparameters: what ``evolution.explore`` perturbs.
+HYPERPARAMETERS = ("lr", "entropy_coef", *PENALTIES)
+
 
 class LearnerError(MapperError, ValueError):
     """A batch or a set of weights does not fit the learner (shape, dtype, keys)."""
@@ -58,6 +64,9 @@ class RolloutBatch:
     bootstrap_images: np.ndarray  # [B, C, H, W] float32
     bootstrap_vectors: np.ndarray  # [B, D] float32
     bootstrap_active: np.ndarray  # [B] bool
+    #: [T, B] int8, what blocked agent b at step t (0 none, 1 static, 2 agent, 3 dynamic), or None: lets a
+    #: learner whose collision penalties differ from the world's (``evolution.explore``) reshape the reward.
+    collisions: np.ndarray | None = None
 
     @property
     def horizon(self) -> int:
@@ -87,6 +96,8 @@ class RolloutBatch:
             "bootstrap_vectors": ((batch, *self.vectors.shape[2:]), np.float32),
             "bootstrap_active": ((batch,), np.bool_),
         }
+        if self.collisions is not None:
+            expected["collisions"] = ((horizon, batch), np.int8)
         for name, (shape, dtype) in expected.items():
             value = getattr(self, name)
             if not isinstance(value, np.ndarray):
@@ -295,9 +306,16 @@ class A2CLearner:
     """
 
     def __init__(self, model_cfg: ModelConfig, a2c_cfg: A2CConfig, image_shape: Sequence[int] = (3, 15, 15),
-                 seed: int = 0, vector_dim: int = 3, num_actions: int = NUM_ACTIONS, device: str = "cpu") -> None:
+                 seed: int = 0, vector_dim: int = 3, num_actions: int = NUM_ACTIONS, device: str = "cpu",
+                 world_penalties: Sequence[float] | None = None) -> None:
         self.model_cfg = model_cfg
         self.a2c_cfg = a2c_cfg
+        #: The collision penalties (static, agent, dynamic) of the world's reward, and this learner's own
+        #: hyperparameters (:data:`HYPERPARAMETERS`): the config's values until ``evolution.explore`` moves them.
+        self.world_penalties = np.asarray(world_penalties if world_penalties is not None else (0.0, 0.0, 0.0),
+                                          dtype=np.float64)
+        self.hyperparameters = {"lr": float(a2c_cfg.lr), "entropy_coef": float(a2c_cfg.entropy_coef),
+                                **dict(zip(PENALTIES, map(float, self.world_penalties), strict=True))}
         self.channels_last = a2c_cfg.channels_last
         self.device = torch.device(device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
@@ -316,7 +334,26 @@ class A2CLearner:
         self.policy = Policy.from_model(self.model, self.channels_last, self.bf16)
 
     def _new_optimizer(self) -> torch.optim.Adam:
-        return torch.optim.Adam(self.model.parameters(), lr=self.a2c_cfg.lr)
+        return torch.optim.Adam(self.model.parameters(), lr=self.hyperparameters["lr"])
+
+    def set_hyperparameters(self, values: Mapping[str, float]) -> None:
+        """Take these of :data:`HYPERPARAMETERS` (the others stay): the learning rate goes into Adam's
+        parameter groups (its moments stay), the entropy weight into the loss, the collision penalties into
+        the reward this learner learns from (the world's reward and every reported return stay the config's)."""
+        unknown = sorted(set(values) - set(HYPERPARAMETERS))
+        if unknown:
+            raise LearnerError(f"hyperparameters {unknown}: unknown; expected some of {', '.join(HYPERPARAMETERS)}")
+        for name, value in values.items():
+            if not np.isfinite(value):
+                raise LearnerError(f"hyperparameters[{name!r}] = {value!r}: expected a finite number")
+        self.hyperparameters.update({name: float(value) for name, value in values.items()})
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.hyperparameters["lr"]
+
+    @property
+    def reward_offsets(self) -> np.ndarray:
+        """Per collision kind (static, agent, dynamic): this learner's penalty minus the world's."""
+        return np.array([self.hyperparameters[name] for name in PENALTIES]) - self.world_penalties
 
     def _autocast(self) -> torch.autocast:
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16)
@@ -338,7 +375,13 @@ class A2CLearner:
     def compute_returns(self, batch: RolloutBatch) -> np.ndarray:
         """The n-step returns [T, B] (float64) that :meth:`update` regresses on; see the class docstring."""
         next_active = np.concatenate((batch.active[1:], batch.bootstrap_active[None]), axis=0)
-        rewards = np.where(batch.active, batch.rewards, 0.0) * self.a2c_cfg.reward_scale
+        rewards = np.where(batch.active, batch.rewards, 0.0)
+        offsets = self.reward_offsets
+        if batch.collisions is not None and np.any(offsets != 0.0):
+            kinds = batch.collisions.astype(np.int64)
+            shaped = np.where(kinds > 0, np.concatenate(([0.0], offsets))[kinds], 0.0)
+            rewards = rewards + np.where(batch.active, shaped, 0.0)
+        rewards = rewards * self.a2c_cfg.reward_scale
         return nstep_returns(rewards, batch.dones | ~next_active, self._bootstrap_values(batch),
                              self.a2c_cfg.gamma)
 
@@ -375,7 +418,8 @@ class A2CLearner:
         if critic_only:
             loss = value_loss
         else:
-            loss = policy_loss + self.a2c_cfg.value_coef * value_loss - self.a2c_cfg.entropy_coef * entropy_bonus
+            loss = (policy_loss + self.a2c_cfg.value_coef * value_loss
+                    - self.hyperparameters["entropy_coef"] * entropy_bonus)
         terms = {"policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy,
                  "return_mean": target.mean(), "value_mean": values.mean()}
         return loss, {k: v.detach() for k, v in terms.items()}
@@ -441,7 +485,7 @@ class A2CLearner:
         (torch's own state dicts alias the live tensors). Tensors and plain Python values only, so it
         saves and loads under ``torch.load(weights_only=True)``."""
         return copy.deepcopy({"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
-                              "updates": self.updates})
+                              "updates": self.updates, "hyperparameters": dict(self.hyperparameters)})
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         """Load a :meth:`state_dict` of a learner with the same model config. The state is copied, so
@@ -453,6 +497,8 @@ class A2CLearner:
         except (KeyError, RuntimeError, ValueError) as error:
             raise LearnerError(f"learner state: cannot load ({error})") from None
         self.updates = int(state.get("updates", 0))
+        if "hyperparameters" in state:  # (checkpoints before evolution.explore hold none: the config's)
+            self.set_hyperparameters({k: float(v) for k, v in state["hyperparameters"].items()})
         # Loaded moments come back contiguous; give them the parameter's layout (channels_last convs).
         for parameter in self.model.parameters():
             moments = self.optimizer.state.get(parameter, {})

@@ -44,9 +44,10 @@ from typing import Any
 import numpy as np
 
 from ..config import EnvConfig, load_stored, validate
+from ..errors import MapperError
 from ..results import tables as results
 from ..seeds import action_rng
-from . import checkpoint
+from . import acting, checkpoint
 from .policy_io import PolicyCheckpoint, PolicyError, check_compatible, load_checkpoint
 
 #: The paper's methods, by their shipped names: what each is and the presets that train it.
@@ -146,8 +147,9 @@ def load_policy_checkpoint(directory: str | os.PathLike[str]) -> PolicyCheckpoin
         raise PolicyError(f"policy {str(directory)!r}: {WEIGHTS_FILE} is not a state dict of tensors")
     weights = {str(k): np.asarray(v.numpy() if hasattr(v, "numpy") else v) for k, v in state.items()}
     source = manifest.get("source") or {}
+    trained = manifest.get("trained_acting")
     return PolicyCheckpoint(directory / WEIGHTS_FILE, None, source.get("generation"), source.get("member_id"),
-                            config, weights)
+                            config, weights, trained_acting=dict(trained) if trained is not None else None)
 
 
 # ---------------------------------------------------------------------- export
@@ -230,6 +232,7 @@ def policy_manifest(ckpt: PolicyCheckpoint, name: str) -> dict[str, Any]:
             wall_time_s = float(checkpoint.load_state(coordinator).get("elapsed_s", wall_time_s or 0.0))
     config = json.loads(ckpt.config.model_dump_json())
     member_id = ckpt.member_id
+    trained = trained_acting(ckpt, state, run.get("init_from"))
     return {
         "manifest_version": MANIFEST_VERSION,
         "name": name,
@@ -254,7 +257,30 @@ def policy_manifest(ckpt: PolicyCheckpoint, name: str) -> dict[str, Any]:
                    "run_status": run.get("status"), "start_time": run.get("start_time"),
                    "end_time": run.get("end_time"), "init_from": run.get("init_from")},
         "exported_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        # how its actor was trained; where the config acts otherwise, a labelled variant (acting_override)
+        "trained_acting": trained,
+        "acting_override": acting.label(tuple((f, v) for f, v in sorted(acting.acting_of(ckpt.config).items())
+                                              if trained[f] != v)) or None,
     }
+
+
+def trained_acting(ckpt: PolicyCheckpoint, state: Mapping[str, Any], init_from: Mapping[str, Any] | None) -> dict:
+    """The acting the actor of ``ckpt`` was trained with: its run's, unless that run trained the value head alone
+    (``a2c.critic_warmup_updates`` covering every update of the learner): then that of the weights it started
+    from (``--init-from``), whose actor it kept."""
+    updates = int((state.get("learner") or {}).get("updates", 0))
+    if ckpt.trained_acting is not None:
+        return dict(ckpt.trained_acting)
+    if init_from and updates <= ckpt.config.a2c.critic_warmup_updates:
+        spec = init_from.get("spec") or init_from.get("path")
+        try:
+            source = load_checkpoint(spec)
+        except MapperError:
+            source = None
+        if source is not None:
+            return dict(source.trained_acting) if source.trained_acting is not None \
+                else acting.acting_of(source.config)
+    return acting.acting_of(ckpt.config)
 
 
 def export(spec: str | os.PathLike[str], name: str, root: str | os.PathLike[str] | None = None,
@@ -355,12 +381,15 @@ class TrainedPolicy:
         return parallel_env(seed=seed, render_mode=render_mode, config=config)
 
 
-def load_policy(spec: str | os.PathLike[str] = "mapper", seed: int = 0, greedy: bool = False) -> TrainedPolicy:
+def load_policy(spec: str | os.PathLike[str] = "mapper", seed: int = 0, greedy: bool = False,
+                act: Mapping[str, Any] | None = None) -> TrainedPolicy:
     """A :class:`TrainedPolicy` from a shipped name (``mapper``, ...), a policy directory, a run directory
-    (its best member of the latest complete generation) or a member checkpoint file."""
+    (its best member of the latest complete generation) or a member checkpoint file. It acts as it was trained
+    (its manifest's or run's config); ``act`` ({acting field: value}, :mod:`~mapper_pbt.learning.acting`) makes it
+    act otherwise, and ``policy.checkpoint.acting_override`` says so."""
     from .learner import Policy
 
-    ckpt = load_checkpoint(spec)
+    ckpt = load_checkpoint(spec, acting.normalise(act, "load_policy(act=...)"))
     check_compatible(ckpt, ckpt.config.env)  # the weights fit the network of its own config
     policy = Policy(ckpt.config.model, ckpt.image_shape, vector_dim=ckpt.vector_dim, channels_last=True)
     policy.set_weights(ckpt.weights)

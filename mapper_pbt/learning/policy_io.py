@@ -22,6 +22,7 @@ switch an evaluation must reproduce for the policy (the ablations differ exactly
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import re
@@ -37,7 +38,7 @@ from ..errors import MapperError
 from ..results import tables as results
 from ..results.storage import Location, RemotePath, location
 from ..seeds import action_rng
-from . import checkpoint
+from . import acting, checkpoint
 
 
 class PolicyError(MapperError, ValueError):
@@ -68,8 +69,19 @@ class PolicyCheckpoint:
     run_dir: Path | None  # the run it belongs to (None for a file outside a run's layout)
     generation: int | None
     member_id: int | None
-    config: Config  # the training run's configuration
+    config: Config  # the training run's configuration (with any acting override applied: how it acts here)
     weights: dict[str, np.ndarray]  # the network's state (numpy), as Policy.set_weights takes it
+    #: The acting its actor was trained with (``acting.acting_of``); None: that of ``config``.
+    trained_acting: Mapping[str, Any] | None = None
+
+    @property
+    def acting_override(self) -> acting.Override:
+        """Where this policy acts otherwise than it was trained (empty: it acts as trained)."""
+        if self.trained_acting is None:
+            return ()
+        now = acting.acting_of(self.config)
+        return tuple((field, value) for field, value in sorted(now.items())
+                     if field in self.trained_acting and self.trained_acting[field] != value)
 
     @property
     def image_shape(self) -> tuple[int, int, int]:
@@ -83,7 +95,19 @@ class PolicyCheckpoint:
 
     def describe(self) -> str:
         where = f"generation {self.generation}, member {self.member_id}" if self.member_id is not None else ""
-        return f"{self.path}" + (f" ({where})" if where else "")
+        off = acting.label(self.acting_override)
+        return f"{self.path}" + (f" ({where})" if where else "") + (f" [acting off-training: {off}]" if off else "")
+
+
+def with_acting(ckpt: PolicyCheckpoint, override: acting.Override | None) -> PolicyCheckpoint:
+    """``ckpt`` acting with ``override`` (acting fields, :mod:`~mapper_pbt.learning.acting`): its config changed
+    there, its trained acting kept, so :attr:`PolicyCheckpoint.acting_override` names the difference."""
+    override = acting.normalise(override)
+    if not override:
+        return ckpt
+    trained = dict(ckpt.trained_acting) if ckpt.trained_acting is not None else acting.acting_of(ckpt.config)
+    config = acting.apply(ckpt.config, override, f"policy {ckpt.path}: acting override")
+    return dataclasses.replace(ckpt, config=config, trained_acting=trained)
 
 
 # ---------------------------------------------------------------------- finding the checkpoint
@@ -173,18 +197,20 @@ def _model_weights(state: Mapping[str, Any], path: Path) -> dict[str, np.ndarray
             for name, value in model.items()}
 
 
-def load_checkpoint(spec: str | Path) -> PolicyCheckpoint:
+def load_checkpoint(spec: str | Path, act: acting.Override | None = None) -> PolicyCheckpoint:
     """Resolve ``spec`` and read its member file and training config (a shipped policy: its weights and
-    manifest)."""
+    manifest, whose ``trained_acting`` may differ from its config: a labelled variant). ``act``: an acting
+    override on top (:func:`with_acting`)."""
     from . import policies
 
     shipped = policies.find(spec)
     if shipped is not None:
-        return policies.load_policy_checkpoint(shipped)
+        return with_acting(policies.load_policy_checkpoint(shipped), act)
     path, run_dir, generation, member_id = resolve(spec)
     state = checkpoint.load_state(path)
-    return PolicyCheckpoint(path, run_dir, generation, member_id, _training_config(state, path, run_dir),
+    ckpt = PolicyCheckpoint(path, run_dir, generation, member_id, _training_config(state, path, run_dir),
                             _model_weights(state, path))
+    return with_acting(ckpt, act)
 
 
 def training_env(spec: str | Path | PolicyCheckpoint, *, world: Mapping[str, Any] | None = None,
@@ -287,10 +313,13 @@ class PolicyController:
 
 def policy_controller(path: str | Path | PolicyCheckpoint, env_config: EnvConfig, seed: int = 0,
                       greedy: bool = True, infer_resting: bool = False,
-                      channels_last: bool = True) -> PolicyController:
+                      channels_last: bool = True, act: acting.Override | None = None) -> PolicyController:
     """A controller acting with the policy of ``path`` (a member file or a run directory) in worlds of
     ``env_config``; :class:`PolicyError` first when it cannot run them (:func:`check_compatible`).
-    ``infer_resting`` and ``channels_last=False`` are the slower paths, kept for ``bench eval``."""
+    ``infer_resting`` and ``channels_last=False`` are the slower paths, kept for ``bench eval``. ``act``: an
+    acting override (the network's mask; ``env_config`` must carry its guidance)."""
+    if act:
+        path = with_acting(path if isinstance(path, PolicyCheckpoint) else load_checkpoint(path), act)
     ckpt = check_compatible(path, env_config)
     return PolicyController(_build_policy(ckpt, channels_last), seed=seed, greedy=greedy, checkpoint=ckpt,
                             infer_resting=infer_resting)

@@ -11,7 +11,7 @@ so the winner's state travels member to member and never through the coordinator
     wait until all are done or population.member_timeout_s passes; a member that raised, died or is late
         is left out of this generation's selection, and the run goes on; a member's failed write
         (files.WriteError: disk full, read-only) stops the run with that error
-    selection = select({i: R_i of the members that reported}, eta, rng)     (mapper_pbt.selection)
+    selection = select({i: R_i of the members that reported}, eta, rng, fitness=evolution.fitness of them)
     state = member_j.get_state.remote()                                     (j: the best member)
     for each replaced member i: member_i.set_state.remote(state)            (object store to object store)
     write the generation's `selection` rows (selection_s, copy_s); flush
@@ -50,9 +50,10 @@ from ..learning import checkpoint
 from ..results.files import WriteError
 from ..results.storage import location
 from ..results.tables import ResultWriter, compact
-from ..seeds import coordinator_seeds
+from ..seeds import coordinator_seeds, explore_rng
 from .alerts import reward_hacking
-from .selection import select
+from .explore import explore
+from .selection import fitness_values, select
 
 
 class CoordinatorError(MapperError, RuntimeError):
@@ -170,6 +171,7 @@ class Coordinator:
         self.writer = ResultWriter(self.run_dir, run_id, "coordinator")
         selection_seed, opponent_seed = coordinator_seeds(seed)
         self.rng = np.random.default_rng(int(selection_seed))  # the m_i draws of Algorithm 1
+        self.explore_seed = int(selection_seed)  # evolution.explore: seeds.explore_rng(it, generation, member)
         self.opponent_rng = np.random.default_rng(int(opponent_seed))  # mixed: who plays whom
         self.generation = 0  # the next generation to run
         self.stage_index = 0
@@ -352,18 +354,31 @@ class Coordinator:
         t0 = time.perf_counter()
         evolve = self.config.evolves
         eta = self.config.evolution.eta if evolve else 0.0
-        selection = select(returns, eta, self.rng)
+        kind = self.config.evolution.fitness
+        fitness = fitness_values(kind, returns, {i: reports[i]["mean_success"] for i in returns})
+        selection = select(returns, eta, self.rng, fitness=fitness, fitness_kind=kind)
         selection_s = time.perf_counter() - t0
 
         # Copy: one get_state of the winner, its future handed to every replaced member.
         t0 = time.perf_counter()
         replacements = selection.replacements
         copy_failures: dict[int, str] = {}
+        explored = self._explore(generation, selection.best_member_id, replacements, reports)
         if replacements:
             best = selection.best_member_id
             state = self.members[best].get_state.remote()
-            _, copy_failures = self._gather(
-                self._call_all("set_state", replacements, state), self.timeout_s)
+            if explored:
+                futures = {}
+                for member_id in replacements:
+                    try:
+                        futures[member_id] = self.members[member_id].set_state.remote(
+                            state, None, explored[member_id][0])
+                    except Exception:
+                        continue
+                _, copy_failures = self._gather(futures, self.timeout_s)
+            else:
+                _, copy_failures = self._gather(
+                    self._call_all("set_state", replacements, state), self.timeout_s)
         copy_s = time.perf_counter() - t0
         summary.update(selection=selection, replaced=replacements, copy_failures=copy_failures,
                        selection_s=selection_s, copy_s=copy_s, best_member_id=selection.best_member_id)
@@ -379,6 +394,10 @@ class Coordinator:
         for row in selection.to_rows():
             row.update(generation=generation, selection_s=selection_s, copy_s=copy_s, stage=stage.name,
                        eta=eta)
+            trained_with = reports[row["member_id"]].get("hyperparameters") or {}
+            row.update({f"hp_{name}": float(value) for name, value in trained_with.items()})
+            if row["member_id"] in explored:
+                row["explore"] = "; ".join(op.describe() for op in explored[row["member_id"]][1])
             rows.append(row)
         self.writer.append("selection", rows)  # last: completed_generations relies on it
         self.writer.flush()
@@ -414,6 +433,18 @@ class Coordinator:
             elapsed_s=self.elapsed_s)
         self.history.append(summary)
         return summary
+
+    def _explore(self, generation: int, best: int, replacements: Mapping[int, int],
+                 reports: Mapping[int, Mapping[str, Any]]) -> dict[int, tuple[dict[str, float], tuple]]:
+        """``evolution.explore``: for each replaced member, the winner's hyperparameters (as it trained with
+        them in ``generation``) perturbed, and what was done; empty when explore is off."""
+        spec = self.config.evolution.explore
+        winner = reports[best].get("hyperparameters") if best in reports else None
+        if not spec.enabled or not replacements or not winner:
+            return {}
+        return {member_id: explore(winner, spec.parameters, spec.bounds, spec.perturbation_factors,
+                                   spec.resample_probability, explore_rng(self.explore_seed, generation, member_id))
+                for member_id in replacements}
 
     # ------------------------------------------------------------------ interaction: shared
     def _submit(self, member_id: int, method: str, num_returns: int, *args: Any) -> list[Any]:

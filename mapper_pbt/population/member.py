@@ -107,7 +107,8 @@ def _pad_horizon(batch: RolloutBatch, horizon: int) -> RolloutBatch:
                         actions=pad(batch.actions, 0), rewards=pad(batch.rewards, 0.0),
                         dones=pad(batch.dones, True), active=pad(batch.active, False),
                         bootstrap_images=batch.bootstrap_images, bootstrap_vectors=batch.bootstrap_vectors,
-                        bootstrap_active=batch.bootstrap_active)
+                        bootstrap_active=batch.bootstrap_active,
+                        collisions=None if batch.collisions is None else pad(batch.collisions, 0))
 
 
 def concat_batches(batches: list[RolloutBatch]) -> RolloutBatch:
@@ -117,15 +118,19 @@ def concat_batches(batches: list[RolloutBatch]) -> RolloutBatch:
         return batches[0]
     horizon = max(b.horizon for b in batches)
     batches = [_pad_horizon(b, horizon) for b in batches]
+    collisions = None
+    if all(b.collisions is not None for b in batches):
+        collisions = np.concatenate([b.collisions for b in batches], axis=1)
     return RolloutBatch(**{
         name: np.concatenate([getattr(b, name) for b in batches], axis=0 if name.startswith("bootstrap") else 1)
         for name in ("images", "vectors", "actions", "rewards", "dones", "active", "bootstrap_images",
-                     "bootstrap_vectors", "bootstrap_active")})
+                     "bootstrap_vectors", "bootstrap_active")}, collisions=collisions)
 
 
 def _copy_batch(batch: RolloutBatch) -> RolloutBatch:
     # A worker's batch is its reusable buffer: the pieces handed to other members must own their arrays.
-    return RolloutBatch(**{name: np.array(getattr(batch, name)) for name in _BATCH_FIELDS})
+    return RolloutBatch(**{name: np.array(getattr(batch, name)) for name in _BATCH_FIELDS},
+                        collisions=None if batch.collisions is None else np.array(batch.collisions))
 
 
 _BATCH_FIELDS = ("images", "vectors", "actions", "rewards", "dones", "active", "bootstrap_images",
@@ -195,7 +200,10 @@ class Member:
         # population.member_gpus > 0: the learner on the GPU Ray gave this actor (CUDA_VISIBLE_DEVICES).
         device = "cuda" if config.population.member_gpus > 0 else "cpu"
         try:
-            self.learner = A2CLearner(config.model, config.a2c, image_shape, seed=learner_seed, device=device)
+            reward = config.env.reward
+            self.learner = A2CLearner(config.model, config.a2c, image_shape, seed=learner_seed, device=device,
+                                      world_penalties=(reward.collision_static, reward.collision_agent,
+                                                       reward.collision_dynamic))
         except MapperError as error:
             raise MemberError(f"member {member_id}: population.member_gpus = {config.population.member_gpus:g}: "
                               f"{error}") from None
@@ -258,7 +266,8 @@ class Member:
             for path in (checkpoint.trained_path(self.run_dir, generation, source),
                          checkpoint.member_path(self.run_dir, generation, source)):
                 if path.is_file():
-                    self.set_state(checkpoint.load_state(path), bool(record["reset_optimizer"]))
+                    self.set_state(checkpoint.load_state(path), bool(record["reset_optimizer"]),
+                                   record.get("hyperparameters"))
                     return
         except (OSError, ValueError, KeyError, TypeError, MapperError):
             pass
@@ -325,8 +334,10 @@ class Member:
         Ray's object store moves numpy buffers without pickling (a third of the time of torch tensors)."""
         return {"learner": _tensors_to_numpy(self.learner.state_dict()), "member_id": self.member_id}
 
-    def set_state(self, state: Mapping[str, Any], reset_optimizer: bool | None = None) -> None:
-        """Take another member's :meth:`get_state` (selection: the winner's weights and Adam state)."""
+    def set_state(self, state: Mapping[str, Any], reset_optimizer: bool | None = None,
+                  hyperparameters: Mapping[str, float] | None = None) -> None:
+        """Take another member's :meth:`get_state` (selection: the winner's weights, Adam state and
+        hyperparameters); ``hyperparameters`` (``evolution.explore``): then these instead of the winner's."""
         if "learner" not in state:
             raise MemberError(f"member state: expected a mapping with 'learner', got keys {sorted(state)}")
         updates = self.learner.updates
@@ -335,11 +346,16 @@ class Member:
         reset = self.config.evolution.reset_optimizer if reset_optimizer is None else reset_optimizer
         if reset:
             self.learner.reset_optimizer()
+        if hyperparameters is not None:
+            self.learner.set_hyperparameters({k: float(v) for k, v in hyperparameters.items()})
         self._push_weights()
         if self.generation_state is not None and self.generation_state[1] in ("trained", "incomplete") \
                 and "member_id" in state:
             generation = self.generation_state[0]
-            text = json.dumps({"source_member_id": int(state["member_id"]), "reset_optimizer": bool(reset)})
+            record = {"source_member_id": int(state["member_id"]), "reset_optimizer": bool(reset)}
+            if hyperparameters is not None:
+                record["hyperparameters"] = {k: float(v) for k, v in hyperparameters.items()}
+            text = json.dumps(record)
             atomic_write(checkpoint.replaced_path(self.run_dir, generation, self.member_id),
                          lambda handle: handle.write(text.encode()))
             self.generation_state = (generation, "selected")
@@ -468,6 +484,7 @@ class Member:
             "updates": self.updates - first_update, "env_steps": self.env_steps - first_steps,
             "wall_s": wall_s, "stopped": stopped,
             "restored_generation": self.restored_generation, "timings": dict(timing),
+            "hyperparameters": dict(self.learner.hyperparameters),
         }
 
     def _episode_row(self, row: Mapping[str, Any], generation: int, stage: str, wall: float) -> dict[str, Any]:

@@ -234,7 +234,8 @@ class RolloutWorker:
                 active=np.zeros((length, size), dtype=bool),
                 bootstrap_images=np.zeros((size, *image), dtype=np.float32),
                 bootstrap_vectors=np.zeros((size, vector), dtype=np.float32),
-                bootstrap_active=np.zeros(size, dtype=bool))
+                bootstrap_active=np.zeros(size, dtype=bool),
+                collisions=np.zeros((length, size), dtype=np.int8))
             self._buffers[(key, length)] = batch
         return batch
 
@@ -311,10 +312,12 @@ class RolloutWorker:
                 np.take(result.done, group.index, out=batch.dones[t])
                 # acted = not done before this step: agents resting on their goal take no part in the loss.
                 np.take(result.acted, group.index, out=batch.active[t])
+                np.take(result.collision, group.index, out=batch.collisions[t])
                 if episodic:
                     idle = waiting[group.index]
                     batch.active[t][idle] = False
                     batch.rewards[t][idle] = 0.0
+                    batch.collisions[t][idle] = 0
             for m in metrics:
                 if episodic and ended[m.world]:
                     continue  # a waiting world reports its ended episode again; counted once
@@ -337,7 +340,8 @@ class RolloutWorker:
                 batch.bootstrap_active[:] = False  # the episode is over: Monte-Carlo returns, no bootstrap
                 if steps < length:
                     batch = RolloutBatch(*(getattr(batch, f)[:steps] for f in _TIME_FIELDS),
-                                         batch.bootstrap_images, batch.bootstrap_vectors, batch.bootstrap_active)
+                                         batch.bootstrap_images, batch.bootstrap_vectors, batch.bootstrap_active,
+                                         collisions=batch.collisions[:steps])
             else:
                 np.take(world.images, group.index, axis=0, out=batch.bootstrap_images)
                 np.take(world.vectors, group.index, axis=0, out=batch.bootstrap_vectors)

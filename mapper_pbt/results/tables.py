@@ -207,6 +207,15 @@ SELECTION = TableSpec("selection", (
     _c("copy_s", "float64", "seconds spent copying weights"),
     _o("stage", "string"),
     _o("eta", "float64"),
+    _o("fitness", "float64", "what was ranked (evolution.fitness): R_i, the mean success, or success + tie-break"),
+    _o("fitness_kind", "string", "evolution.fitness: return, success or success_return"),
+    _o("hp_lr", "float64", "the learning rate the member trained with in this generation"),
+    _o("hp_entropy_coef", "float64", "its entropy weight"),
+    _o("hp_collision_static", "float64", "its static-collision penalty (the reward it learnt from)"),
+    _o("hp_collision_agent", "float64", "its agent-collision penalty"),
+    _o("hp_collision_dynamic", "float64", "its dynamic-obstacle-collision penalty"),
+    _o("explore", "string", "evolution.explore: what the replaced member takes into the next generation "
+       "(the winner's values, each resampled or multiplied); null when not explored"),
 ), partition="generation", sort_keys=("generation", "member_id"))
 
 RUN = TableSpec("run", (
@@ -248,6 +257,8 @@ EVAL = TableSpec("eval", (
     _o("acting", "string", "a learned policy's actions: sampled (the default) or greedy; null for planners"),
     _o("weights_digest", "string", "a learned policy's parameters, sha256 (policy_io.weights_digest); null for "
        "planners and for rows written before it existed"),
+    _o("acting_override", "string", "where the policy acted otherwise than it was trained (eval --act, or a "
+       "labelled variant such as mapper-general): 'field=value, ...'; null: it acted as trained"),
 ), partition="setting",
    sort_keys=("setting", "method", "map", "num_agents", "num_dynamic", "seed", "episode"))
 

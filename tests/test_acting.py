@@ -1,0 +1,99 @@
+"""A policy acts the way it was trained unless told otherwise: the acting fields, overrides on the command
+line and in load_policy, the labelled variant mapper-general, and what export records as trained acting."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from mapper_pbt import cli, load_policy
+from mapper_pbt.config import ConfigError, load_config
+from mapper_pbt.learning import acting, policies
+from mapper_pbt.learning.policy_io import load_checkpoint, policy_controller, with_acting
+from mapper_pbt.results import tables as results
+
+TINY_SUITE = """
+name: tiny
+seed: 3
+episodes_per_chunk: 2
+observation: {view_radius: 7}
+settings:
+  - {name: small, map: "20_20", num_agents: 4, num_dynamic: 2, goal_range: 5, episodes: 2, time_limit: 24}
+"""
+
+
+def test_acting_fields_parse_apply_and_label():
+    override = acting.parse(["model.mask_blocked_moves=true", "guidance.mode=carrot"])
+    assert override == (("guidance.mode", "carrot"), ("model.mask_blocked_moves", True))
+    assert acting.label(override) == "guidance.mode=carrot, model.mask_blocked_moves=true"
+    config = acting.apply(load_config(None, []), override)
+    assert config.env.guidance.mode == "carrot" and config.model.mask_blocked_moves is True
+    assert acting.acting_of(config)["guidance.mode"] == "carrot"
+    assert acting.without_noops(load_config(None, []), (("guidance.mode", "waypoints"),)) == ()
+    assert acting.label(()) == ""
+
+
+@pytest.mark.parametrize("texts, message", [
+    (["a2c.lr=1e-3"], "'a2c.lr' is not an acting field"),
+    (["guidance.mode"], "expected FIELD=VALUE"),
+    (["guidance.mode=teleport"], "guidance.mode"),
+])
+def test_bad_overrides_are_one_line_errors_naming_the_field(texts, message):
+    with pytest.raises(ConfigError, match=message):
+        acting.apply(load_config(None, []), acting.parse(texts))
+
+
+def test_a_policy_acts_as_trained_unless_overridden():
+    mapper = load_checkpoint("mapper")
+    assert mapper.acting_override == () and "acting off-training" not in mapper.describe()
+    carrot = with_acting(mapper, acting.parse(["guidance.mode=carrot"]))
+    assert carrot.config.env.guidance.mode == "carrot" and carrot.acting_override == (("guidance.mode", "carrot"),)
+    assert "[acting off-training: guidance.mode=carrot]" in carrot.describe()
+    # the mask is the network's: the controller built with the override masks, the plain one does not
+    assert policy_controller(mapper, carrot.config.env, act=acting.parse(["model.mask_blocked_moves=true"])) \
+        .policy.model.mask_blocked_moves
+    policy = load_policy("mapper", act={"model.mask_blocked_moves": True})
+    assert policy.checkpoint.acting_override == (("model.mask_blocked_moves", True),)
+    assert load_policy("mapper").checkpoint.config.model.mask_blocked_moves is False
+    with pytest.raises(ConfigError, match="not an acting field"):
+        load_policy("mapper", act={"a2c.lr": 1.0})
+
+
+def test_mapper_general_is_a_labelled_variant_of_mappers_training():
+    general = load_checkpoint("mapper-general")
+    assert general.trained_acting["guidance.mode"] == "waypoints"
+    assert general.trained_acting["model.mask_blocked_moves"] is False
+    assert general.acting_override == (("guidance.mode", "carrot"), ("model.mask_blocked_moves", True))
+    manifest = policies.read_manifest(policies.find("mapper-general"))
+    assert manifest["acting_override"] == "guidance.mode=carrot, model.mask_blocked_moves=true"
+
+
+def test_export_takes_the_trained_acting_of_the_source_when_the_run_trained_only_its_critic():
+    mapper = load_checkpoint("mapper")
+    carrot = acting.apply(mapper.config, acting.parse(["guidance.mode=carrot"]))
+    warm = carrot.model_copy(update={"a2c": carrot.a2c.model_copy(update={"critic_warmup_updates": 100})})
+    ckpt = dataclasses.replace(mapper, config=warm, trained_acting=None)
+    critic_only = policies.trained_acting(ckpt, {"learner": {"updates": 40}}, {"spec": "mapper"})
+    assert critic_only == acting.acting_of(mapper.config)  # the actor is mapper's, trained with waypoints
+    trained = policies.trained_acting(ckpt, {"learner": {"updates": 400}}, {"spec": "mapper"})
+    assert trained["guidance.mode"] == "carrot"  # it trained its actor with carrot guidance itself
+
+
+def test_eval_act_is_its_own_labelled_method_and_the_default_acts_as_trained(tmp_path, capsys):
+    suite = tmp_path / "tiny.yaml"
+    suite.write_text(TINY_SUITE)
+    common = ["eval", "--suite", str(suite), "--workers", "0", "--output", str(tmp_path)]
+    assert cli.main([*common, "--method", "mapper", "--method", "mapper-general", "--run-id", "plain"]) == 0
+    assert cli.main([*common, "--method", "mapper", "--run-id", "off", "--act", "guidance.mode=carrot",
+                     "--act", "model.mask_blocked_moves=true"]) == 0
+    plain = results.read(tmp_path / "plain", "eval").set_index(["method", "episode"]).sort_index()
+    off = results.read(tmp_path / "off", "eval").set_index(["method", "episode"]).sort_index()
+    label = "guidance.mode=carrot, model.mask_blocked_moves=true"
+    assert plain.loc["mapper", "acting_override"].isna().all()
+    assert (plain.loc["mapper-general", "acting_override"] == label).all()
+    assert set(off.index.get_level_values(0)) == {f"mapper [acting: {label}]"}
+    assert (off["acting_override"] == label).all()
+    # the override acted: with the mask no move into a static obstacle is ever taken
+    assert (off["collisions_static"] == 0).all() and (plain.loc["mapper-general", "collisions_static"] == 0).all()
+    assert f"mapper [acting: {label}]" in capsys.readouterr().out
