@@ -26,7 +26,7 @@ evolution:
 
 population:
   interaction: shared           # one network per agent: 20 members, one slot each of every 20-agent world
-  size: 20
+  size: 20                      # the code: one network (and one Adam) per agent of the 20
   member_cpus: 0.1              # 20 actors share this machine's cores; on a cluster give each a core
   worlds_per_worker: 1          # the code plays one world; 20 hosts x 1 world x 20 agents per step
 

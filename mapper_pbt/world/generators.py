@@ -1,4 +1,5 @@
-"""Procedural maps: warehouse layouts, random maps over a density range, and rooms joined by doors.
+"""Procedural maps: warehouse layouts, random maps over a density range, rooms joined by doors, and mazes of
+corridors one or more cells wide.
 
 A user's site is not the paper's map (issue 12): a policy that has only seen `20_20` and `32_32` meets shelf
 rows, narrow aisles and doors for the first time at deployment. Every generator here is a pure function of
@@ -95,6 +96,15 @@ PARAMETERS: dict[str, dict[str, _Param]] = {
         "door": _Param(True, 1, 8, (1, 2), "width of a door"),
         "loops": _Param(False, 0.0, 1.0, (0.1, 0.4), "share of the walls between rooms that get a door "
                         "beyond the spanning tree (0: a perfect maze of rooms)"),
+    },
+    # A maze of corridors `corridor` cells wide between one-cell walls: rooms as wide as their doors, so every
+    # passage is as narrow as the corridor (1: one agent at a time, the hard 60x65 map's passages).
+    "maze": {
+        "height": _Param(True, 5, 1024, (21, 41), "rows of the map"),
+        "width": _Param(True, 5, 1024, (21, 41), "columns of the map"),
+        "corridor": _Param(True, 1, 8, (1, 2), "width of every corridor"),
+        "loops": _Param(False, 0.0, 1.0, (0.1, 0.3), "share of the walls beyond the spanning tree that are "
+                        "opened (0: a perfect maze, one route between any two cells)"),
     },
 }
 KINDS = tuple(PARAMETERS)
@@ -314,8 +324,14 @@ def _open_door(grid: np.ndarray, wall: tuple[tuple[int, int], tuple[int, int]],
         grid[r0 + offset:r0 + offset + door, c0 + room] = False
 
 
+def _maze(p: Mapping[str, float], rng: np.random.Generator) -> np.ndarray:
+    corridor = int(p["corridor"])
+    return _rooms({"height": p["height"], "width": p["width"], "room": corridor, "door": corridor,
+                   "loops": p["loops"]}, rng)
+
+
 _BUILDERS: dict[str, Callable[[Mapping[str, float], np.random.Generator], np.ndarray]] = {
-    "warehouse": _warehouse, "random": _random, "rooms": _rooms,
+    "warehouse": _warehouse, "random": _random, "rooms": _rooms, "maze": _maze,
 }
 
 
