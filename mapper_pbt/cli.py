@@ -98,9 +98,11 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_render(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("render", help="render one episode as an animated GIF or SVG (headless)")
-    p.add_argument("--output", "--out", dest="output", default="episode.gif",
-                   help="output file: .gif or .svg (--out: the old name, still accepted)")
+    p = sub.add_parser("render", help="play one episode and write it as an interactive replay page (.html), an "
+                       "animated GIF or an SVG (headless); --from-eval replays an eval row exactly")
+    p.add_argument("--output", "--out", dest="output", default=None,
+                   help="output file: .html (the replay page: play, pause, step, follow an agent), .gif or .svg "
+                        "(default: episode.gif, with --from-eval episode.html; --out: the old name, still accepted)")
     p.add_argument("--config", default=None, help="config YAML whose env (first stage) to use")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--map", help="map name or .map path (overrides the config)")
@@ -108,13 +110,21 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dynamic", type=int)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=None, help="at most this many steps")
-    p.add_argument("--policy", default="random",
-                   help="'random', 'lra_star', a shipped policy (mapper, ...), or a checkpoint file / run "
-                        "directory of a trained policy")
+    p.add_argument("--policy", default=None,
+                   help="'random' (default), 'lra_star', a shipped policy (mapper, ...), or a checkpoint file / run "
+                        "directory of a trained policy; with --from-eval: the weights, when the row's are not there")
     p.add_argument("--greedy", action="store_true", help="a learned policy takes the most likely action "
-                   "(default: sampled)")
-    p.add_argument("--cell-px", type=int, default=8)
+                   "(default: sampled); with --from-eval: the method's greedy rows")
+    p.add_argument("--cell-px", type=int, default=None, help="pixels per cell of a GIF or SVG (default: from the "
+                   "map's size, about 720 pixels a side)")
     p.add_argument("--fps", type=int, default=8)
+    p.add_argument("--from-eval", metavar="RUN_DIR", help="replay an eval row: the episode it recorded, with the "
+                   "same seeds, acting and weights; refused when the replay's metrics differ from the row's")
+    p.add_argument("--setting", help="with --from-eval: the row's setting")
+    p.add_argument("--episode", type=int, help="with --from-eval: the row's episode index")
+    p.add_argument("--method", help="with --from-eval: the row's method (needed when the setting has several)")
+    p.add_argument("--suite", help="with --from-eval: the suite file the evaluation ran (default: "
+                   "jobs/eval/<the rows' suite>.yaml)")
 
 
 def _add_policy(sub: argparse._SubParsersAction) -> None:

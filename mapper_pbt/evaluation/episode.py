@@ -19,6 +19,7 @@ import numpy as np
 from ..config import EnvConfig, load_config
 from ..errors import ConfigError, MapperError
 from ..world.batched import BatchedWorld, EpisodeMetrics
+from ..world.trajectory import Trajectory, TrajectoryRecorder
 
 Controller = Callable[[BatchedWorld], np.ndarray]
 
@@ -65,6 +66,7 @@ class PlayedEpisode:
     frames: list[Any]  # with record: a FrameState per step, the first the initial state
     decide_s: float  # seconds in the controller
     world_s: float  # seconds stepping the world
+    trajectory: Trajectory | None = None  # with trajectory: the episode frame by frame (world/trajectory.py)
 
 
 def episode_world(env_config: EnvConfig, seed: int) -> BatchedWorld:
@@ -75,11 +77,14 @@ def episode_world(env_config: EnvConfig, seed: int) -> BatchedWorld:
 
 
 def play(env_config: EnvConfig, controller: Controller, seed: int = 0, max_steps: int | None = None,
-         record: bool = False) -> PlayedEpisode:
+         record: bool = False, trajectory: bool = False) -> PlayedEpisode:
     """The one episode loop (render, eval, notebooks): play world seed ``seed`` to its end (or ``max_steps``)
-    with ``controller``, timing the controller and the world apart."""
+    with ``controller``, timing the controller and the world apart. ``record``: a FrameState per step;
+    ``trajectory``: the compact :class:`Trajectory` (what the replay page, GIF and wait maps draw). Neither
+    changes the episode."""
     world = episode_world(env_config, seed)
     frames = [world.frame_state(0)] if record else []
+    recorder = TrajectoryRecorder(world) if trajectory else None
     decide = step = 0.0
     steps = 0
     while max_steps is None or steps < max_steps:
@@ -93,10 +98,12 @@ def play(env_config: EnvConfig, controller: Controller, seed: int = 0, max_steps
         steps += 1
         if record:
             frames.append(world.frame_state(0))
+        if recorder is not None:
+            recorder.step(world, result)
         if result.episode_over[0]:
             (metrics,) = world.pop_finished()
-            return PlayedEpisode(metrics, frames, decide, step)
-    return PlayedEpisode(None, frames, decide, step)
+            return PlayedEpisode(metrics, frames, decide, step, recorder and recorder.finish(world))
+    return PlayedEpisode(None, frames, decide, step, recorder and recorder.finish(world))
 
 
 def run_episode(env_config: EnvConfig, controller: Controller, seed: int = 0, max_steps: int | None = None,
@@ -106,13 +113,80 @@ def run_episode(env_config: EnvConfig, controller: Controller, seed: int = 0, ma
     return played.metrics, played.frames
 
 
+OUTPUT_SUFFIXES = (".gif", ".svg", ".html")
+
+
+def _check_output(output: str) -> Path:
+    out = Path(output)
+    if out.suffix.lower() not in OUTPUT_SUFFIXES:
+        raise ConfigError(f"--output {output!r}: expected a file name ending in {', '.join(OUTPUT_SUFFIXES)} "
+                          "(.html: the interactive replay page)")
+    return out
+
+
+def write_episode(trajectory: Trajectory, out: Path, title: str, facts: dict[str, Any], fps: float = 8,
+                  cell_px: int | None = None) -> None:
+    """``trajectory`` as the replay page, a GIF or an SVG, by ``out``'s suffix."""
+    from ..world.render import save_gif, save_svg
+
+    suffix = out.suffix.lower()
+    try:
+        if suffix == ".html":
+            from ..world.replay import save_replay
+
+            save_replay(trajectory, out, title=title, facts=facts)
+        elif suffix == ".gif":
+            save_gif(list(trajectory.frame_states()), out, fps=fps, cell_px=cell_px, caption=True)
+        else:
+            save_svg(list(trajectory.frame_states()), out, fps=fps, cell_px=cell_px)
+    except ValueError as error:
+        raise MapperError(f"render: {error}") from None
+
+
+def _summary(metrics: EpisodeMetrics | None) -> str:
+    if metrics is None:
+        return "cut by --steps"
+    return (f"success {metrics.success_rate:.2f}, collisions {metrics.collision_rate:.2f} "
+            f"({metrics.collisions_static} static, {metrics.collisions_agent} agent, {metrics.collisions_dynamic} "
+            f"dynamic), steps {metrics.steps}")
+
+
+def _render_from_eval(args: Any) -> int:
+    from .replay import replay_row
+
+    if args.episode is None or args.setting is None:
+        missing = "--setting" if args.setting is None else "--episode"
+        raise ConfigError(f"{missing}: missing; expected --from-eval RUN_DIR --setting NAME --episode N")
+    out = _check_output(args.output or "episode.html")
+    policy = args.policy if args.policy not in (None, "random") else None
+    replayed = replay_row(args.from_eval, args.setting, args.episode, method=args.method,
+                          greedy=True if args.greedy else None, suite=args.suite, policy=policy)
+    row, played = replayed.row, replayed.played
+    title = f"{row['method']} on {row['setting']}, episode {int(row['episode'])} (suite {row['suite']})"
+    facts = {"method": row["method"], "acting": row.get("acting") or "planner", "suite": row["suite"],
+             "setting": row["setting"], "map": row["map"], "episode": int(row["episode"]), "seed": int(row["seed"]),
+             "success": f"{row['success_rate']:.3f}", "collision rate": f"{row['collision_rate']:.3f}",
+             "steps": int(row["steps"]), "replayed from": f"{args.from_eval} (metrics equal to the row)"}
+    write_episode(played.trajectory, out, title, facts, fps=args.fps, cell_px=args.cell_px)
+    print(f"wrote {out}: {replayed.label}, replayed with its recorded metrics ({_summary(played.metrics)})")
+    return 0
+
+
 def main_render(args: Any) -> int:
+    if getattr(args, "from_eval", None):
+        return _render_from_eval(args)
+    for name in ("setting", "episode", "method", "suite"):
+        if getattr(args, name, None) is not None:
+            raise ConfigError(f"--{name}: only with --from-eval RUN_DIR; expected --from-eval, or --policy, --map, "
+                              "--seed for a new episode")
+    policy = args.policy or "random"
+    out = _check_output(args.output or "episode.gif")
     config = load_config(args.config, args.overrides)
     env = config.stage_env(0)
-    if args.config is None and args.policy not in ("random", "lra_star") and _is_policy(args.policy):
+    if args.config is None and policy not in ("random", "lra_star") and _is_policy(policy):
         from ..learning.policy_io import training_env
 
-        env = training_env(args.policy)  # a policy plays in the world layout it was trained in
+        env = training_env(policy)  # a policy plays in the world layout it was trained in
     world_update: dict[str, Any] = {}
     if args.map:  # one map: it replaces a pool the config (or the policy's training) draws from
         world_update.update(map=args.map, map_pool=None, map_draw="per_world")
@@ -125,21 +199,15 @@ def main_render(args: Any) -> int:
 
         world = validate(WorldConfig, {**env.world.model_dump(), **world_update}, "render options")
         env = env.model_copy(update={"world": world})
-    out = Path(args.output)
-    if out.suffix.lower() not in (".gif", ".svg"):
-        raise ConfigError(f"--output {args.output!r}: expected a .gif or .svg file name")
-    controller = load_controller(args.policy, env, seed=args.seed, greedy=getattr(args, "greedy", False))
-    metrics, frames = run_episode(env, controller, seed=args.seed, max_steps=args.steps, record=True)
-    from ..world.render import save_gif, save_svg
-
-    try:
-        if out.suffix.lower() == ".gif":
-            save_gif(frames, out, fps=args.fps, cell_px=args.cell_px)
-        else:
-            save_svg(frames, out, fps=args.fps, cell_px=args.cell_px)
-    except ValueError as error:
-        raise MapperError(f"render: {error}") from None
-    summary = "cut by --steps" if metrics is None else (
-        f"success {metrics.success_rate:.2f}, collisions {metrics.collision_rate:.2f}, steps {metrics.steps}")
-    print(f"wrote {out} ({len(frames)} frames; {summary})")
+    greedy = getattr(args, "greedy", False)
+    controller = load_controller(policy, env, seed=args.seed, greedy=greedy)
+    played = play(env, controller, seed=args.seed, max_steps=args.steps, trajectory=True)
+    trajectory = played.trajectory
+    learned = policy not in ("random", "lra_star")
+    title = f"{policy} on {env.world.map}, seed {args.seed}"
+    facts = {"policy": policy, "acting": ("greedy" if greedy else "sampled") if learned else "planner",
+             "map": env.world.map, "agents": env.world.num_agents, "dynamic obstacles": env.world.num_dynamic,
+             "seed": args.seed, "result": _summary(played.metrics)}
+    write_episode(trajectory, out, title, facts, fps=args.fps, cell_px=args.cell_px)
+    print(f"wrote {out} ({trajectory.steps + 1} frames; {_summary(played.metrics)})")
     return 0

@@ -319,44 +319,68 @@ def play_episode(env: EnvConfig, controller: Callable[[Any], np.ndarray],
     return played.metrics, played.decide_s, played.world_s
 
 
+def load_chunk_policy(chunk: EvalChunk) -> Any:
+    """A learned method's controller, loaded once per chunk with torch on one thread (as every eval worker
+    runs it); None for a planner or random (built per episode by :func:`play_chunk_episode`)."""
+    from .episode import load_controller
+
+    if chunk.checkpoint is None:
+        return None
+    import torch  # only policy chunks pay for torch
+
+    torch.set_num_threads(1)  # parallelism comes from the workers; one thread each on shared cores
+    return load_controller(chunk.spec, chunk.env, greedy=chunk.greedy)
+
+
+def play_chunk_episode(chunk: EvalChunk, episode: int, seed: int, policy: Any = None,
+                       trajectory: bool = False) -> tuple[dict[str, Any], Any]:
+    """Episode ``episode`` (world seed ``seed``) of ``chunk`` as ``eval`` plays it: ``policy``
+    (:func:`load_chunk_policy`) reseeded with the world seed, or a planner or random built for it; returns
+    its ``eval`` row and the :class:`~mapper_pbt.evaluation.episode.PlayedEpisode` (with its trajectory when
+    asked: ``render --from-eval`` replays a row through here)."""
+    from .episode import PlayedEpisode, load_controller, play
+
+    if policy is not None:
+        policy.reseed(seed)
+        act = policy
+    else:
+        act = load_controller(chunk.spec, chunk.env, seed=seed, greedy=chunk.greedy)
+    if trajectory:
+        played = play(chunk.env, act, seed, trajectory=True)
+    else:  # through play_episode, the seam tests/test_evaluation.py replaces
+        metrics, decide_s, world_s = play_episode(chunk.env, act, seed)
+        played = PlayedEpisode(metrics, [], decide_s, world_s)
+    metrics = played.metrics
+    row = {
+        **_base_row(chunk, episode, seed), "status": "ok", "error": None,
+        "success_rate": metrics.success_rate, "all_success": metrics.all_success,
+        "collision_rate": metrics.collision_rate, "collisions_static": metrics.collisions_static,
+        "collisions_agent": metrics.collisions_agent, "collisions_dynamic": metrics.collisions_dynamic,
+        "makespan": metrics.makespan if metrics.all_success else None,
+        "sum_of_costs": float(metrics.sum_of_costs), "extra_time_ratio": metrics.extra_time_ratio,
+        "step_time_ms": 1000.0 * played.decide_s / max(metrics.steps, 1), "steps": metrics.steps}
+    return row, played
+
+
 def run_chunk(chunk: EvalChunk) -> dict[str, Any]:
     """Play the chunk's episodes; returns ``rows`` (one per episode, failed ones included) and the seconds
     spent deciding and stepping. Runs in a Ray worker or in the driver (``--workers 0``)."""
-    from .episode import load_controller
-
-    policy: Any = None  # a trained policy is loaded once per chunk; planners are built per episode
-    if chunk.checkpoint is not None:
-        import torch  # only policy chunks pay for torch
-
-        torch.set_num_threads(1)  # parallelism comes from the workers; one thread each on shared cores
-        try:
-            policy = load_controller(chunk.spec, chunk.env, greedy=chunk.greedy)
-        except Exception as error:  # recorded per episode; the suite goes on
-            return {"rows": [_failed_row(chunk, e, s, error) for e, s in chunk.episodes], "decide_s": 0.0,
-                    "world_s": 0.0}
+    try:
+        policy = load_chunk_policy(chunk)  # a trained policy is loaded once per chunk
+    except Exception as error:  # recorded per episode; the suite goes on
+        return {"rows": [_failed_row(chunk, e, s, error) for e, s in chunk.episodes], "decide_s": 0.0,
+                "world_s": 0.0}
     rows: list[dict[str, Any]] = []
     decide_s = world_s = 0.0
     for episode, seed in chunk.episodes:
         try:
-            if policy is not None:
-                policy.reseed(seed)
-                act = policy
-            else:
-                act = load_controller(chunk.spec, chunk.env, seed=seed, greedy=chunk.greedy)
-            metrics, decide, step = play_episode(chunk.env, act, seed)
+            row, played = play_chunk_episode(chunk, episode, seed, policy)
         except Exception as error:  # recorded as failed; the suite goes on
             rows.append(_failed_row(chunk, episode, seed, error))
             continue
-        decide_s += decide
-        world_s += step
-        rows.append({
-            **_base_row(chunk, episode, seed), "status": "ok", "error": None,
-            "success_rate": metrics.success_rate, "all_success": metrics.all_success,
-            "collision_rate": metrics.collision_rate, "collisions_static": metrics.collisions_static,
-            "collisions_agent": metrics.collisions_agent, "collisions_dynamic": metrics.collisions_dynamic,
-            "makespan": metrics.makespan if metrics.all_success else None,
-            "sum_of_costs": float(metrics.sum_of_costs), "extra_time_ratio": metrics.extra_time_ratio,
-            "step_time_ms": 1000.0 * decide / max(metrics.steps, 1), "steps": metrics.steps})
+        decide_s += played.decide_s
+        world_s += played.world_s
+        rows.append(row)
     return {"rows": rows, "decide_s": decide_s, "world_s": world_s}
 
 

@@ -285,6 +285,97 @@ def render_frame(state: FrameState, cell_px: int = 8) -> np.ndarray:
     return image
 
 
+def auto_cell_px(height: int, width: int, target_px: int = 720, smallest: int = 4, largest: int = 24) -> int:
+    """Pixels per cell so that the longer side of an ``height`` x ``width`` map is about ``target_px``: a
+    20x20 map gets 24-pixel cells (not a 160-pixel thumbnail), 120x130 gets 5."""
+    return int(min(largest, max(smallest, target_px // max(height, width, 1))))
+
+
+#: The legend under a captioned frame: (label, sprite, colour) drawn at LEGEND_CELL_PX.
+LEGEND_CELL_PX = 12
+_LEGEND = (("agent", "circle", AGENT_RGB), ("on its goal", "circle", AGENT_DONE_RGB), ("goal", "cell", GOAL_RGB),
+           ("static obstacle", "cell", OBSTACLE_RGB), ("dynamic obstacle", "triangle", DYNAMIC_COOPERATIVE_RGB),
+           ("blind dynamic obstacle", "triangle", DYNAMIC_NON_COOPERATIVE_RGB), ("path", "dot", None),
+           ("waypoint", "plus", None))
+
+
+@lru_cache(maxsize=8)
+def _font():
+    from PIL import ImageFont
+
+    return ImageFont.load_default()
+
+
+def _text(draw, xy: tuple[int, int], text: str) -> None:
+    """Draw black ``text`` at ``xy`` without anti-aliasing (the GIF's palette stays exact)."""
+    draw.text(xy, text, fill=(0, 0, 0), font=_font())
+
+
+@lru_cache(maxsize=64)
+def _text_width(text: str) -> int:
+    """Pixels ``text`` covers as :func:`_text` draws it (without anti-aliasing glyphs come out wider than
+    Pillow's measure of them)."""
+    from PIL import ImageDraw
+
+    picture = Image.new("L", (12 * len(text) + 16, 20), 255)
+    draw = ImageDraw.Draw(picture)
+    draw.fontmode = "1"
+    draw.text((0, 0), text, fill=0, font=_font())
+    inked = np.flatnonzero((np.asarray(picture) < 128).any(axis=0))
+    return int(inked.max()) + 1 if len(inked) else 0
+
+
+@lru_cache(maxsize=8)
+def legend_band(width_px: int) -> np.ndarray:
+    """uint8[h, width_px, 3]: the legend's entries, wrapped onto as many lines as ``width_px`` needs."""
+    from PIL import ImageDraw
+
+    cell, gap, line = LEGEND_CELL_PX, 6, LEGEND_CELL_PX + 4
+    hue = agent_hues(1, WAYPOINT_SATURATION, WAYPOINT_VALUE)[0]
+    path_hue = agent_hues(1, PATH_SATURATION, PATH_VALUE)[0]
+    widths = [cell + 3 + _text_width(label) for label, _, _ in _LEGEND]
+    places, x, y = [], 4, 0
+    for w in widths:
+        if x > 4 and x + w > width_px - 4:
+            x, y = 4, y + line
+        places.append((x, y))
+        x += w + gap
+    image = np.full((y + line, width_px, 3), FREE_RGB, dtype=np.uint8)
+    shapes = sprites(cell)
+    for (label, shape, colour), (x, y) in zip(_LEGEND, places, strict=True):
+        if colour is None:
+            colour = path_hue if shape == "dot" else hue
+        sprite = shapes[shape]
+        rows, cols = y + 2 + sprite.rows, x + sprite.cols
+        keep = cols < width_px
+        image[rows[keep], cols[keep]] = np.asarray(colour, dtype=np.uint8)
+    picture = Image.fromarray(image)
+    draw = ImageDraw.Draw(picture)
+    draw.fontmode = "1"
+    for (label, _, _), (x, y) in zip(_LEGEND, places, strict=True):
+        _text(draw, (x + cell + 3, y + 2), label)
+    return np.asarray(picture)
+
+
+def captioned(image: np.ndarray, text: str) -> np.ndarray:
+    """``image`` with a line of ``text`` (the step counter) and the legend under it."""
+    from PIL import ImageDraw
+
+    width = image.shape[1]
+    band = Image.new("RGB", (width, 16), FREE_RGB)
+    draw = ImageDraw.Draw(band)
+    draw.fontmode = "1"
+    _text(draw, (4, 2), text)
+    return np.concatenate([image, np.asarray(band), legend_band(width)], axis=0)
+
+
+def step_caption(state: FrameState, last_step: int | None) -> str:
+    """'step t / T, arrived k / N' for the frame of ``state``."""
+    step = "?" if state.step is None else str(state.step)
+    total = f" / {last_step}" if last_step is not None else ""
+    return f"step {step}{total}, arrived {int(state.agent_done.sum())} / {state.num_agents}"
+
+
 def _check_fps(fps: float) -> float:
     if not fps > 0:
         raise ValueError(f"fps = {fps!r}: expected a positive number of frames per second")
@@ -311,14 +402,20 @@ def _gif_palette(num_agents: int, images: Sequence[np.ndarray]) -> Image.Image:
 
 
 def save_gif(frames: Sequence[FrameState | np.ndarray], path: str | Path, fps: float = 8,
-             cell_px: int = 8) -> Path:
+             cell_px: int | None = 8, caption: bool = False) -> Path:
     """Write an animated GIF that loops forever; ``frames`` are FrameStates or rendered uint8[h, w, 3].
 
     All frames must have the same size. FrameStates are rendered one at a time and kept only as 8-bit
     palette images. Pillow merges consecutive identical frames into one longer frame, so a GIF of a scene
-    that stands still has fewer frames than ``frames``.
+    that stands still has fewer frames than ``frames``. ``cell_px`` None: :func:`auto_cell_px` of the first
+    FrameState's map. ``caption``: under every FrameState a step counter ('step t / T, arrived k / N') and
+    the legend (``mapper-pbt render`` writes its GIFs so).
     """
-    fps, cell_px = _check_fps(fps), _check_cell_px(cell_px)
+    fps = _check_fps(fps)
+    if cell_px is None:
+        first = next((f for f in frames if isinstance(f, FrameState)), None)
+        cell_px = 8 if first is None else auto_cell_px(first.height, first.width)
+    cell_px = _check_cell_px(cell_px)
     if len(frames) == 0:
         raise ValueError("save_gif: frames is empty; expected at least one FrameState or image")
     sizes, images, num_agents = [], [], 0
@@ -340,9 +437,16 @@ def save_gif(frames: Sequence[FrameState | np.ndarray], path: str | Path, fps: f
                              "same size")
     palette = _gif_palette(num_agents, images)
 
+    last_step = max((f.step for f in frames if isinstance(f, FrameState) and f.step is not None), default=None)
+
     def pictures() -> Iterator[Image.Image]:
         for frame in frames:
-            image = render_frame(frame, cell_px) if isinstance(frame, FrameState) else np.asarray(frame)
+            if isinstance(frame, FrameState):
+                image = render_frame(frame, cell_px)
+                if caption:
+                    image = captioned(image, step_caption(frame, last_step))
+            else:
+                image = np.asarray(frame)
             yield Image.fromarray(image).quantize(palette=palette, dither=Image.Dither.NONE)
 
     def write(temp: str) -> None:
@@ -395,9 +499,11 @@ def _shown(flags: np.ndarray) -> list[str]:
     return ["visible" if flag else "hidden" for flag in flags]
 
 
-def svg_document(states: Sequence[FrameState], fps: float = 8, cell_px: int = 8) -> str:
-    """The animated SVG of ``states`` as text (see :func:`save_svg`)."""
-    fps, cell_px = _check_fps(fps), _check_cell_px(cell_px)
+def svg_document(states: Sequence[FrameState], fps: float = 8, cell_px: int | None = 8) -> str:
+    """The animated SVG of ``states`` as text (see :func:`save_svg`; ``cell_px`` None: :func:`auto_cell_px`)."""
+    if cell_px is None and len(states) and isinstance(states[0], FrameState):
+        cell_px = auto_cell_px(states[0].height, states[0].width)
+    fps, cell_px = _check_fps(fps), _check_cell_px(8 if cell_px is None else cell_px)
     if len(states) == 0:
         raise ValueError("save_svg: states is empty; expected at least one FrameState")
     first = states[0]
@@ -518,7 +624,7 @@ def svg_document(states: Sequence[FrameState], fps: float = 8, cell_px: int = 8)
     return "\n".join(out) + "\n"
 
 
-def save_svg(states: Sequence[FrameState], path: str | Path, fps: float = 8, cell_px: int = 8) -> Path:
+def save_svg(states: Sequence[FrameState], path: str | Path, fps: float = 8, cell_px: int | None = 8) -> Path:
     """Write one animated SVG of ``states`` that loops forever.
 
     The static map (free background, obstacles merged into one rect per horizontal run) is drawn once; every
