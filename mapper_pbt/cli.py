@@ -52,8 +52,8 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="benchmarks: env (world stepping), train (learner bound vs end to end) "
-                       "or eval (a policy's evaluation episodes)")
+    p = sub.add_parser("bench", help="benchmarks: env (world stepping), train (learner bound vs end to end), "
+                       "eval (a policy's evaluation episodes) or render (the replay page in headless Chromium)")
     bsub = p.add_subparsers(dest="bench", required=True)
     e = bsub.add_parser("env", help="time world stepping with random actions")
     e.add_argument("--map", default="32_32")
@@ -95,6 +95,18 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
                    help="the path compared with: nchw (the network in NCHW memory format, as evaluation ran "
                         "before 2026-12-22; default) or full-forward (a forward over every agent, resting ones too)")
     v.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    r = bsub.add_parser("render", help="the replay page of one episode: its size, and its frame rate in headless "
+                        "Chromium (requestAnimationFrame, one step a frame)")
+    r.add_argument("--map", default="120_130")
+    r.add_argument("--agents", type=int, default=150)
+    r.add_argument("--dynamic", type=int, default=40)
+    r.add_argument("--steps", type=int, default=512, help="the episode's length (its time limit; default 512)")
+    r.add_argument("--policy", default="random", help="'random' (default: the most movement), 'lra_star' or a policy")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seconds", type=float, default=5.0, help="how long the frame rate is measured")
+    r.add_argument("--zoom", type=int, default=1, choices=(1, 2, 3, 4), help="the page's zoom while measuring")
+    r.add_argument("--keep", metavar="FILE.html", help="also keep the page here")
+    r.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 
 def _add_render(sub: argparse._SubParsersAction) -> None:

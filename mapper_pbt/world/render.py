@@ -342,7 +342,7 @@ def legend_band(width_px: int) -> np.ndarray:
         x += w + gap
     image = np.full((y + line, width_px, 3), FREE_RGB, dtype=np.uint8)
     shapes = sprites(cell)
-    for (label, shape, colour), (x, y) in zip(_LEGEND, places, strict=True):
+    for (_label, shape, colour), (x, y) in zip(_LEGEND, places, strict=True):
         if colour is None:
             colour = path_hue if shape == "dot" else hue
         sprite = shapes[shape]
