@@ -50,12 +50,18 @@ def test_bench_eval_refuses_a_bad_count_in_one_line(capsys):
     assert capsys.readouterr().err.strip() == "error: --before 'gpu': expected one of ['full-forward', 'nchw']"
 
 
-def test_render_writes_an_animated_gif(tmp_path):
+def test_render_writes_an_animated_gif_people_can_read(tmp_path):
     path = tmp_path / "episode.gif"
     out = cli("render", "--output", str(path), "--map", "20_20", "--agents", "3", "--dynamic", "2", "--steps", "6")
     assert "wrote" in out.stdout
     with Image.open(path) as gif:
-        assert gif.size == (160, 160) and gif.n_frames >= 2
+        # 24-pixel cells on a 20x20 map (render.auto_cell_px: not a 160-pixel thumbnail), and under the map a
+        # step counter and the legend
+        assert gif.size[0] == 20 * 24 and gif.size[1] > 20 * 24 + 16 and gif.n_frames >= 2
+    out = cli("render", "--output", str(tmp_path / "small.gif"), "--map", "20_20", "--agents", "3", "--dynamic", "2",
+              "--steps", "2", "--cell-px", "8")
+    with Image.open(tmp_path / "small.gif") as gif:
+        assert gif.size[0] == 160
 
 
 def test_bad_input_is_one_clear_line_and_exit_status_2(tmp_path):
