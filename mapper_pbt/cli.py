@@ -180,6 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory (default: <run_dir>/report; --out: the old name, still accepted)")
     r.add_argument("--markdown", help="write the summary here instead of <output>/summary.md (make results: "
                    "docs/results.md)")
+    r.add_argument("--wait-maps", type=int, default=1, metavar="N",
+                   help="replay the N worst episodes of each setting and method of the eval rows to draw where agents "
+                        "waited (a heat map per setting; default 1, 0: none)")
     r.add_argument("--pack", metavar="DIR", help="instead: copy run_dir's eval rows into DIR/<suite>/ as one "
                    "Parquet file per setting (the compact form kept in docs/results/)")
     _add_maps(sub)
@@ -225,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
 #: Each command's module (imported when the command runs, so ``--help`` and a light command stay fast) and
 #: function; ``bench`` picks its function by subcommand.
 _COMMANDS = {"train": ("population.train", "main_train"), "check": ("world.preflight", "main_check"),
-             "eval": ("evaluation.suite", "main_eval"), "render": ("evaluation.episode", "main_render"),
+             "eval": ("evaluation.suite", "main_eval"), "render": ("evaluation.replay", "main_render"),
              "policy": ("learning.policies", "main_policy"), "report": ("report", "main_report"),
              "maps": ("world.generators", "main_maps"), "bench": ("bench", None)}
 

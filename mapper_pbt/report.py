@@ -52,6 +52,7 @@ from .analysis.frames import (
     read_runs,
     slug,
 )
+from .evaluation.replay import replay_command
 from .results import tables as results
 from .results.storage import location
 
@@ -304,8 +305,117 @@ def eval_section(run: RunInfo) -> list[str]:
     return lines
 
 
+#: Worst episodes listed per (suite, setting, method, acting).
+WORST_EPISODES = 3
+
+
+def worst_episodes(frame: pd.DataFrame, count: int = WORST_EPISODES) -> pd.DataFrame:
+    """The ``count`` worst ok episodes of each (suite, setting, method, acting): lowest success first, then most
+    collisions (all kinds), then the longest; in the suite's setting order."""
+    ok = frame[frame["status"] == "ok"].copy()
+    if not len(ok):
+        return ok
+    ok["acting"] = _acting_key(ok)
+    ok["collisions"] = ok["collisions_static"] + ok["collisions_agent"] + ok["collisions_dynamic"]
+    order = {name: i for i, name in enumerate(dict.fromkeys(ok["setting"]))}
+    ok = ok.assign(_order=ok["setting"].map(order)).sort_values(
+        ["suite", "_order", "method", "acting", "success_rate", "collisions", "steps", "episode"],
+        ascending=[True, True, True, True, True, False, False, True], kind="stable")
+    return ok.groupby(["suite", "setting", "method", "acting"], sort=False).head(count).drop(columns="_order")
+
+
+def wait_maps(run_path: Any, worst: pd.DataFrame, out_dir: Path, per_method: int = 1,
+              say: Any = None) -> tuple[list[Path], list[str]]:
+    """Replay the ``per_method`` worst episodes of each (setting, method) (``render --from-eval``'s exact
+    replay: the eval rows hold no per-cell data) and draw, per (suite, setting), one heat map panel per method
+    of the agent-steps waited in each cell; returns the PNGs and a note per episode that could not be
+    replayed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from .errors import MapperError
+    from .evaluation.replay import replay_row
+
+    pngs, notes = [], []
+    for (suite, setting), rows in worst.groupby(["suite", "setting"], sort=False):
+        panels = []
+        for (method, acting), group in rows.groupby(["method", "acting"], sort=False):
+            heat, obstacles, episodes = None, None, []
+            for row in group.head(per_method).to_dict("records"):
+                started = time.perf_counter()
+                try:
+                    replayed = replay_row(str(run_path), str(setting), int(row["episode"]), str(method),
+                                          greedy=True if acting == "greedy" else None)
+                except MapperError as error:
+                    notes.append(f"suite {suite!r}, setting {setting!r}, {method_column(method, acting)}, episode "
+                                 f"{int(row['episode'])}: not replayed ({error})")
+                    continue
+                trajectory = replayed.played.trajectory
+                heat = trajectory.wait_map() if heat is None else heat + trajectory.wait_map()
+                obstacles = trajectory.obstacles
+                episodes.append(int(row["episode"]))
+                if say is not None:
+                    say(f"wait map: {setting}, {method_column(method, acting)}, episode {int(row['episode'])} "
+                        f"replayed in {time.perf_counter() - started:.1f} s")
+            if heat is not None:
+                panels.append((method_column(method, acting), episodes, heat, obstacles))
+        if not panels:
+            continue
+        columns = min(len(panels), 3)
+        lines = math.ceil(len(panels) / columns)
+        figure, axes = plt.subplots(lines, columns, figsize=(4.2 * columns, 4.0 * lines), squeeze=False)
+        for ax in axes.flat[len(panels):]:
+            ax.axis("off")
+        for ax, (label, episodes, heat, obstacles) in zip(axes.flat, panels, strict=False):
+            shown = np.ma.masked_where(obstacles | (heat == 0), heat)
+            ax.imshow(obstacles, cmap="Greys", vmin=0, vmax=2.5, interpolation="nearest")
+            image = ax.imshow(shown, cmap="inferno_r", interpolation="nearest")
+            row, col = np.unravel_index(int(np.argmax(heat)), heat.shape)
+            ax.set_title(f"{label}, episode {', '.join(map(str, episodes))}\nmost: {int(heat.max())} at (x {col}, "
+                         f"y {row})", fontsize=9)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            figure.colorbar(image, ax=ax, fraction=0.046, pad=0.02, label="agent-steps waited")
+        figure.suptitle(f"{suite} / {setting}: where agents waited in the worst episode of each method", fontsize=10)
+        figure.tight_layout()
+        png = out_dir / f"waits_{slug(str(suite))}_{slug(str(setting))}.png"
+        figure.savefig(png, dpi=90)
+        plt.close(figure)
+        pngs.append(png)
+    return pngs, notes
+
+
+def worst_section(run: RunInfo, out_dir: Path, link: Any, replays: int = 1, say: Any = None) -> list[str]:
+    """The worst episodes of every (suite, setting, method) with the command that replays each, and the wait
+    heat maps of the worst ones (:func:`wait_maps`, ``replays`` per method; 0: none)."""
+    worst = worst_episodes(results.read(run.path, "eval"))
+    if not len(worst):
+        return []
+    shown = worst.assign(method=[method_column(m, a) for m, a in zip(worst["method"], worst["acting"], strict=True)],
+                         replay=[f"`{replay_command(str(run.path), row)}`" for row in worst.to_dict("records")])
+    columns = ["suite", "setting", "method", "episode", "success_rate", "collisions_static", "collisions_agent",
+               "collisions_dynamic", "steps", "replay"]
+    lines = ["### Worst episodes", "",
+             f"The {WORST_EPISODES} worst episodes of each setting and method (lowest success, then most collisions); "
+             "each command writes the replay page of that episode (`render --from-eval` plays it again with the "
+             "row's seeds, acting and weights, and refuses if its metrics differ from the row's).", "",
+             markdown_table(shown[columns]), ""]
+    if replays > 0:
+        pngs, notes = wait_maps(run.path, worst, out_dir, replays, say)
+        lines += ["### Where agents waited", "",
+                  "Agent-steps waited per cell (not yet arrived and not moving: by choice or blocked) in the "
+                  f"{replays} worst episode(s) of each method, per setting. The eval rows hold no per-cell data, so "
+                  "these episodes were replayed (exactly, as `render --from-eval`) to draw them.", ""]
+        lines += [f"![{png.stem}]({link(png)})" for png in pngs] + [""]
+        lines += [f"- {note}" for note in notes] + ([""] if notes else [])
+    return lines
+
+
 def write_summary(root: Path, runs: Sequence[RunInfo], jobs: Sequence[NotebookJob], out_dir: Path,
-                  markdown: Path | None = None) -> Path:
+                  markdown: Path | None = None, replays: int = 1, say: Any = None) -> Path:
     """``out_dir/summary.md``, or ``markdown`` (links then lead from its directory to ``out_dir``)."""
     path = Path(markdown) if markdown is not None else out_dir / "summary.md"
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -342,6 +452,7 @@ def write_summary(root: Path, runs: Sequence[RunInfo], jobs: Sequence[NotebookJo
         if "eval" in run.tables:
             lines += [f"## Evaluation `{run.run_id}`", "", f"Directory: `{run.path}`", ""]
             lines += eval_section(run)
+            lines += worst_section(run, out_dir, link, replays, say)
     if (out_dir / "table1.md").is_file():
         lines += ["## Table I beside the paper", "", (out_dir / "table1.md").read_text().strip(), ""]
     path.write_text("\n".join(lines).rstrip() + "\n")
@@ -368,7 +479,7 @@ def _one_line(error: BaseException) -> str:
 
 def make_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | None = None,
                 timeout: int = CELL_TIMEOUT_S, only: Iterable[str] | None = None, quiet: bool = False,
-                markdown: str | os.PathLike[str] | None = None) -> tuple[Path, list[NotebookJob]]:
+                markdown: str | os.PathLike[str] | None = None, wait_maps: int = 1) -> tuple[Path, list[NotebookJob]]:
     """Run the applicable notebooks on ``run_dir`` and write ``summary.md``; returns its path and the jobs."""
     root = location(run_dir)
     runs = find_runs(root)
@@ -395,7 +506,7 @@ def make_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | N
         job.outputs = _outputs_of(job.name, out_dir, before)
         say(f"{job.name}: {job.status} in {job.seconds:.1f} s ({len(job.outputs)} files)"
             + (f": {job.error}" if job.error else ""))
-    summary = write_summary(root, runs, jobs, out_dir, None if markdown is None else Path(markdown))
+    summary = write_summary(root, runs, jobs, out_dir, None if markdown is None else Path(markdown), wait_maps, say)
     say(f"wrote {summary}")
     return summary, jobs
 
@@ -499,7 +610,11 @@ def main_report(args: Any) -> int:
         for line in notes:
             print(f"note: {line}", file=sys.stderr)
         return 0
-    _, jobs = make_report(args.run_dir, getattr(args, "output", None), markdown=getattr(args, "markdown", None))
+    replays = getattr(args, "wait_maps", 1)
+    if replays < 0:
+        raise ReportError(f"--wait-maps {replays}: expected >= 0 (0: no wait maps, nothing replayed)")
+    _, jobs = make_report(args.run_dir, getattr(args, "output", None), markdown=getattr(args, "markdown", None),
+                          wait_maps=replays)
     failed = [j for j in jobs if j.status != "ok"]
     for job in failed:
         print(f"error: notebook {job.name} failed: {job.error}", file=sys.stderr)

@@ -76,7 +76,7 @@ def test_a_row_whose_metrics_differ_is_refused_in_one_line(rows, tmp_path, capsy
 
 
 @pytest.mark.parametrize(("args", "expected"), [
-    (["--setting", "nowhere", "--episode", "0"], "error: --setting 'nowhere': no rows of that setting; expected one of"),
+    (["--setting", "nowhere", "--episode", "0"], "error: --setting 'nowhere': no rows of that setting"),
     (["--setting", SETTINGS[0], "--episode", "7", "--method", "mapper"], "error: --episode 7: method 'mapper' has no "
                                                                          "row of episode 7"),
     (["--setting", SETTINGS[0], "--episode", "0", "--method", "primal-star"], "error: --method 'primal-star': setting"),
@@ -109,3 +109,25 @@ def test_the_report_command_line_replays_the_row(rows, tmp_path, capsys, monkeyp
     words = command.split()
     assert words[:2] == ["mapper-pbt", "render"]
     assert cli.main(words[1:]) == 0 and (tmp_path / "again.html").is_file()
+
+
+def test_the_report_lists_the_worst_episodes_and_draws_where_agents_waited(rows, tmp_path):
+    from mapper_pbt.analysis.frames import find_runs
+    from mapper_pbt.report import worst_section
+
+    (run,) = find_runs(rows)
+    text = "\n".join(worst_section(run, tmp_path, lambda path: path.name, replays=1))
+    assert text.count("| table1_small |") == 4 and text.count("`mapper-pbt render --from-eval ") == 4
+    assert "replayed" in text and "not replayed" not in text
+    assert sorted(p.name for p in tmp_path.glob("waits_*.png")) == [f"waits_table1_small_{s}.png" for s in SETTINGS]
+    assert "![waits_table1_small_20x20_a35_d30](waits_table1_small_20x20_a35_d30.png)" in text
+
+
+def test_the_worst_episodes_are_the_lowest_success_then_the_most_collisions():
+    from mapper_pbt.report import worst_episodes
+
+    base = {"suite": "s", "setting": "a", "method": "m", "acting": None, "status": "ok", "collisions_static": 0,
+            "collisions_agent": 0, "steps": 10}
+    frame = pd.DataFrame([{**base, "episode": e, "success_rate": s, "collisions_dynamic": c}
+                          for e, s, c in [(0, 1.0, 9), (1, 0.5, 1), (2, 0.5, 4), (3, 0.9, 0), (4, 1.0, 0)]])
+    assert worst_episodes(frame, 3)["episode"].tolist() == [2, 1, 3]

@@ -116,7 +116,7 @@ def run_episode(env_config: EnvConfig, controller: Controller, seed: int = 0, ma
 OUTPUT_SUFFIXES = (".gif", ".svg", ".html")
 
 
-def _check_output(output: str) -> Path:
+def check_output(output: str) -> Path:
     out = Path(output)
     if out.suffix.lower() not in OUTPUT_SUFFIXES:
         raise ConfigError(f"--output {output!r}: expected a file name ending in {', '.join(OUTPUT_SUFFIXES)} "
@@ -143,7 +143,7 @@ def write_episode(trajectory: Trajectory, out: Path, title: str, facts: dict[str
         raise MapperError(f"render: {error}") from None
 
 
-def _summary(metrics: EpisodeMetrics | None) -> str:
+def summary(metrics: EpisodeMetrics | None) -> str:
     if metrics is None:
         return "cut by --steps"
     return (f"success {metrics.success_rate:.2f}, collisions {metrics.collision_rate:.2f} "
@@ -151,36 +151,14 @@ def _summary(metrics: EpisodeMetrics | None) -> str:
             f"dynamic), steps {metrics.steps}")
 
 
-def _render_from_eval(args: Any) -> int:
-    from .replay import replay_row
-
-    if args.episode is None or args.setting is None:
-        missing = "--setting" if args.setting is None else "--episode"
-        raise ConfigError(f"{missing}: missing; expected --from-eval RUN_DIR --setting NAME --episode N")
-    out = _check_output(args.output or "episode.html")
-    policy = args.policy if args.policy not in (None, "random") else None
-    replayed = replay_row(args.from_eval, args.setting, args.episode, method=args.method,
-                          greedy=True if args.greedy else None, suite=args.suite, policy=policy)
-    row, played = replayed.row, replayed.played
-    title = f"{row['method']} on {row['setting']}, episode {int(row['episode'])} (suite {row['suite']})"
-    facts = {"method": row["method"], "acting": row.get("acting") or "planner", "suite": row["suite"],
-             "setting": row["setting"], "map": row["map"], "episode": int(row["episode"]), "seed": int(row["seed"]),
-             "success": f"{row['success_rate']:.3f}", "collision rate": f"{row['collision_rate']:.3f}",
-             "steps": int(row["steps"]), "replayed from": f"{args.from_eval} (metrics equal to the row)"}
-    write_episode(played.trajectory, out, title, facts, fps=args.fps, cell_px=args.cell_px)
-    print(f"wrote {out}: {replayed.label}, replayed with its recorded metrics ({_summary(played.metrics)})")
-    return 0
-
-
 def main_render(args: Any) -> int:
-    if getattr(args, "from_eval", None):
-        return _render_from_eval(args)
+    """``mapper-pbt render`` of a new episode (``--from-eval``: :func:`mapper_pbt.evaluation.replay.main_render`)."""
     for name in ("setting", "episode", "method", "suite"):
         if getattr(args, name, None) is not None:
             raise ConfigError(f"--{name}: only with --from-eval RUN_DIR; expected --from-eval, or --policy, --map, "
                               "--seed for a new episode")
     policy = args.policy or "random"
-    out = _check_output(args.output or "episode.gif")
+    out = check_output(args.output or "episode.gif")
     config = load_config(args.config, args.overrides)
     env = config.stage_env(0)
     if args.config is None and policy not in ("random", "lra_star") and _is_policy(policy):
@@ -207,7 +185,7 @@ def main_render(args: Any) -> int:
     title = f"{policy} on {env.world.map}, seed {args.seed}"
     facts = {"policy": policy, "acting": ("greedy" if greedy else "sampled") if learned else "planner",
              "map": env.world.map, "agents": env.world.num_agents, "dynamic obstacles": env.world.num_dynamic,
-             "seed": args.seed, "result": _summary(played.metrics)}
+             "seed": args.seed, "result": summary(played.metrics)}
     write_episode(trajectory, out, title, facts, fps=args.fps, cell_px=args.cell_px)
-    print(f"wrote {out} ({trajectory.steps + 1} frames; {_summary(played.metrics)})")
+    print(f"wrote {out} ({trajectory.steps + 1} frames; {summary(played.metrics)})")
     return 0

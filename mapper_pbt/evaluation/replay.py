@@ -232,3 +232,30 @@ def replay_command(run_dir: str, row: dict[str, Any], output: str | None = None)
         words.append("--greedy")
     words += ["--output", output or f"{row['setting']}-{row['method']}-{int(row['episode'])}.html"]
     return shlex.join(words)
+
+
+def main_render(args: Any) -> int:
+    """``mapper-pbt render``: with ``--from-eval``, an eval row replayed into a page, GIF or SVG; without it, a
+    new episode (:func:`mapper_pbt.evaluation.episode.main_render`)."""
+    from .episode import check_output, summary, write_episode
+    from .episode import main_render as render_new
+
+    if not getattr(args, "from_eval", None):
+        return render_new(args)
+
+    if args.episode is None or args.setting is None:
+        missing = "--setting" if args.setting is None else "--episode"
+        raise ConfigError(f"{missing}: missing; expected --from-eval RUN_DIR --setting NAME --episode N")
+    out = check_output(args.output or "episode.html")
+    policy = args.policy if args.policy not in (None, "random") else None
+    replayed = replay_row(args.from_eval, args.setting, args.episode, method=args.method,
+                          greedy=True if args.greedy else None, suite=args.suite, policy=policy)
+    row, played = replayed.row, replayed.played
+    title = f"{row['method']} on {row['setting']}, episode {int(row['episode'])} (suite {row['suite']})"
+    facts = {"method": row["method"], "acting": row.get("acting") or "planner", "suite": row["suite"],
+             "setting": row["setting"], "map": row["map"], "episode": int(row["episode"]), "seed": int(row["seed"]),
+             "success": f"{row['success_rate']:.3f}", "collision rate": f"{row['collision_rate']:.3f}",
+             "steps": int(row["steps"]), "replayed from": f"{args.from_eval} (metrics equal to the row)"}
+    write_episode(played.trajectory, out, title, facts, fps=args.fps, cell_px=args.cell_px)
+    print(f"wrote {out}: {replayed.label}, replayed with its recorded metrics ({summary(played.metrics)})")
+    return 0
