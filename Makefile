@@ -33,9 +33,11 @@ test-fast: lint
 	$(BIN)/python -m pytest -q -m "not ray and not subprocess and not notebook"
 
 # docs/results.md, its figures and executed notebooks, from the compact eval rows committed in docs/results/
-# (packed there with `mapper-pbt report <eval run> --pack docs/results`).
+# (packed there with `mapper-pbt report <eval run> --pack docs/results`). The wait heat maps replay the worst
+# episode of every setting and method (minutes for learned policies on the large maps): WAIT_MAPS=0 skips them.
+WAIT_MAPS ?= 1
 results: setup
-	$(BIN)/mapper-pbt report docs/results --output docs/results --markdown docs/results.md
+	$(BIN)/mapper-pbt report docs/results --output docs/results --markdown docs/results.md --wait-maps $(WAIT_MAPS)
 
 bench: setup
 	$(BIN)/mapper-pbt bench env --map 32_32 --agents 20 --dynamic 30 --seconds 10
