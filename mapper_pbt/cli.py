@@ -57,8 +57,8 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="benchmarks: env (world stepping), train (learner bound vs end to end) "
-                       "or eval (a policy's evaluation episodes)")
+    p = sub.add_parser("bench", help="benchmarks: env (world stepping), train (learner bound vs end to end), "
+                       "eval (a policy's evaluation episodes) or render (the replay page in headless Chromium)")
     bsub = p.add_subparsers(dest="bench", required=True)
     e = bsub.add_parser("env", help="time world stepping with random actions")
     e.add_argument("--map", default="32_32")
@@ -100,12 +100,26 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
                    help="the path compared with: nchw (the network in NCHW memory format, as evaluation ran "
                         "before 2026-12-22; default) or full-forward (a forward over every agent, resting ones too)")
     v.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    r = bsub.add_parser("render", help="the replay page of one episode: its size, and its frame rate in headless "
+                        "Chromium (requestAnimationFrame, one step a frame)")
+    r.add_argument("--map", default="120_130")
+    r.add_argument("--agents", type=int, default=150)
+    r.add_argument("--dynamic", type=int, default=40)
+    r.add_argument("--steps", type=int, default=512, help="the episode's length (its time limit; default 512)")
+    r.add_argument("--policy", default="random", help="'random' (default: the most movement), 'lra_star' or a policy")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seconds", type=float, default=5.0, help="how long the frame rate is measured")
+    r.add_argument("--zoom", type=int, default=1, choices=(1, 2, 3, 4), help="the page's zoom while measuring")
+    r.add_argument("--keep", metavar="FILE.html", help="also keep the page here")
+    r.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 
 def _add_render(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("render", help="render one episode as an animated GIF or SVG (headless)")
-    p.add_argument("--output", "--out", dest="output", default="episode.gif",
-                   help="output file: .gif or .svg (--out: the old name, still accepted)")
+    p = sub.add_parser("render", help="play one episode and write it as an interactive replay page (.html), an "
+                       "animated GIF or an SVG (headless); --from-eval replays an eval row exactly")
+    p.add_argument("--output", "--out", dest="output", default=None,
+                   help="output file: .html (the replay page: play, pause, step, follow an agent), .gif or .svg "
+                        "(default: episode.gif, with --from-eval episode.html; --out: the old name, still accepted)")
     p.add_argument("--config", default=None, help="config YAML whose env (first stage) to use")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--map", help="map name or .map path (overrides the config)")
@@ -113,13 +127,23 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dynamic", type=int)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=None, help="at most this many steps")
-    p.add_argument("--policy", default="random",
-                   help="'random', 'lra_star', a shipped policy (mapper, ...), or a checkpoint file / run "
-                        "directory of a trained policy")
+    p.add_argument("--policy", default=None,
+                   help="'random' (default), 'lra_star', a shipped policy (mapper, ...), or a checkpoint file / run "
+                        "directory of a trained policy; with --from-eval: the weights, when the row's are not there")
     p.add_argument("--greedy", action="store_true", help="a learned policy takes the most likely action "
-                   "(default: sampled)")
-    p.add_argument("--cell-px", type=int, default=8)
+                   "(default: sampled); with --from-eval: the method's greedy rows")
+    p.add_argument("--act", action="append", metavar="FIELD=VALUE",
+                   help="a learned policy acts otherwise than it was trained (as eval --act; the title says so)")
+    p.add_argument("--cell-px", type=int, default=None, help="pixels per cell of a GIF or SVG (default: from the "
+                   "map's size, about 720 pixels a side)")
     p.add_argument("--fps", type=int, default=8)
+    p.add_argument("--from-eval", metavar="RUN_DIR", help="replay an eval row: the episode it recorded, with the "
+                   "same seeds, acting and weights; refused when the replay's metrics differ from the row's")
+    p.add_argument("--setting", help="with --from-eval: the row's setting")
+    p.add_argument("--episode", type=int, help="with --from-eval: the row's episode index")
+    p.add_argument("--method", help="with --from-eval: the row's method (needed when the setting has several)")
+    p.add_argument("--suite", help="with --from-eval: the suite file the evaluation ran (default: "
+                   "jobs/eval/<the rows' suite>.yaml)")
 
 
 def _add_policy(sub: argparse._SubParsersAction) -> None:
@@ -163,6 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory (default: <run_dir>/report; --out: the old name, still accepted)")
     r.add_argument("--markdown", help="write the summary here instead of <output>/summary.md (make results: "
                    "docs/results.md)")
+    r.add_argument("--wait-maps", type=int, default=1, metavar="N",
+                   help="replay the N worst episodes of each setting and method of the eval rows to draw where agents "
+                        "waited (a heat map per setting; default 1, 0: none)")
     r.add_argument("--pack", metavar="DIR", help="instead: copy run_dir's eval rows into DIR/<suite>/ as one "
                    "Parquet file per setting (the compact form kept in docs/results/)")
     _add_maps(sub)
@@ -208,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
 #: Each command's module (imported when the command runs, so ``--help`` and a light command stay fast) and
 #: function; ``bench`` picks its function by subcommand.
 _COMMANDS = {"train": ("population.train", "main_train"), "check": ("world.preflight", "main_check"),
-             "eval": ("evaluation.suite", "main_eval"), "render": ("evaluation.episode", "main_render"),
+             "eval": ("evaluation.suite", "main_eval"), "render": ("evaluation.replay", "main_render"),
              "policy": ("learning.policies", "main_policy"), "report": ("report", "main_report"),
              "maps": ("world.generators", "main_maps"), "bench": ("bench", None)}
 
