@@ -479,7 +479,7 @@ def _one_line(error: BaseException) -> str:
 
 def make_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | None = None,
                 timeout: int = CELL_TIMEOUT_S, only: Iterable[str] | None = None, quiet: bool = False,
-                markdown: str | os.PathLike[str] | None = None, wait_maps: int = 1) -> tuple[Path, list[NotebookJob]]:
+                markdown: str | os.PathLike[str] | None = None, wait_maps: int = 0) -> tuple[Path, list[NotebookJob]]:
     """Run the applicable notebooks on ``run_dir`` and write ``summary.md``; returns its path and the jobs."""
     root = location(run_dir)
     runs = find_runs(root)
