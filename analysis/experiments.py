@@ -39,7 +39,15 @@ FIGURES: dict[str, dict[str, str]] = {
     "fig3": {"shared-evo": "MAPPER", "shared-evo-bf16": "MAPPER", "no-traj": "MAPPER w/o traj",
              "no-traj-bf16": "MAPPER w/o traj", "no-guid": "MAPPER w/o guid", "no-guid-bf16": "MAPPER w/o guid",
              "primal-star": "PRIMAL*"},
+    # jobs/experiments/code_recipe.sh (issue 24): the authors' code's recipe, with and without the blocked-move
+    # mask, then success fitness and explore on the masked one; the paper's recipe is shared-evo (fp32 rows)
+    "code_recipe": {"shared-evo": "paper's recipe (jobs/stage1.yaml)", "code": "code's recipe",
+                    "code-mask": "code's recipe + mask", "code-mask-success": "code + mask, success fitness",
+                    "code-mask-explore": "code + mask, explore"},
 }
+#: figures that draw every seed's own curve as well as the mean and the band
+EVERY_SEED = {"code_recipe"}
+COLLISIONS = ("collisions_static", "collisions_agent", "collisions_dynamic")
 
 
 def generation_rows(run_dir: Path) -> pd.DataFrame:
@@ -55,7 +63,11 @@ def generation_rows(run_dir: Path) -> pd.DataFrame:
     per_gen = episodes.groupby("generation").agg(
         success=("success_rate", "mean"), own_success=("own_success_rate", "mean"),
         ret=("return", "mean"), collision_rate=("collision_rate", "mean"),
-        wall_time_s=("wall_time_s", "max"), episodes=("episode", "size")).reset_index()
+        wall_time_s=("wall_time_s", "max"), episodes=("episode", "size"),
+        **{kind: (kind, "mean") for kind in COLLISIONS}).reset_index()
+    alerts = results.read(run_dir, "alerts")
+    fired = alerts.groupby("generation").size() if len(alerts) else pd.Series(dtype="int64")
+    per_gen["alerts"] = per_gen.generation.map(fired).fillna(0).astype("int64")
     steps = episodes.groupby(["generation", "member_id"]).env_steps.max().unstack().ffill().sum(axis=1)
     per_gen["agent_steps"] = per_gen.generation.map(steps).astype("int64")
     manifest = results.read(run_dir, "run")
@@ -102,6 +114,9 @@ def merge_kept(frame: pd.DataFrame, compact_path: Path, key: str = "run", prepar
 
 
 def _earlier_columns(kept: pd.DataFrame) -> pd.DataFrame:
+    for column in (*COLLISIONS, "alerts"):  # compacted before these were: unknown
+        if column not in kept:
+            kept[column] = np.nan
     if "cpu" not in kept:
         kept["cpu"] = EARLIER_CPU
     if "precision" not in kept:
@@ -157,7 +172,9 @@ def summary_table(frame: pd.DataFrame) -> pd.DataFrame:
                      "agent_steps_to_0.9": int(hit.agent_steps.iloc[0]) if len(hit) else None,
                      "minutes_to_0.9": hit.wall_time_s.iloc[0] / 60 if len(hit) else None,
                      "final_success": tail.success.mean(), "final_collision_rate": tail.collision_rate.mean(),
-                     "final_return": tail.ret.mean(), **at})
+                     "final_return": tail.ret.mean(), **at,
+                     **{f"final_{k}": tail[k].mean() for k in COLLISIONS if k in g and g[k].notna().any()},
+                     **({"alerts": int(g.alerts.sum())} if "alerts" in g and g.alerts.notna().any() else {})})
     return pd.DataFrame(rows).sort_values(["variant", "seed"])
 
 
@@ -198,6 +215,11 @@ def redraw(frame: pd.DataFrame, figure: str = "recipe") -> None:
             line, = ax.plot(grid, curves.mean(axis=0),
                             label=f"{labels[variant]}, {precision} ({len(curves)} seeds)")
             ax.fill_between(grid, curves.min(axis=0), curves.max(axis=0), color=line.get_color(), alpha=0.2)
+            if figure in EVERY_SEED:  # every seed's own curve, none picked
+                for _, g in v.groupby("run"):
+                    g = g.sort_values(x)
+                    ax.plot(g[x], g.success.rolling(3, min_periods=1).mean(), color=line.get_color(), lw=0.6,
+                            alpha=0.6)
         ax.axhline(TARGET, color="grey", lw=0.8, ls="--")
         ax.set_xlabel(label)
         ax.set_ylabel("mean success (3-generation average)")

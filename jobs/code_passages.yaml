@@ -30,9 +30,9 @@ evolution:
                                 # going through it cannot spread (the alert's failure mode on drawn layouts)
 
 population:
-  interaction: shared           # every member holds slots in every world
-  size: 4                       # members of 3 (the tight stage) to 5 agents each (a cheaper stand-in for one
-                                # network per agent; docs/experiments/code_recipe.md)
+  interaction: shared           # every member holds slots in every world: the default 4 members of 3 (the
+                                # tight stage) to 5 agents each, a cheaper stand-in for one network per agent
+                                # (docs/experiments/code_recipe.md)
 
 curriculum:
   - name: open                  # wide aisles and doors, the paper's 32x32 map

@@ -8,7 +8,7 @@
 name: generated
 seed: 0                    # base seed of the episode seeds
 episodes_per_chunk: 5      # 5 episodes per chunk (one remote call), balanced over workers
-description: unseen generated layouts (warehouse, random, rooms) with dynamic obstacles
+description: unseen generated layouts (warehouse, random, rooms, mazes) with dynamic obstacles
 observation:
   view_radius: 7           # the paper's 7-cell sensing range
 
@@ -28,3 +28,6 @@ settings:                  # 50 episodes each: 50 layouts per setting
      num_dynamic: 10, episodes: 50}
   - {name: rooms49x49_a30_d20, map: "generate:rooms?height=49&width=49&room=5..9&door=1..3", num_agents: 30,
      num_dynamic: 20, episodes: 50}
+  # corridors one or two cells wide everywhere (the hard 60x65 map's passages as a whole layout; added 2026-12-22)
+  - {name: maze41x41_a20_d10, map: "generate:maze?height=41&width=41&corridor=1..2", num_agents: 20,
+     num_dynamic: 10, episodes: 50}
