@@ -183,7 +183,7 @@ class Coordinator:
         self.shared_attempts: int | None = None  # shared: attempts the last generation took
         self.agent_steps = 0  # the population's agent-steps over the run (run.max_agent_steps)
         #: (mean return, mean success) per generation of each member and of the population (-1), for the
-        #: reward-hacking alert; restarts empty after a resume.
+        #: reward-hacking alert; in the checkpoint, so a resumed run alerts where the uninterrupted one does.
         self.trends: dict[int, list[tuple[float, float]]] = {}
         self.last_alert: dict[int, int] = {}
         self.history: list[dict[str, Any]] = []
@@ -196,7 +196,11 @@ class Coordinator:
                 "stage_generations": self.stage_generations, "elapsed_s": self.elapsed_s,
                 "rng": self.rng.bit_generator.state, "opponent_rng": self.opponent_rng.bit_generator.state,
                 "done": self.done, "done_reason": self.done_reason, "curriculum_done": self.curriculum_done,
-                "member_ids": sorted(self.members), "agent_steps": self.agent_steps}
+                "member_ids": sorted(self.members), "agent_steps": self.agent_steps,
+                # what the next generation reads besides the above: the alert windows, who was late
+                "trends": {m: [list(p) for p in t] for m, t in self.trends.items()},
+                "last_alert": dict(self.last_alert), "late": sorted(self.late),
+                "empty_generations": self.empty_generations}
 
     def _restore(self) -> None:
         latest = checkpoint.latest_complete(self.run_dir)
@@ -210,6 +214,10 @@ class Coordinator:
         self.rng = checkpoint.rng_from_state(state["rng"])
         self.opponent_rng = checkpoint.rng_from_state(state["opponent_rng"])
         self.agent_steps = int(state.get("agent_steps", 0))
+        self.trends = {int(m): [(float(r), float(x)) for r, x in t] for m, t in state.get("trends", {}).items()}
+        self.last_alert = {int(m): int(g) for m, g in state.get("last_alert", {}).items()}
+        self.late = {int(m) for m in state.get("late", [])}
+        self.empty_generations = int(state.get("empty_generations", 0))
         # A finished curriculum stays finished; the run's limits are those of the config now (a resume
         # may raise run.max_generations or run.max_wall_time_s).
         self.curriculum_done = bool(state.get("curriculum_done", False))

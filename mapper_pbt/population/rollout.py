@@ -375,11 +375,12 @@ class RolloutWorker:
 
     # ------------------------------------------------------------------ state
     def get_state(self) -> dict[str, Any]:
-        """What a checkpoint needs to continue without replaying episodes: the sampling RNG, the worlds'
-        episode counters and the agent-step count. Episodes in progress are not saved (a restored
-        worker starts fresh episodes)."""
+        """What a checkpoint needs to continue exactly: the sampling RNG, the worlds' episode counters, the
+        agent-step count and the worlds themselves (``world``: the episodes in progress, see
+        ``BatchedWorld.get_state``), so a restored worker plays the steps the uninterrupted one plays."""
         return {"rng": self.rng.bit_generator.state, "episode_index": self.world.episode_index.tolist(),
-                "agent_steps": int(self.agent_steps)}
+                "agent_steps": int(self.agent_steps), "world": self.world.get_state(),
+                "started": bool(self._started)}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
         try:
@@ -394,7 +395,14 @@ class RolloutWorker:
         self.rng = np.random.Generator(bit_generator)
         self.world.episode_index[:] = episode_index
         self.agent_steps = int(state.get("agent_steps", 0))
-        self._started = False  # the next sample starts fresh episodes at the restored counters
+        self._started = False  # without the worlds: the next sample starts fresh episodes at these counters
+        world = state.get("world")
+        if world is not None and bool(state.get("started", True)):
+            try:
+                self.world.set_state(world)
+                self._started = True
+            except ValueError:  # another world configuration now (a resume with other settings)
+                self.world.episode_index[:] = episode_index
 
     def get_timings(self) -> dict[str, float]:
         return dict(self.timings)

@@ -568,6 +568,73 @@ class BatchedWorld:
         finished, self._finished = self._finished, []
         return finished
 
+    # ------------------------------------------------------------------ snapshots
+    #: What an episode in progress is made of (module doc of ``state.py``): every array a step reads and the
+    #: step before wrote. Left out: the maps and their caches (a function of the seeds and episode indices,
+    #: rebuilt on restore) and scratch (rewritten before it is read).
+    SNAPSHOT_FIELDS = tuple(name for name in WorldState._fields if name not in (
+        "cost", "cost_pad", "static_pad", "labels", "map_of", "pool_cells", "pool_count", "goal_fields",
+        "field_ready", "search", "path_buf", "order_buf", "obj_buf", "traj_buf", "work_cost", "path"))
+    SNAPSHOT_ATTRIBUTES = ("agent_start", "astar_len", "done", "episode_over", "time_limit", "episode_index")
+
+    def get_state(self) -> dict[str, object]:
+        """The worlds as they stand, episodes in progress included: :meth:`set_state` on a world of the same
+        configuration and seeds continues every episode exactly where this one is (a resumed run then plays
+        the steps the uninterrupted run plays). Copies of the arrays; the reference paths only up to their
+        longest length."""
+        state: dict[str, object] = {name: getattr(self, name).copy()
+                                    for name in self.SNAPSHOT_FIELDS + self.SNAPSHOT_ATTRIBUTES}
+        longest = int(self.path_len.max())
+        state["path"] = self.path[:, :, :longest].copy()
+        state["started"] = bool(self._started)
+        state["seeds"] = [int(seed) for seed in self.seeds]
+        return state
+
+    def set_state(self, state: dict[str, object]) -> None:
+        """Continue from a :meth:`get_state` snapshot. Raises ValueError (the world unchanged) when it does not
+        fit: other world seeds, another number of worlds, agents or obstacles, another map size or history
+        length."""
+        seeds = [int(seed) for seed in state.get("seeds", ())]
+        if seeds != [int(seed) for seed in self.seeds]:
+            raise ValueError(f"world state: the worlds of seeds {seeds}, expected {list(self.seeds)}")
+        arrays = {}
+        for name in self.SNAPSHOT_FIELDS + self.SNAPSHOT_ATTRIBUTES:
+            target = getattr(self, name)
+            value = np.asarray(state.get(name) if name in state else None)
+            if value.shape != target.shape:
+                raise ValueError(f"world state: {name} has shape {value.shape}, expected {target.shape}")
+            arrays[name] = value
+        path = np.asarray(state.get("path"))
+        if path.ndim != 4 or path.shape[:2] != self.path.shape[:2] or path.shape[2] > self.path.shape[2]:
+            raise ValueError(f"world state: path has shape {path.shape}, expected {self.path.shape[:2]} x at most "
+                             f"{self.path.shape[2]} cells x 2")
+        # In place: the phases' state tuples hold these very arrays.
+        for name, value in arrays.items():
+            np.copyto(getattr(self, name), value, casting="unsafe")
+        self.path[:, :, : path.shape[2]] = path
+        if self.per_episode:  # the map of each world's episode in progress
+            for b in range(self.num_worlds):
+                self._draw_episode_map(b)
+        self._warm_goal_fields()
+        self._finished = []
+        self._started = bool(state.get("started", True))
+
+    def _warm_goal_fields(self) -> None:
+        # The cost-to-go field of every goal an obstacle holds: the step reads it without asking (a goal is
+        # drawn with its field computed), and a restored world has only the goals, not the cache.
+        from .planners.astar import distance_field_into
+
+        width = self.width
+        for b in range(self.num_worlds):
+            m = int(self.map_of[b])
+            for k in range(self.num_dynamic):
+                slot = int(self.dyn_slot[b, k])
+                if not self.field_ready[m, slot]:
+                    cell = int(self.pool_cells[m, slot])
+                    distance_field_into(self.cost[b], cell // width, cell % width, self.config.world.corner_cutting,
+                                        True, self.state.search, self.goal_fields[m, slot])
+                    self.field_ready[m, slot] = True
+
     # ------------------------------------------------------------------ views
     def frame_state(self, b: int = 0):
         """A renderable snapshot of world ``b`` (see :mod:`mapper_pbt.render`)."""
