@@ -32,3 +32,32 @@ def train(*args, timeout=240, env=None):
 
 def sets(overrides):
     return [item for value in overrides for item in ("--set", value)]
+
+
+def assert_same_rows(control, candidate, tables=None):
+    """The rows of run ``candidate`` (which met faults) are exactly those of run ``control`` (the same config
+    and seed, no faults): none lost, doubled, extra or differing in any column but the timing ones
+    (mapper_pbt.results.compare)."""
+    from mapper_pbt.results.compare import COMPARED_TABLES, compare_runs
+
+    report = compare_runs(control, candidate, COMPARED_TABLES if tables is None else tables)
+    assert report.same, report.describe()
+    return report
+
+
+def run_job(run_dir, config, hooks=None):
+    """The run of ``config`` on the connected Ray, through remote.launch (in this process); returns the
+    generation summaries and the members' pids at the end."""
+    import ray
+
+    from mapper_pbt.population import remote
+
+    job = remote.launch(config, run_dir, run_dir.name, hooks=hooks)
+    try:
+        summaries = []
+        while not summaries or not summaries[-1].get("done"):
+            summaries.append(job.step())
+        pids = {i: ray.get(handle.pid.remote()) for i, handle in job.members.items()}
+    finally:
+        job.close()
+    return summaries, pids

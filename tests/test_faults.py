@@ -1,5 +1,7 @@
-"""The run under real faults: a member SIGKILLed while idle, a full disk (a real tmpfs), a live run's directory
-taken twice, a SIGKILLed coordinator and driver. Smoke-sized runs (20_20, 2 agents, K = 2)."""
+"""The run under real faults: a member SIGKILLed while idle, the driver SIGKILLed and resumed, a full disk (a
+real tmpfs), a live run's directory taken twice, a SIGKILLed coordinator and driver. Smoke-sized runs (20_20,
+2 agents, K = 2). Where the run goes on, its rows are compared with the same run without the fault
+(runs.assert_same_rows): every value, timing aside."""
 
 from __future__ import annotations
 
@@ -10,40 +12,15 @@ import subprocess
 import sys
 import time
 
-import pandas as pd
 import pytest
 from faults import KillWhenTrained, children, find_process, tmpfs
-from runs import SMOKE, TINY, ray_env, sets, train
+from runs import SMOKE, TINY, assert_same_rows, ray_env, run_job, sets, train
 from test_train_ray import assert_rows_once
 
 from mapper_pbt import results
 from mapper_pbt.learning import checkpoint
 
 pytestmark = pytest.mark.ray
-
-TIMING = ["run_id", "wall_time_s", "samples_per_s", "update_s", "selection_s", "copy_s"]
-
-
-def rows(run_dir, table):
-    frame = results.read(run_dir, table)
-    return frame.drop(columns=[c for c in TIMING if c in frame.columns]).reset_index(drop=True)
-
-
-def run_job(run_dir, config, hooks=None):
-    from mapper_pbt.population import remote
-
-    job = remote.launch(config, run_dir, run_dir.name, hooks=hooks)
-    try:
-        summaries = []
-        while not summaries or not summaries[-1].get("done"):
-            summaries.append(job.step())
-        import ray
-
-        pids = {i: ray.get(handle.pid.remote()) for i, handle in job.members.items()}
-    finally:
-        job.close()
-    return summaries, pids
-
 
 def test_a_member_killed_while_idle_rejoins_with_the_rows_and_selection_of_the_uninterrupted_run(tmp_path):
     """Member 1 is SIGKILLed in generation 1 after its run_generation returned, before selection and its
@@ -55,7 +32,8 @@ def test_a_member_killed_while_idle_rejoins_with_the_rows_and_selection_of_the_u
     from mapper_pbt.population import remote
 
     os.environ.pop("RAY_ADDRESS", None)
-    config = load_config(SMOKE, [*TINY, "population.size=3", "run.max_generations=3"])
+    # 12-step episodes, 8-step rollouts: the trained state it reloads holds episodes in progress.
+    config = load_config(SMOKE, [*TINY, "population.size=3", "run.max_generations=3", "env.world.time_limit=12"])
     remote.connect(None, num_cpus=2)
     try:
         ray.cloudpickle.register_pickle_by_value(sys.modules[KillWhenTrained.__module__])
@@ -66,8 +44,7 @@ def test_a_member_killed_while_idle_rejoins_with_the_rows_and_selection_of_the_u
     assert all(not s["failures"] and not s.get("checkpoint_failures") for s in plain + killed), killed
     assert killed[2]["reports"][1]["restored_generation"] == 1  # a new process, from its trained state
     assert killed[2]["reports"][0]["restored_generation"] is None and killed_pids[1] != plain_pids[1]
-    for table in ("episodes", "updates", "selection"):
-        pd.testing.assert_frame_equal(rows(tmp_path / "killed", table), rows(tmp_path / "plain", table))
+    assert_same_rows(tmp_path / "plain", tmp_path / "killed")
     assert_rows_once(tmp_path / "killed", range(3), members=(0, 1, 2))
     assert checkpoint.latest_complete(tmp_path / "killed") == 2
 
@@ -136,8 +113,40 @@ def alive(pid):
         return False
 
 
-def test_one_run_per_directory_and_dead_coordinators_and_drivers_say_how_to_resume(tmp_path):
-    args = ["--output", str(tmp_path), "--run-id", "live", *sets(TINY), "--set", "run.max_generations=4"]
+# 12-step episodes and 8-step rollouts: generation 0 ends 4 steps into the second episodes, so its checkpoint,
+# from which a resume continues, holds episodes in progress.
+FOUR = [*TINY, "run.max_generations=4", "env.world.time_limit=12"]
+
+
+@pytest.fixture(scope="module")
+def control(tmp_path_factory):
+    """The run of FOUR without faults (embedded Ray), for the faulted runs to equal."""
+    output = tmp_path_factory.mktemp("control")
+    done = train("--output", str(output), "--run-id", "control", *sets(FOUR))
+    assert done.returncode == 0, done.stdout + done.stderr
+    return output / "control"
+
+
+def test_the_driver_killed_and_resumed_ends_with_the_values_of_the_uninterrupted_run(tmp_path, control):
+    """SIGKILL of the driver (and its embedded Ray) during generation 1, then the same command with --resume:
+    every value of every row is the uninterrupted run's (the resume continues generation 0's episodes in
+    progress, Adam state, RNGs and counters exactly)."""
+    args = ["--output", str(tmp_path), "--run-id", "killed", *sets(FOUR)]
+    with open(tmp_path / "first.err", "w") as err:
+        first = start("train", str(SMOKE), *args, stderr=err)
+        try:
+            wait_for_line(first, "gen    0", [])
+        finally:
+            kill_tree(first.pid)
+            first.wait()
+    resumed = train("--output", str(tmp_path), "--resume", "killed", *sets(FOUR))
+    assert resumed.returncode == 0, resumed.stdout + resumed.stderr
+    assert "took over the lease" in resumed.stderr
+    assert_same_rows(control, tmp_path / "killed")
+
+
+def test_one_run_per_directory_and_dead_coordinators_and_drivers_say_how_to_resume(tmp_path, control):
+    args = ["--output", str(tmp_path), "--run-id", "live", *sets(FOUR)]
     with open(tmp_path / "first.err", "w+") as err:
         first = start("train", str(SMOKE), *args, stderr=err)
         lines: list[str] = []
@@ -181,3 +190,4 @@ def test_one_run_per_directory_and_dead_coordinators_and_drivers_say_how_to_resu
     assert len(results.read(run_dir, "selection")) == 4 * 2
     assert results.read(run_dir, "run").status.tolist() == ["completed"]
     assert not (run_dir / "lock.json").exists()
+    assert_same_rows(control, run_dir)  # a dead coordinator, a dead driver, two resumes: the same values

@@ -17,7 +17,7 @@ import urllib.error
 import urllib.request
 
 import pytest
-from runs import BIN, ROOT, SMOKE, TINY, ray_env, sets, train
+from runs import BIN, ROOT, SMOKE, TINY, assert_same_rows, ray_env, run_job, sets, train
 from servers import end_group
 
 from mapper_pbt import results
@@ -124,6 +124,8 @@ def test_a_killed_member_restarts_from_its_checkpoint_and_loses_no_row(tmp_path,
     assert not second["failures"] and not third["failures"]
     assert third["done"]
     assert_rows_once(run_dir, (0, 1, 2), k=40)
+    run_job(tmp_path / "plain", config)  # the same run without the kill: the same values
+    assert_same_rows(tmp_path / "plain", run_dir)
 
 
 def test_a3c_with_remote_rollout_workers(tmp_path, local_ray):
@@ -237,6 +239,8 @@ def test_a_killed_shared_member_rolls_the_generation_back_and_loses_no_row(tmp_p
     assert not second["failures"] and not third["failures"], (second["failures"], third["failures"])
     assert third["done"]
     assert_rows_once(run_dir, (0, 1, 2), k=40)
+    run_job(tmp_path / "plain", config)  # the rollback replays the generation exactly
+    assert_same_rows(tmp_path / "plain", run_dir)
 
 
 def listing(run_dir):
