@@ -477,6 +477,10 @@ class RunConfig(_Section):
                                   "file per table (results.compact): about 3 files per generation instead of 2 "
                                   "per member, which object storage and big populations need.")
     torch_threads: int = Field(1, ge=1, description="torch threads per process (1 on shared cores).")
+    storage_retry_s: float = Field(120.0, ge=0.0, le=86400.0, description="How long an outage of the object "
+                                   "store (run.output s3://...: connection refused, timeouts, 5xx answers) is "
+                                   "waited out, retrying with backoff, before the run stops with the --resume "
+                                   "command; 0 = stop at the first failure (mapper_pbt.results.storage).")
     algorithm: Literal["mapper", "a3c"] = Field("mapper", description="'mapper': evolutionary A2C population; "
                                                 "'a3c': PRIMAL*-style one shared network, asynchronous workers.")
 

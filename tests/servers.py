@@ -221,3 +221,86 @@ def ray_cluster(worker_cpus: list[float], env: dict[str, str], head_cpus: float 
             end_group(node, grace_s=5)  # `ray start --block` can take 30 s to stop on a busy machine
         for temp_dir in cluster.temp_dirs:
             shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+class TcpProxy:
+    """A TCP relay on 127.0.0.1 in front of ``target_port`` (an object store's), in this process's threads:
+    :meth:`stop` closes the listening socket and every relayed connection (a client then gets connection
+    refused: the store unreachable), :meth:`start` listens on the same port again (the store back, with its
+    data). ``endpoint`` is the address clients use."""
+
+    def __init__(self, target_port: int, port: int | None = None) -> None:
+        import threading
+
+        self.target_port = target_port
+        self.port = port or free_port()
+        self.endpoint = f"http://127.0.0.1:{self.port}"
+        self._lock = threading.Lock()
+        self._server: socket.socket | None = None
+        self._sockets: set[socket.socket] = set()
+
+    def start(self) -> TcpProxy:
+        import threading
+
+        server = socket.socket()
+        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                server.bind(("127.0.0.1", self.port))
+                break
+            except OSError:  # the port is still held by the sockets of the last stop: a moment
+                assert time.monotonic() < deadline, f"cannot listen on 127.0.0.1:{self.port} again"
+                time.sleep(0.2)
+        server.listen(64)
+        with self._lock:
+            self._server = server
+        threading.Thread(target=self._accept, args=(server,), daemon=True).start()
+        return self
+
+    def stop(self) -> None:
+        with self._lock:
+            server, self._server = self._server, None
+            sockets, self._sockets = self._sockets, set()
+        for sock in ([server] if server is not None else []) + list(sockets):
+            with contextlib.suppress(OSError):
+                sock.shutdown(socket.SHUT_RDWR)
+            sock.close()
+
+    def _accept(self, server: socket.socket) -> None:
+        import threading
+
+        while True:
+            try:
+                client, _ = server.accept()
+            except OSError:
+                return  # stopped
+            try:
+                upstream = socket.create_connection(("127.0.0.1", self.target_port), timeout=10)
+                upstream.settimeout(None)
+            except OSError:
+                client.close()
+                continue
+            with self._lock:
+                if self._server is not server:  # stopped meanwhile
+                    client.close()
+                    upstream.close()
+                    return
+                self._sockets.update((client, upstream))
+            for source, sink in ((client, upstream), (upstream, client)):
+                threading.Thread(target=self._pipe, args=(source, sink), daemon=True).start()
+
+    def _pipe(self, source: socket.socket, sink: socket.socket) -> None:
+        try:
+            while data := source.recv(65536):
+                sink.sendall(data)
+        except OSError:
+            pass
+        finally:
+            for sock in (source, sink):
+                with contextlib.suppress(OSError):
+                    sock.shutdown(socket.SHUT_RDWR)
+            with self._lock:
+                self._sockets.discard(source)
+                self._sockets.discard(sink)
+            source.close()

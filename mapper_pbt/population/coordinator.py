@@ -48,7 +48,7 @@ from ..config import Config
 from ..errors import MapperError
 from ..learning import checkpoint
 from ..results.files import WriteError
-from ..results.storage import location
+from ..results.storage import location, set_retry_limit
 from ..results.tables import ResultWriter, compact
 from ..seeds import coordinator_seeds
 from .alerts import reward_hacking
@@ -162,6 +162,7 @@ class Coordinator:
                  members: Mapping[int, Any] | None = None, runtime: Any = None,
                  hooks: Mapping[str, Callable[..., Any]] | None = None) -> None:
         self.config = config
+        set_retry_limit(config.run.storage_retry_s)  # this process's object-store outages (results.storage)
         self.run_dir = location(run_dir)
         self.run_id = run_id
         self.members: dict[int, Any] = dict(members or {})

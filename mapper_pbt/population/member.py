@@ -62,7 +62,7 @@ from ..errors import MapperError
 from ..learning import checkpoint
 from ..learning.learner import A2CLearner, RolloutBatch
 from ..results.files import atomic_write, write_error
-from ..results.storage import Location, RemotePath, location, replace
+from ..results.storage import Location, RemotePath, location, replace, set_retry_limit
 from ..results.tables import ResultWriter, row_values, writer_has_rows
 from ..seeds import member_seed, member_seeds  # noqa: F401 - member_seed: imported from here by callers
 from .rollout import LocalRollouts, RolloutWorker
@@ -184,6 +184,7 @@ class Member:
         if member_id < 0:
             raise MemberError(f"member_id = {member_id!r}: expected an integer >= 0")
         torch.set_num_threads(config.run.torch_threads)
+        set_retry_limit(config.run.storage_retry_s)  # this process's object-store outages (results.storage)
         self.member_id = int(member_id)
         self.config = config
         self.run_dir = location(run_dir)

@@ -59,7 +59,7 @@ from ..errors import MapperError
 from ..results import tables as results
 from ..results.files import WriteError, check_writable
 from ..results.lock import RunLock
-from ..results.storage import Location, location
+from ..results.storage import Location, location, set_retry_limit
 
 
 class TrainError(MapperError, RuntimeError):
@@ -305,6 +305,7 @@ def main_train(args: argparse.Namespace) -> int:
     from ..world.preflight import check_config as preflight
 
     config = load_config(args.config, args.overrides)
+    set_retry_limit(config.run.storage_retry_s)
     preflight(config)  # maps, task placement, the run's rules: before the run directory, the lease or Ray
     run_id = choose_run_id(args)
     output = location(args.output or config.run.output)

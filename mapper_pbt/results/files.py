@@ -16,12 +16,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-from ..errors import MapperError
-from .storage import Location, RemotePath, location
+from .storage import Location, RemotePath, WriteError, location
 
-
-class WriteError(MapperError, OSError):
-    """A file or directory cannot be written; the message names the path and the cause."""
+__all__ = ["WriteError", "atomic_write", "atomic_write_path", "check_writable", "make_dirs", "write_error"]
 
 
 def _cause(error: OSError) -> str:

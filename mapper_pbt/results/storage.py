@@ -24,6 +24,15 @@ copy-then-delete where a half-done one is harmless (a member's trained state bec
 names hold the same state), trees are deleted without being hidden first (``latest.json`` and the results'
 compaction records say what is complete, not the presence of a directory), and the run's lease uses the
 rule in :mod:`mapper_pbt.lock`.
+
+Outages: an object store that does not answer (connection refused or reset, a timeout, a 5xx answer) is
+asked again with backoff (0.25 s doubling to 5 s), every operation of this module, for up to
+:func:`retry_limit_s` seconds from the first failure of the outage (``run.storage_retry_s``; the train
+command and each member and coordinator process set it from the config with :func:`set_retry_limit`). The
+process prints one ``warning:`` line when an outage starts and one ``note:`` line when the store answers
+again. Past the limit the operation raises :class:`StorageUnavailable`, a :class:`WriteError`, so the run
+stops as it does for a full disk: one line, with the way to ``--resume``. Every retried operation is
+idempotent: a whole upload, a read, a listing, a delete (a missing file is then what was wanted), a copy.
 """
 
 from __future__ import annotations
@@ -33,10 +42,13 @@ import io
 import os
 import re
 import shutil
+import sys
 import threading
+import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path, PurePosixPath
-from typing import Any
+from typing import Any, TypeVar
 
 import pyarrow as pa_lib
 import pyarrow.fs as pafs
@@ -50,6 +62,98 @@ _LOCK = threading.Lock()
 
 class StorageError(MapperError, ValueError):
     """A location cannot be used: an unknown scheme, a store that cannot be reached, a bad URI."""
+
+
+class WriteError(MapperError, OSError):
+    """A file or directory cannot be written; the message names the path and the cause (``files.WriteError``)."""
+
+
+class StorageUnavailable(WriteError):
+    """The object store did not answer for longer than the retry limit (module doc: Outages)."""
+
+
+# ---------------------------------------------------------------------- outages
+#: run.storage_retry_s's default: how long one outage of the store is waited out.
+DEFAULT_RETRY_S = 120.0
+_T = TypeVar("_T")
+# What the store's client says when the store, not the request, failed (pyarrow's S3 messages carry the AWS
+# SDK's error and curl's code; GCS and HDFS say it in words).
+_TRANSIENT = re.compile(
+    r"curlCode|NETWORK_CONNECTION|couldn'?t connect|connection (refused|reset|aborted|closed)|timed? ?out|"
+    r"timeout|HTTP response code: 5\d\d|SERVICE_UNAVAILABLE|SLOW_DOWN|INTERNAL_FAILURE|REQUEST_TIMEOUT|"
+    r"THROTTLING|broken pipe|unable to connect|empty reply", re.IGNORECASE)
+
+
+class _Outage:
+    """The process's view of the store: since when it has not answered (None: it answers)."""
+
+    def __init__(self) -> None:
+        self.limit_s = DEFAULT_RETRY_S
+        self.since: float | None = None
+        self.retries = 0
+        self.lock = threading.Lock()
+
+
+_OUTAGE = _Outage()
+
+
+def set_retry_limit(seconds: float) -> None:
+    """How long this process waits out an outage of the object store (``run.storage_retry_s``)."""
+    _OUTAGE.limit_s = max(0.0, float(seconds))
+
+
+def retry_limit_s() -> float:
+    return _OUTAGE.limit_s
+
+
+def is_transient(error: BaseException) -> bool:
+    """Whether ``error`` says the store did not answer (retry), not that the request was wrong (raise)."""
+    if isinstance(error, FileNotFoundError | PermissionError | IsADirectoryError | NotADirectoryError | WriteError):
+        return False
+    if isinstance(error, ConnectionError | TimeoutError):
+        return True
+    if not isinstance(error, OSError | pa_lib.ArrowException):
+        return False
+    return _TRANSIENT.search(str(error)) is not None
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def retrying(operation: Callable[[], _T], what: str) -> _T:
+    """``operation()``, asked again while it fails with a transient error (module doc: Outages); ``what``
+    names it in the messages."""
+    attempt = 0
+    while True:
+        try:
+            result = operation()
+        except Exception as error:
+            if not is_transient(error):
+                raise
+            now = time.monotonic()
+            cause = " ".join(str(error).split())[:200]
+            with _OUTAGE.lock:
+                if _OUTAGE.since is None:
+                    _OUTAGE.since, _OUTAGE.retries = now, 0
+                    _say(f"warning: the object store does not answer ({what}: {cause}); retrying for up to "
+                         f"{_OUTAGE.limit_s:g} s (run.storage_retry_s)")
+                _OUTAGE.retries += 1
+                waited = now - _OUTAGE.since
+                limit = _OUTAGE.limit_s
+            if waited >= limit:
+                raise StorageUnavailable(f"the object store did not answer for {waited:.0f} s (run.storage_retry_s "
+                                         f"= {limit:g}): {what}: {cause}") from None
+            time.sleep(min(0.25 * 2**attempt, 5.0, max(0.05, limit - waited)))
+            attempt += 1
+            continue
+        if _OUTAGE.since is not None:
+            with _OUTAGE.lock:
+                if _OUTAGE.since is not None:
+                    _say(f"note: the object store answers again after {time.monotonic() - _OUTAGE.since:.1f} s "
+                         f"({_OUTAGE.retries} requests retried)")
+                    _OUTAGE.since = None
+        return result
 
 
 def is_uri(spec: Any) -> bool:
@@ -192,7 +296,7 @@ class RemotePath:
 
     # ------------------------------------------------------------------ queries
     def _info(self) -> pafs.FileInfo:
-        return self.fs.get_file_info(self.path)
+        return retrying(lambda: self.fs.get_file_info(self.path), f"stat {self}")
 
     def exists(self) -> bool:
         return self._info().type != pafs.FileType.NotFound
@@ -211,7 +315,7 @@ class RemotePath:
 
     def _children(self, recursive: bool) -> list[pafs.FileInfo]:
         selector = pafs.FileSelector(self.path, allow_not_found=True, recursive=recursive)
-        return self.fs.get_file_info(selector)
+        return retrying(lambda: self.fs.get_file_info(selector), f"list {self}")
 
     def _at(self, info: pafs.FileInfo) -> RemotePath:
         return RemotePath(self.scheme, self.fs, info.path)
@@ -229,21 +333,27 @@ class RemotePath:
 
     # ------------------------------------------------------------------ contents
     def read_bytes(self) -> bytes:
-        with self.fs.open_input_stream(self.path) as stream:
-            return stream.read()
+        def read() -> bytes:
+            with self.fs.open_input_stream(self.path) as stream:
+                return stream.read()
+
+        return retrying(read, f"read {self}")
 
     def read_text(self, encoding: str = "utf-8") -> str:
         return self.read_bytes().decode(encoding)
 
     def write_bytes(self, data: bytes | memoryview) -> int:
         """One upload: the object appears whole when it completes (a reader never sees part of it)."""
-        with self.fs.open_output_stream(self.path) as stream:
-            stream.write(data)
+        def upload() -> None:
+            with self.fs.open_output_stream(self.path) as stream:
+                stream.write(data)
+
+        retrying(upload, f"write {self}")
         return len(data)
 
     def unlink(self, missing_ok: bool = False) -> None:
         try:
-            self.fs.delete_file(self.path)
+            retrying(lambda: self.fs.delete_file(self.path), f"delete {self}")
         except FileNotFoundError:
             if not missing_ok:
                 raise
@@ -253,7 +363,7 @@ class RemotePath:
 
     def rmtree(self) -> None:
         try:
-            self.fs.delete_dir(self.path)
+            retrying(lambda: self.fs.delete_dir(self.path), f"delete {self}/")
         except FileNotFoundError:
             pass
 
@@ -265,7 +375,7 @@ def replace(source: Location, target: Location) -> None:
     """Rename ``source`` over ``target``: ``os.replace`` locally; copy then delete on object storage (only
     used where both names holding the same bytes for a while is harmless)."""
     if isinstance(source, RemotePath) and isinstance(target, RemotePath):
-        source.fs.copy_file(source.path, target.path)
+        retrying(lambda: source.fs.copy_file(source.path, target.path), f"copy {source} to {target}")
         source.unlink(missing_ok=True)
         return
     os.replace(source, target)

@@ -69,7 +69,7 @@ import pyarrow.parquet as pq
 
 from ..errors import MapperError
 from .files import atomic_write, make_dirs
-from .storage import Location, RemotePath, arrow_source, location, reader, remove_tree
+from .storage import Location, RemotePath, arrow_source, location, reader, remove_tree, retrying
 
 
 class ResultsError(MapperError, ValueError):
@@ -356,7 +356,9 @@ def _write_atomically(table: pa.Table, path: Location) -> None:
 
 def _read_metadata(path: Location) -> pq.FileMetaData:
     where, filesystem = arrow_source(path)
-    return pq.read_metadata(where, filesystem=filesystem)
+    if filesystem is None:
+        return pq.read_metadata(where)
+    return retrying(lambda: pq.read_metadata(where, filesystem=filesystem), f"read {path}")
 
 
 COMPACTED_NAME = "part-compacted.parquet"
@@ -837,10 +839,12 @@ def read(run_dir: str | os.PathLike[str] | RemotePath, table: str) -> pd.DataFra
             return empty_frame(table)
         base, filesystem = arrow_source(directory)
         try:
-            dataset = ds.dataset([arrow_source(path)[0] for path in listing.files], format="parquet",
-                                 filesystem=filesystem, partitioning=partitioning, partition_base_dir=base,
-                                 schema=spec.schema)
-            arrow = dataset.to_table()
+            def load(listing: Any = listing, filesystem: Any = filesystem, base: str = base) -> pa.Table:
+                return ds.dataset([arrow_source(path)[0] for path in listing.files], format="parquet",
+                                  filesystem=filesystem, partitioning=partitioning, partition_base_dir=base,
+                                  schema=spec.schema).to_table()
+
+            arrow = load() if filesystem is None else retrying(load, f"read {directory}")
         except (pa.ArrowException, OSError) as error:
             if not last and _changed(directory, listing):
                 continue
