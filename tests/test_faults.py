@@ -15,6 +15,7 @@ import time
 import pytest
 from faults import KillWhenTrained, children, find_process, tmpfs
 from runs import SMOKE, TINY, assert_same_rows, ray_env, run_job, sets, train
+from servers import TcpProxy, exported, moto_s3
 from test_train_ray import assert_rows_once
 
 from mapper_pbt import results
@@ -191,3 +192,55 @@ def test_one_run_per_directory_and_dead_coordinators_and_drivers_say_how_to_resu
     assert results.read(run_dir, "run").status.tolist() == ["completed"]
     assert not (run_dir / "lock.json").exists()
     assert_same_rows(control, run_dir)  # a dead coordinator, a dead driver, two resumes: the same values
+
+
+def test_an_object_store_outage_is_waited_out_and_a_longer_one_stops_the_run_with_the_resume_command(tmp_path,
+                                                                                                   control):
+    """Results on S3 (moto) behind a relay: the relay stopped for 8 s during generation 1 (run.storage_retry_s =
+    60): the run waits, says so, and ends with the control's values. Then a run whose store stays away longer
+    than run.storage_retry_s = 3: exit 2, one line with the exact --resume command, which (the store back)
+    ends with the control's values too."""
+    with moto_s3() as server:
+        bucket = server.make_bucket("outage")
+        proxy = TcpProxy(int(server.endpoint.rsplit(":", 1)[1])).start()
+        env = ray_env(**dict(server.env, AWS_ENDPOINT_URL=proxy.endpoint))
+        try:
+            def run(run_id, retry_s, outage_s, *extra):
+                command = [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), "--output", f"{bucket}/out",
+                           "--run-id", run_id, *sets(FOUR), "--set", f"run.storage_retry_s={retry_s}", *extra]
+                with open(tmp_path / f"{run_id}.err", "w+") as err:
+                    driver = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
+                    lines = []
+                    try:
+                        wait_for_line(driver, "gen    0", lines)
+                        proxy.stop()
+                        time.sleep(outage_s)
+                        if outage_s < retry_s:
+                            proxy.start()
+                        lines += driver.stdout.readlines()
+                        driver.wait(timeout=400)
+                    finally:
+                        if driver.poll() is None:
+                            kill_tree(driver.pid)
+                        if proxy._server is None:
+                            proxy.start()
+                    err.seek(0)
+                    return subprocess.CompletedProcess(command, driver.returncode, "".join(lines), err.read())
+
+            waited = run("waits", 60, 8)
+            assert waited.returncode == 0, waited.stdout[-3000:] + waited.stderr[-3000:]
+            assert "warning: the object store does not answer" in waited.stderr, waited.stderr[-3000:]
+            assert "note: the object store answers again after" in waited.stderr, waited.stderr[-3000:]
+            stopped = run("stops", 3, 30)
+            line = assert_one_error_line(stopped, "the object store did not answer for", "run.storage_retry_s = 3",
+                                         "the run stopped (status failed); continue with: mapper-pbt train")
+            command = shlex.split(line.split("continue with: ", 1)[1])
+            assert command[3:5] == ["--resume", "stops"] and command[5:7] == ["--output", f"{bucket}/out"]
+            resumed = subprocess.run([sys.executable, "-m", "mapper_pbt.cli", *command[1:]], env=env,
+                                     capture_output=True, text=True, timeout=400)
+            assert resumed.returncode == 0, resumed.stdout[-3000:] + resumed.stderr[-3000:]
+            with exported(dict(server.env, AWS_ENDPOINT_URL=proxy.endpoint)):
+                assert_same_rows(control, f"{bucket}/out/waits")
+                assert_same_rows(control, f"{bucket}/out/stops")
+        finally:
+            proxy.stop()

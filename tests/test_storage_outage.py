@@ -81,7 +81,8 @@ def test_an_outage_past_the_limit_is_one_named_error(relayed, limit, capsys):
     # The store is back: the next operation goes through (and says so once).
     atomic_write(run / "after.txt", lambda handle: handle.write(b"after"))
     assert (run / "after.txt").read_bytes() == b"after"
-    assert sum(line.startswith("note: the object store answers again") for line in capsys.readouterr().err.splitlines()) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert sum(line.startswith("note: the object store answers again") for line in err) == 1
 
 
 def test_what_the_store_answers_is_not_retried(relayed, limit):
