@@ -111,6 +111,12 @@ def replaced_path(run_dir: str | os.PathLike[str], generation: int, member_id: i
     return member_path(run_dir, generation, member_id).with_suffix(".replaced.json")
 
 
+def fence_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Location:
+    """The coordinator's record that ``generation`` went on without the member (it did not answer within
+    population.member_timeout_s): the member's rows of it are not the run's, whenever it wakes."""
+    return member_path(run_dir, generation, member_id).with_suffix(".fenced.json")
+
+
 def coordinator_path(run_dir: str | os.PathLike[str], generation: int) -> Location:
     return generation_dir(run_dir, generation) / "coordinator.pt"
 

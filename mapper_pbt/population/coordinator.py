@@ -35,6 +35,7 @@ Imports neither ray nor torch itself (the checkpoint module uses torch.save).
 from __future__ import annotations
 
 import concurrent.futures
+import json
 import math
 import threading
 import time
@@ -47,9 +48,9 @@ import numpy as np
 from ..config import Config
 from ..errors import MapperError
 from ..learning import checkpoint
-from ..results.files import WriteError
+from ..results.files import WriteError, atomic_write
 from ..results.storage import location, set_retry_limit
-from ..results.tables import ResultWriter, compact
+from ..results.tables import ResultWriter, compact, remove_writer_rows
 from ..seeds import coordinator_seeds
 from .alerts import reward_hacking
 from .selection import select
@@ -267,6 +268,16 @@ class Coordinator:
                 failures[member_id] = self.runtime.describe(error)
         return results, failures
 
+    def _fence(self, generation: int, member_ids: Iterable[int]) -> None:
+        """A member that did not answer in time has left ``generation``: a fence file that it reads before its
+        rows of it count (mapper_pbt.member, "Frozen"), and its rows of it so far removed, before selection."""
+        for member_id in sorted(member_ids):
+            text = json.dumps({"generation": generation, "member_id": member_id,
+                               "reason": f"no answer within population.member_timeout_s = {self.timeout_s:g} s"})
+            atomic_write(checkpoint.fence_path(self.run_dir, generation, member_id),
+                         lambda handle, text=text: handle.write(text.encode()))
+            remove_writer_rows(self.run_dir, f"member-{member_id}", [generation])
+
     def _call_all(self, method: str, member_ids: Iterable[int], *args: Any) -> dict[int, Any]:
         futures: dict[int, Any] = {}
         for member_id in member_ids:
@@ -325,6 +336,7 @@ class Coordinator:
                 hook(self, generation, futures)
             late: set[int] = set()
             reports, failures = self._gather(futures, self.timeout_s, late)
+            self._fence(generation, late)
             self.late = late
             for member_id in member_ids:
                 if member_id not in futures:

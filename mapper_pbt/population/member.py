@@ -41,6 +41,13 @@ those first) and re-applies a recorded replacement from the winner's file, so it
 uninterrupted run would have. It refuses, with a :class:`MemberError` that the coordinator reports as
 "left out", to run a generation its state does not lead to (its rows there would be written twice), and to
 save a generation its state is not that of.
+
+Frozen (a member that did not answer within ``population.member_timeout_s``: a stopped process, a frozen
+node): the coordinator leaves it out of that generation and writes ``checkpoint.fence_path(g)`` before it
+selects, removing the rows the member had flushed. When the member wakes and ends generation g, it flushes,
+sees the fence, removes its rows of g again (those written since), drops its trained state and rolls back to
+its last checkpoint, so no row of it lands in a generation that moved on; a call of a fenced generation (a
+retry) is refused, and the next generation starts from the rolled-back state, as for a member left out.
 """
 
 from __future__ import annotations
@@ -232,8 +239,8 @@ class Member:
         self._submitted = False  # asynchronous mode: every worker has a rollout in flight
         self._generation: dict[str, Any] | None = None  # shared: the generation in progress
         self._restore()
-        # shared: what a rollback before the first checkpoint returns to (after --init-from's weights)
-        self._initial_state = self.checkpoint_state() if self.shared_interaction else None
+        # what a rollback before the first checkpoint returns to (after --init-from's weights): shared, fenced
+        self._initial_state = self.checkpoint_state()
 
     # ------------------------------------------------------------------ checkpoints
     def _restore(self) -> None:
@@ -298,9 +305,11 @@ class Member:
         """Write this member's checkpoint of ``generation``; returns its path. Refuses (MemberError) unless
         the state is that of ``generation`` (module doc: a restarted member left out of this checkpoint)."""
         done, phase = self.generation_state or (-1, "none")
-        if done != generation or phase == "incomplete":
-            what = "its state after selection was lost" if phase == "incomplete" else \
-                f"its state is that of generation {done}"
+        if self._fenced(generation):
+            phase = "fenced"
+        if done != generation or phase in ("incomplete", "fenced"):
+            what = {"incomplete": "its state after selection was lost",
+                    "fenced": "the generation went on without it"}.get(phase, f"its state is that of generation {done}")
             raise MemberError(f"member {self.member_id}: cannot save the checkpoint of generation {generation}: "
                               f"{what} (restarted); left out of that checkpoint")
         target = checkpoint.member_path(self.run_dir, generation, self.member_id)
@@ -383,6 +392,39 @@ class Member:
                                   f"its rows of generation(s) {stale} come from the lost process; left out of "
                                   f"generation {generation} so that no row is written twice")
 
+    def _fenced(self, generation: int) -> bool:
+        return checkpoint.fence_path(self.run_dir, generation, self.member_id).is_file()
+
+    def _check_fences(self, generation: int) -> None:
+        # Frozen (module doc): a generation that went on without this member is not its state's any more.
+        if self.generation_state is not None and self.generation_state[1] in ("trained", "selected", "incomplete") \
+                and self._fenced(self.generation_state[0]):
+            self._roll_back()
+        if self._fenced(generation):
+            raise MemberError(f"member {self.member_id}: generation {generation} went on without it (no answer "
+                              "within population.member_timeout_s); left out of it")
+
+    def _leave_fenced(self, generation: int) -> None:
+        # Woken after the coordinator gave up on it: its rows of `generation` are not the run's.
+        self.writer.discard()
+        self._remove_own_rows(generation)
+        checkpoint.trained_path(self.run_dir, generation, self.member_id).unlink(missing_ok=True)
+        restored = self._roll_back()
+        raise MemberError(f"member {self.member_id}: generation {generation} went on without it (no answer within "
+                          f"population.member_timeout_s); its rows of it removed, its state back to generation "
+                          f"{restored}")
+
+    def _roll_back(self) -> int | None:
+        """Back to the last complete checkpoint (or the initial state); returns the generation restored."""
+        restored = find_checkpoint(self.run_dir, self.member_id)
+        if restored is None:
+            self._load_checkpoint_state(self._initial_state)
+            self.generation_state = None
+        else:
+            self._load_checkpoint_state(checkpoint.load_member(self.run_dir, restored, self.member_id))
+            self.generation_state = (restored, "saved")
+        return restored
+
     def _remove_own_rows(self, generation: int) -> None:
         # This writer's rows of this generation: left by an attempt that died or was stopped.
         self.writer.remove_generation(generation, ("episodes", "updates"))
@@ -397,6 +439,7 @@ class Member:
         ``env_steps`` (agent-steps this generation), ``wall_s``, ``stopped`` (a stop request cut it
         short), ``restored_generation`` (the checkpoint loaded at construction, None for a fresh actor),
         ``timings``."""
+        self._check_fences(generation)
         self._check_can_run(generation)
         if stage_index != self.stage_index:
             self._set_stage(stage_index)
@@ -448,6 +491,8 @@ class Member:
             timing["write"] += time.perf_counter() - t2
         t0 = time.perf_counter()
         self.writer.flush()
+        if self._fenced(generation):  # after the flush: rows written before the fence are removed here
+            self._leave_fenced(generation)
         if not self._stop.is_set():  # a stopped generation is run again after a resume, never saved
             checkpoint.save_state(checkpoint.trained_path(self.run_dir, generation, self.member_id),
                                   self.checkpoint_state())
@@ -580,14 +625,7 @@ class Member:
         self.writer.discard()
         self._remove_own_rows(generation)
         checkpoint.trained_path(self.run_dir, generation, self.member_id).unlink(missing_ok=True)
-        restored = find_checkpoint(self.run_dir, self.member_id)
-        if restored is None:
-            self._load_checkpoint_state(self._initial_state)
-            self.generation_state = None
-        else:
-            self._load_checkpoint_state(checkpoint.load_member(self.run_dir, restored, self.member_id))
-            self.generation_state = (restored, "saved")
-        return restored
+        return self._roll_back()
 
     def close(self) -> None:
         """Flush pending rows and release the rollout workers."""
