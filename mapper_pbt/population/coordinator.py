@@ -35,6 +35,7 @@ Imports neither ray nor torch itself (the checkpoint module uses torch.save).
 from __future__ import annotations
 
 import concurrent.futures
+import json
 import math
 import threading
 import time
@@ -47,9 +48,9 @@ import numpy as np
 from ..config import Config
 from ..errors import MapperError
 from ..learning import checkpoint
-from ..results.files import WriteError
-from ..results.storage import location
-from ..results.tables import ResultWriter, compact
+from ..results.files import WriteError, atomic_write
+from ..results.storage import location, set_retry_limit
+from ..results.tables import ResultWriter, compact, remove_writer_rows
 from ..seeds import coordinator_seeds, explore_rng
 from .alerts import reward_hacking
 from .explore import explore
@@ -163,6 +164,7 @@ class Coordinator:
                  members: Mapping[int, Any] | None = None, runtime: Any = None,
                  hooks: Mapping[str, Callable[..., Any]] | None = None) -> None:
         self.config = config
+        set_retry_limit(config.run.storage_retry_s)  # this process's object-store outages (results.storage)
         self.run_dir = location(run_dir)
         self.run_id = run_id
         self.members: dict[int, Any] = dict(members or {})
@@ -185,7 +187,7 @@ class Coordinator:
         self.shared_attempts: int | None = None  # shared: attempts the last generation took
         self.agent_steps = 0  # the population's agent-steps over the run (run.max_agent_steps)
         #: (mean return, mean success) per generation of each member and of the population (-1), for the
-        #: reward-hacking alert; restarts empty after a resume.
+        #: reward-hacking alert; in the checkpoint, so a resumed run alerts where the uninterrupted one does.
         self.trends: dict[int, list[tuple[float, float]]] = {}
         self.last_alert: dict[int, int] = {}
         self.history: list[dict[str, Any]] = []
@@ -198,7 +200,11 @@ class Coordinator:
                 "stage_generations": self.stage_generations, "elapsed_s": self.elapsed_s,
                 "rng": self.rng.bit_generator.state, "opponent_rng": self.opponent_rng.bit_generator.state,
                 "done": self.done, "done_reason": self.done_reason, "curriculum_done": self.curriculum_done,
-                "member_ids": sorted(self.members), "agent_steps": self.agent_steps}
+                "member_ids": sorted(self.members), "agent_steps": self.agent_steps,
+                # what the next generation reads besides the above: the alert windows, who was late
+                "trends": {m: [list(p) for p in t] for m, t in self.trends.items()},
+                "last_alert": dict(self.last_alert), "late": sorted(self.late),
+                "empty_generations": self.empty_generations}
 
     def _restore(self) -> None:
         latest = checkpoint.latest_complete(self.run_dir)
@@ -212,6 +218,10 @@ class Coordinator:
         self.rng = checkpoint.rng_from_state(state["rng"])
         self.opponent_rng = checkpoint.rng_from_state(state["opponent_rng"])
         self.agent_steps = int(state.get("agent_steps", 0))
+        self.trends = {int(m): [(float(r), float(x)) for r, x in t] for m, t in state.get("trends", {}).items()}
+        self.last_alert = {int(m): int(g) for m, g in state.get("last_alert", {}).items()}
+        self.late = {int(m) for m in state.get("late", [])}
+        self.empty_generations = int(state.get("empty_generations", 0))
         # A finished curriculum stays finished; the run's limits are those of the config now (a resume
         # may raise run.max_generations or run.max_wall_time_s).
         self.curriculum_done = bool(state.get("curriculum_done", False))
@@ -259,6 +269,16 @@ class Coordinator:
                     raise fatal from None
                 failures[member_id] = self.runtime.describe(error)
         return results, failures
+
+    def _fence(self, generation: int, member_ids: Iterable[int]) -> None:
+        """A member that did not answer in time has left ``generation``: a fence file that it reads before its
+        rows of it count (mapper_pbt.member, "Frozen"), and its rows of it so far removed, before selection."""
+        for member_id in sorted(member_ids):
+            text = json.dumps({"generation": generation, "member_id": member_id,
+                               "reason": f"no answer within population.member_timeout_s = {self.timeout_s:g} s"})
+            atomic_write(checkpoint.fence_path(self.run_dir, generation, member_id),
+                         lambda handle, text=text: handle.write(text.encode()))
+            remove_writer_rows(self.run_dir, f"member-{member_id}", [generation])
 
     def _call_all(self, method: str, member_ids: Iterable[int], *args: Any) -> dict[int, Any]:
         futures: dict[int, Any] = {}
@@ -318,6 +338,7 @@ class Coordinator:
                 hook(self, generation, futures)
             late: set[int] = set()
             reports, failures = self._gather(futures, self.timeout_s, late)
+            self._fence(generation, late)
             self.late = late
             for member_id in member_ids:
                 if member_id not in futures:
