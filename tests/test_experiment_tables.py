@@ -131,3 +131,22 @@ def test_the_stage2_table_keeps_other_policies_rows_and_its_blocks_are_plain_mea
     with pytest.raises(SystemExit):  # argparse: exit 2, the message on stderr
         stage2.main([str(tmp_path / "a-s2")])
     assert "'" + str(tmp_path / "a-s2") + "': expected RUN_DIR=POLICY" in capsys.readouterr().err
+
+
+def test_the_code_recipe_page_says_what_its_rows_say():
+    """docs/experiments/code_recipe.md's claims, checked against the committed compact rows (every completed
+    seed of each arm), so that a new seed that contradicts one fails here until the page is corrected."""
+    experiments = _experiments()
+    table = experiments.summary_table(pd.read_parquet(experiments.COMPACT).query("status == 'completed'"))
+    arms = {v: g for v, g in table.groupby("variant")}
+    code, mask, paper = arms["code"], arms["code-mask"], arms["shared-evo"]
+    assert (code.final_success >= 0.9).all()  # "the code's recipe learns stage 1"
+    both = code.merge(mask, on="seed", suffixes=("_code", "_mask"))
+    assert len(both) >= 1
+    # "with the mask it learns in about half the agent-steps of the same recipe without it"
+    ratio = both["agent_steps_to_0.9_mask"] / both["agent_steps_to_0.9_code"]
+    assert ratio.between(0.35, 0.65).all(), ratio.tolist()
+    assert (mask.final_collisions_static == 0).all()  # "with no static collision at all"
+    # "it reaches 0.9 earlier than every seed of the paper's recipe" (a seed that never did counts as later)
+    assert mask["agent_steps_to_0.9"].max() < paper["agent_steps_to_0.9"].dropna().min()
+    assert (code.alerts == 0).all() and (mask.alerts == 0).all()  # "no reward-hacking alert fired"
