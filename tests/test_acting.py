@@ -97,3 +97,15 @@ def test_eval_act_is_its_own_labelled_method_and_the_default_acts_as_trained(tmp
     # the override acted: with the mask no move into a static obstacle is ever taken
     assert (off["collisions_static"] == 0).all() and (plain.loc["mapper-general", "collisions_static"] == 0).all()
     assert f"mapper [acting: {label}]" in capsys.readouterr().out
+
+
+def test_init_from_records_the_source_weights_digest_and_trained_acting():
+    """Every number tied to its data (issue 25): a run --init-from a policy names the very weights it took."""
+    from mapper_pbt.learning.policy_io import weights_digest
+    from mapper_pbt.population.train import initial_weights
+
+    config = load_config(None, ['env.guidance.mode=carrot', 'model.mask_blocked_moves=true'])
+    weights, record = initial_weights("mapper-general", config)
+    assert record["weights_digest"] == weights_digest(load_checkpoint("mapper-general").weights) \
+        == weights_digest(weights)
+    assert record["trained_acting"]["guidance.mode"] == "waypoints"  # mapper-general's actor trained so

@@ -272,6 +272,8 @@ def trained_acting(ckpt: PolicyCheckpoint, state: Mapping[str, Any], init_from: 
     if ckpt.trained_acting is not None:
         return dict(ckpt.trained_acting)
     if init_from and updates <= ckpt.config.a2c.critic_warmup_updates:
+        if init_from.get("trained_acting"):  # recorded by train --init-from
+            return dict(init_from["trained_acting"])
         spec = init_from.get("spec") or init_from.get("path")
         try:
             source = load_checkpoint(spec)

@@ -133,7 +133,7 @@ def initial_weights(spec: str, config: Config) -> tuple[dict[str, np.ndarray], d
     naming both networks) when they do not fit this run's network."""
     from ..learning import policies
     from ..learning.learner import Policy
-    from ..learning.policy_io import load_checkpoint
+    from ..learning.policy_io import load_checkpoint, weights_digest
 
     ckpt = load_checkpoint(spec)
     target = Policy(config.model, config.env.observation.image_shape, channels_last=False).get_weights()
@@ -159,7 +159,9 @@ def initial_weights(spec: str, config: Config) -> tuple[dict[str, np.ndarray], d
               "name": shipped.name if shipped is not None else None, "path": str(ckpt.path.resolve()),
               "run_dir": None if ckpt.run_dir is None else str(ckpt.run_dir.resolve()),
               "generation": ckpt.generation, "member_id": ckpt.member_id,
-              "source": origin, "method": manifest.get("method"), "budget": budget}
+              "source": origin, "method": manifest.get("method"), "budget": budget,
+              "weights_digest": weights_digest(ckpt.weights),  # which weights, wherever they are stored
+              "trained_acting": dict(ckpt.trained_acting) if ckpt.trained_acting is not None else None}
     for key in ("observation.trajectory", "guidance.enabled"):
         section, field = key.split(".")
         trained = getattr(getattr(ckpt.config.env, section), field)
