@@ -233,7 +233,8 @@ def test_report_defaults_to_run_dir_report_and_skips_what_does_not_apply(produce
 # ---------------------------------------------------------------------- the helpers the notebooks use
 @pytest.mark.parametrize(("config", "label"), [
     ("jobs/smoke.yaml", "MAPPER"), ("jobs/ablation_no_traj.yaml", "MAPPER w/o traj"),
-    ("jobs/ablation_no_guid.yaml", "MAPPER w/o guid"), ("jobs/primal_star.yaml", "PRIMAL*")])
+    ("jobs/ablation_no_guid.yaml", "MAPPER w/o guid"), ("jobs/primal_star.yaml", "PRIMAL*"),
+    ("jobs/code_stage1.yaml", "MAPPER-code"), ("jobs/code_passages.yaml", "MAPPER-code (masked)")])
 def test_method_label_from_a_jobs_config(config, label):
     assert frames.method_label(json.loads(load_config(ROOT / config).model_dump_json())) == label
 

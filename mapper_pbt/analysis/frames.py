@@ -62,14 +62,18 @@ def map_size(name: str) -> str | None:
 # ---------------------------------------------------------------------- methods and runs
 def method_label(config: Mapping[str, Any] | None) -> str:
     """The paper's name for the method a training config trains: 'PRIMAL*' (run.algorithm a3c), 'MAPPER w/o
-    traj' (no trajectory channel), 'MAPPER w/o guid' (no guidance), both, or 'MAPPER'; 'MAPPER-general' (not
-    one of the paper's columns) for a policy acting with carrot guidance or masked moves."""
+    traj' (no trajectory channel), 'MAPPER w/o guid' (no guidance), both, or 'MAPPER'; 'MAPPER-code' for the
+    authors' code's recipe (its reward table and Monte-Carlo returns; '(masked)' with the mask); 'MAPPER-general'
+    (not one of the paper's columns) for another policy acting with carrot guidance or masked moves."""
     if not config:
         return "unknown"
     if (config.get("run") or {}).get("algorithm") == "a3c":
         return "PRIMAL*"
     env = config.get("env") or {}
     guidance = env.get("guidance") or {}
+    if (env.get("reward") or {}).get("preset") == "code" and (config.get("a2c") or {}).get("returns") == "monte_carlo":
+        # the authors' code's recipe (jobs/code_*.yaml), trained as it acts
+        return "MAPPER-code" + (" (masked)" if (config.get("model") or {}).get("mask_blocked_moves") else "")
     if (config.get("model") or {}).get("mask_blocked_moves") or (
             guidance.get("enabled", True) and guidance.get("mode", "waypoints") != "waypoints"):
         return "MAPPER-general"

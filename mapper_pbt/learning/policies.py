@@ -58,10 +58,13 @@ SHIPPED: dict[str, str] = {
     "primal-star": "PRIMAL*: jobs/primal_star.yaml, then jobs/primal_star_stage2.yaml",
     "mapper-general": "MAPPER for new layouts (beyond the paper): jobs/general.yaml --init-from mapper with "
                       "carrot guidance and masked blocked moves (docs/experiments/general.md)",
+    "mapper-code": "MAPPER trained as the authors' code trains it, with the blocked-move mask (beyond the paper): "
+                   "jobs/code_stage1.yaml, then jobs/code_stage2.yaml --init-from it, both with "
+                   "model.mask_blocked_moves=true (docs/experiments/code_recipe.md)",
 }
 #: The paper's column of each shipped name (``mapper-pbt report`` labels other policies by their config).
 METHODS = {"mapper": "MAPPER", "mapper-no-traj": "MAPPER w/o traj", "mapper-no-guid": "MAPPER w/o guid",
-           "primal-star": "PRIMAL*", "mapper-general": "MAPPER-general"}
+           "primal-star": "PRIMAL*", "mapper-general": "MAPPER-general", "mapper-code": "MAPPER-code"}
 WEIGHTS_FILE = "weights.pt"
 MANIFEST_FILE = "manifest.json"
 MANIFEST_VERSION = 1
