@@ -150,3 +150,23 @@ def test_the_code_recipe_page_says_what_its_rows_say():
     # "it reaches 0.9 earlier than every seed of the paper's recipe" (a seed that never did counts as later)
     assert mask["agent_steps_to_0.9"].max() < paper["agent_steps_to_0.9"].dropna().min()
     assert (code.alerts == 0).all() and (mask.alerts == 0).all()  # "no reward-hacking alert fired"
+
+
+def test_the_code_recipe_probe_table_is_its_rows():
+    """The probe table of docs/experiments/code_recipe.md: mapper-code's 4 episodes (code_probe.parquet) and the
+    packed Table I rows of the same episodes."""
+    from mapper_pbt import results
+
+    probe = pd.read_parquet(ROOT / "docs" / "experiments" / "code_probe.parquet")
+    packed = results.read(ROOT / "docs" / "results" / "table1", "eval")
+    packed = packed[(packed.episode < 4) & ((packed.acting == "sampled") | packed.acting.isna())]
+    expected = {("20x20_a45_d30", "mapper-code"): 0.961, ("60x65hard_a70_d100", "mapper-code"): 0.850,
+                ("20x20_a45_d30", "mapper"): 0.911, ("60x65hard_a70_d100", "mapper"): 0.507,
+                ("20x20_a45_d30", "mapper-general"): 0.933, ("60x65hard_a70_d100", "mapper-general"): 0.846,
+                ("20x20_a45_d30", "lra_star"): 1.000, ("60x65hard_a70_d100", "lra_star"): 0.982}
+    rows = pd.concat([probe, packed[packed.setting.isin(set(probe.setting))]])
+    assert sorted(probe.episode.unique()) == [0, 1, 2, 3]
+    for (setting, method), value in expected.items():
+        got = rows[(rows.setting == setting) & (rows.method == method)].success_rate
+        assert len(got) == 4 and round(float(got.mean()), 3) == value, (setting, method, got.tolist())
+    assert (probe.collisions_static == 0).all()
