@@ -197,9 +197,9 @@ def redraw(frame: pd.DataFrame, figure: str = "recipe") -> None:
 
     labels = FIGURES[figure]
     frame = frame[frame.variant.isin(labels)]
-    live = sorted(set(frame.run[frame.status == "running"]))
-    if live:  # a run still going would cut every curve of its arm at its last generation
-        print(f"{figure}: left out, still running: {', '.join(live)}")
+    live = sorted(set(frame.run[frame.status != "completed"]))
+    if live:  # a run still going (or stopped short of its budget) would cut its arm's curves at its last generation
+        print(f"{figure}: left out, not completed: {', '.join(live)}")
         frame = frame[~frame.run.isin(live)]
     if frame.empty:
         print(f"{figure}: no runs of {', '.join(labels)} in the compact table yet")
