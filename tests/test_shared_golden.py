@@ -1,0 +1,76 @@
+"""Golden rows of interaction 'shared' with population.size <= num_agents (today's scheme: slot k of every
+world belongs to member k mod N, every member's worlds hold every member): two seeded generations of a tiny
+population in one process, every value of ``episodes``, ``updates`` and ``selection`` (timing columns aside,
+``results.compare``) compared with the rows recorded on main at b4f4ea9, before worlds that draw their members
+(issue 26) were built. A change that moves them changes the paper's scheme.
+
+Regenerate only when that change is the point of a commit (and say so in it)::
+
+    python tests/test_shared_golden.py
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from mapper_pbt import results
+from mapper_pbt.config import load_config
+from mapper_pbt.population.coordinator import Coordinator, LocalHandle
+from mapper_pbt.population.member import Member, member_seed
+from mapper_pbt.results.compare import compare_tables
+
+GOLDEN = Path(__file__).parent / "data" / "golden_shared"
+TABLES = ("episodes", "updates", "selection")
+#: name -> overrides. size 2 of 4 agents (two slots per member per world), size 4 of 4 (one each), and a
+#: weight refresh of 2 rounds (a lag of up to 1).
+CASES = {
+    "n2_of_4": ["population.size=2"],
+    "n4_of_4": ["population.size=4"],
+    "n2_refresh2": ["population.size=2", "population.shared_weight_refresh=2"],
+}
+BASE = ["env.world.time_limit=16", "a2c.n_steps=8", "evolution.interval_episodes=3",
+        "population.worlds_per_worker=2", "population.interaction=shared", "evolution.eta=0.5",
+        'curriculum=[{name: tiny, world: {map: "20_20", num_agents: 4, num_dynamic: 2, goal_range: 5}}]',
+        "run.max_generations=2", "run.seed=11"]
+
+
+def run_case(run_dir: Path, overrides: list[str]) -> dict[str, pd.DataFrame]:
+    config = load_config(None, [*BASE, *overrides])
+    members = {i: Member(i, config, run_dir, "golden", member_seed(config.run.seed, i))
+               for i in range(config.population.size)}
+    handles = {i: LocalHandle(m, f"member-{i}") for i, m in members.items()}
+    coordinator = Coordinator(config, run_dir, "golden", config.run.seed, members=handles)
+    try:
+        summaries = [coordinator.step() for _ in range(2)]
+    finally:
+        for handle in handles.values():
+            handle.shutdown()
+        coordinator.close()
+    assert all(not s["failures"] for s in summaries)
+    return {table: results.read(run_dir, table) for table in TABLES}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_shared_rows_with_at_most_one_member_per_slot_are_the_pinned_rows(tmp_path, case):
+    rows = run_case(tmp_path, CASES[case])
+    for table in TABLES:
+        pinned = pd.read_parquet(GOLDEN / case / f"{table}.parquet")
+        candidate = rows[table][[c for c in pinned.columns if c in rows[table].columns]]
+        assert list(candidate.columns) == list(pinned.columns), f"{case}/{table}: a pinned column is gone"
+        report = compare_tables(pinned, candidate, table)
+        assert report.same, f"{case}: {report.describe()}"
+        assert report.rows == len(pinned) > 0
+
+
+if __name__ == "__main__":
+    import tempfile
+
+    for name, overrides in CASES.items():
+        with tempfile.TemporaryDirectory() as tmp:
+            for table, frame in run_case(Path(tmp), overrides).items():
+                (GOLDEN / name).mkdir(parents=True, exist_ok=True)
+                frame.to_parquet(GOLDEN / name / f"{table}.parquet", index=False)
+                print(name, table, len(frame))
