@@ -470,8 +470,12 @@ class PopulationConfig(_Section):
     interaction: Literal["self", "mixed", "shared"] = Field(
         "self", description="'self': a member controls all learning agents of its worlds; 'mixed': some "
         "agents are driven by snapshots of other members' policies; 'shared' (the paper's population): "
-        "every world holds agents of every member, slot k belonging to member k mod size, all acting "
-        "with their members' current weights and each member learning from its own slots only.")
+        "every world holds agents of several members, all acting with their members' current weights and "
+        "each member learning from its own slots only: with size <= num_agents every world holds every member, "
+        "slot k belonging to member k mod size; with more members than agents the worlds draw their members "
+        "(population/slots.py: each host's worlds deal one slot to each of the num_agents members of its window "
+        "on a seeded ring, redrawn per episode, so every member plays the same number of slots at every step "
+        "and weight traffic grows linearly in size).")
     mixed_share: float = Field(0.5, ge=0.0, lt=1.0, description="'mixed': share of agents driven by others.")
     shared_weight_refresh: int = Field(1, ge=1, le=1000, description="'shared': rounds between refreshes of the "
                                        "other members' weights in a member's worlds. 1 (default): every agent "
@@ -579,12 +583,6 @@ class Config(_Section):
             if self.run.algorithm == "a3c":
                 raise ValueError("population.interaction = 'shared': run.algorithm 'a3c' trains one network; "
                                  "expected interaction 'self'")
-            for index, stage in enumerate(self.curriculum):
-                agents = self.stage_env(index).world.num_agents
-                if pop.size > agents:
-                    raise ValueError(f"population.size = {pop.size}: interaction 'shared' gives every member "
-                                     f"at least one agent slot per world, but curriculum[{index}] "
-                                     f"({stage.name}) has num_agents = {agents}; expected size <= {agents}")
             if pop.num_rollout_workers != 0:
                 raise ValueError(f"population.num_rollout_workers = {pop.num_rollout_workers}: interaction "
                                  "'shared' steps each member's worlds in the member's own process; expected 0")

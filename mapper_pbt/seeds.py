@@ -15,6 +15,8 @@
     controller seed, world seed, episode index ──lra_star_rng──> LRA*'s priority ties and side-steps
     a seed ──action_rng──> a policy's action sampling (PolicyController, shipped policies)
     coordinator seed, generation, member ──explore_rng──> evolution.explore's perturbation of a replaced member
+    run.seed, stage ──ring_rng──> shared with size > agents: the ring of members whose windows are the hosts' sets
+    world seed, episode index ──slot_rng──> which of its host's members takes which slot of a world's episode
 
 Seeds are integers of any size; each derivation masks them to what its generator takes (63 bits for a
 ``SeedSequence`` entry, 48 bits of a world seed, 32 of a controller seed), exactly as the code it replaced, so
@@ -89,6 +91,23 @@ def explore_rng(seed: int, generation: int, member_id: int) -> np.random.Generat
     the coordinator's seed and those two alone, so a resumed run perturbs exactly as the uninterrupted one and
     Algorithm 1's own draws are untouched."""
     return np.random.default_rng([int(seed) & _U63, _EXPLORE_SALT, int(generation), int(member_id)])
+
+
+#: Mixed into the streams of worlds that draw their members (``ring_rng``, ``slot_rng``).
+_DRAW_SALT = 0xD4A3
+
+
+def ring_rng(run_seed: int, stage_index: int) -> np.random.Generator:
+    """The order of the members on the ring of ``population.slots`` (shared, size > agents) in curriculum stage
+    ``stage_index``: a function of ``run.seed`` and the stage alone, so the coordinator and every member derive
+    the same hosts' sets without exchanging them."""
+    return np.random.default_rng([int(run_seed) & _U63, _DRAW_SALT, int(stage_index)])
+
+
+def slot_rng(world_seed: int, episode: int) -> np.random.Generator:
+    """Which member of its host's set takes which slot in episode ``episode`` of a world: a function of the
+    world's seed and the episode index, so a restored world gives its episode in progress the same owners."""
+    return np.random.default_rng([int(world_seed) & _WORLD_BITS, int(episode), _DRAW_SALT])
 
 
 def episode_rng(world_seed: int, episode: int) -> np.random.Generator:

@@ -99,9 +99,8 @@ def test_episode_return_and_own_success_are_the_members_own_slots():
     assert all(row["success_rate"] == 0.5 for row in rows)  # the world's, as in mixed
 
 
-def test_a_config_with_more_members_than_agent_slots_is_an_error():
-    with pytest.raises(ConfigError, match=r"population.size = 5.*num_agents = 4.*size <= 4"):
-        load_config(None, [*TINY, "population.size=5"])
+def test_shared_config_errors_name_the_field():
+    assert load_config(None, [*TINY, "population.size=5"]).population.size == 5  # worlds draw their members
     with pytest.raises(ConfigError, match="num_rollout_workers = 2"):
         load_config(None, [*TINY, "population.num_rollout_workers=2"])
     with pytest.raises(RolloutError, match="no weights yet"):

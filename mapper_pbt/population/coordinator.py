@@ -55,6 +55,7 @@ from ..seeds import coordinator_seeds, explore_rng
 from .alerts import reward_hacking
 from .explore import explore
 from .selection import fitness_values, select
+from .slots import draws_members, host_sets, hosts_of
 
 
 class CoordinatorError(MapperError, RuntimeError):
@@ -185,6 +186,8 @@ class Coordinator:
         self.empty_generations = 0
         self.late: set[int] = set()  # members that did not answer in time in the last generation
         self.shared_attempts: int | None = None  # shared: attempts the last generation took
+        #: shared: the last attempt's rounds, weight installs and bytes moved (weights, pieces), the most lag
+        self.shared_traffic: dict[str, int] = {}
         self.agent_steps = 0  # the population's agent-steps over the run (run.max_agent_steps)
         #: (mean return, mean success) per generation of each member and of the population (-1), for the
         #: reward-hacking alert; in the checkpoint, so a resumed run alerts where the uninterrupted one does.
@@ -353,6 +356,8 @@ class Coordinator:
             "generation": generation, "stage_index": stage_index, "stage": stage.name,
             "reports": reports, "failures": failures, "stopped": stopped, "done": False, "replaced": {},
             "selection_s": 0.0, "copy_s": 0.0, "shared_attempts": self.shared_attempts}
+        if self.config.effective_interaction == "shared":
+            summary["traffic"] = dict(self.shared_traffic)
         if stopped:
             summary["wall_s"] = time.perf_counter() - start
             self.history.append(summary)
@@ -501,12 +506,15 @@ class Coordinator:
         if size != self.config.population.size:
             missing = sorted(set(range(self.config.population.size)) - set(member_ids))
             return {}, {m: "member handle missing: a shared world needs every member" for m in missing}
+        self.shared_traffic = {"rounds": 0, "weight_installs": 0, "weight_bytes": 0, "piece_bytes": 0,
+                               "max_policy_lag": 0}
         _, failures = self._gather(self._call_all("shared_begin", member_ids, generation, stage_index),
                                    self.timeout_s)
         if failures:
             return {}, failures
         interval = self.config.evolution.interval_episodes
         n_steps = None if self.config.a2c.returns == "monte_carlo" else self.config.a2c.n_steps
+        needs, feeds = self._shared_routes(stage_index, member_ids)
         published = {m: self.members[m].publish.remote() for m in member_ids}
         acting = published  # the weights the other members' slots act with (refreshed every R rounds)
         refresh = self.config.population.shared_weight_refresh
@@ -519,11 +527,11 @@ class Coordinator:
                 acting = published
             round_index += 1
             try:
-                pieces = {h: self._submit(h, "shared_sample", size, generation, n_steps,
-                                          *[acting[j] for j in member_ids]) for h in member_ids}
+                pieces = {h: self._submit(h, "shared_sample", len(needs[h][1]), generation, n_steps,
+                                          *[acting[j] for j in needs[h][0]]) for h in member_ids}
                 outs = {m: self._submit(m, "shared_learn", 2, generation, self.elapsed_s,
-                                        *[pieces[h][index] for h in member_ids])
-                        for index, m in enumerate(member_ids)}
+                                        *[pieces[h][index] for h, index in feeds[m]])
+                        for m in member_ids}
             except Exception as error:  # a handle that cannot even submit
                 return {}, {-1: self.runtime.describe(error)}
             published = {m: outs[m][0] for m in member_ids}
@@ -534,6 +542,7 @@ class Coordinator:
             progress, failures = self._gather(progress_refs, self.timeout_s)
             if failures:
                 return {}, failures
+            self._count_traffic(progress.values())
             if self._stop.is_set():
                 stopped = True
                 break
@@ -542,6 +551,30 @@ class Coordinator:
         reports, failures = self._gather(self._call_all("shared_end", member_ids, generation, stopped),
                                          self.timeout_s)
         return reports, failures
+
+    def _shared_routes(self, stage_index: int, member_ids: list[int]) -> tuple[dict, dict]:
+        """Who sends what in a shared round (``population/slots.py``): ``needs[h] = (members whose published
+        weights host h is handed, members of its worlds in the order of its pieces)`` and ``feeds[m] = [(host,
+        piece index), ...]``, the pieces member m learns from, by host. With size <= agents every host is
+        handed every member's weights and holds every member (the scheme as it always was); with more members
+        than slots, host h is handed the A - 1 others of its set."""
+        agents = self.config.stage_env(stage_index).world.num_agents
+        if not draws_members(len(member_ids), agents):
+            needs = {h: (list(member_ids), list(member_ids)) for h in member_ids}
+            feeds = {m: [(h, index) for h in member_ids] for index, m in enumerate(member_ids)}
+            return needs, feeds
+        sets = host_sets(len(member_ids), agents, self.config.run.seed, stage_index)
+        needs = {h: ([j for j in sets[h] if j != h], list(sets[h])) for h in member_ids}
+        return needs, hosts_of(sets)
+
+    def _count_traffic(self, progress: Iterable[Mapping[str, Any]]) -> None:
+        # The generation's weight installs and bytes moved between hosts (the summary's `traffic`).
+        rounds = list(progress)
+        traffic = self.shared_traffic
+        traffic["rounds"] += 1
+        for name in ("weight_installs", "weight_bytes", "piece_bytes"):
+            traffic[name] += int(sum(p.get(name, 0) for p in rounds))
+        traffic["max_policy_lag"] = max([traffic["max_policy_lag"], *(int(p.get("policy_lag", 0)) for p in rounds)])
 
     def _advance_curriculum(self, best_success: float) -> None:
         stage = self.config.curriculum[self.stage_index]

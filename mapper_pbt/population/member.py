@@ -140,6 +140,12 @@ def _copy_batch(batch: RolloutBatch) -> RolloutBatch:
                         collisions=None if batch.collisions is None else np.array(batch.collisions))
 
 
+def _batch_bytes(batch: RolloutBatch) -> int:
+    """The bytes of a batch's arrays (what a piece moves between hosts)."""
+    arrays = [getattr(batch, name) for name in _BATCH_FIELDS] + [batch.collisions]
+    return int(sum(a.nbytes for a in arrays if a is not None))
+
+
 _BATCH_FIELDS = ("images", "vectors", "actions", "rewards", "dones", "active", "bootstrap_images",
                  "bootstrap_vectors", "bootstrap_active")
 
@@ -230,7 +236,8 @@ class Member:
             on_learner = config.population.rollout_device == "learner" or device == "cpu" or self.shared_interaction
             worker = RolloutWorker(config.stage_env(0), config.population.worlds_per_worker, rollout_seed,
                                    config.model, config.a2c, policy=self.learner.policy if on_learner else None,
-                                   mixed_share=mixed, torch_threads=config.run.torch_threads, shared=shared)
+                                   mixed_share=mixed, torch_threads=config.run.torch_threads, shared=shared,
+                                   draw_seed=config.run.seed)
             rollouts = LocalRollouts(worker, shared=on_learner)
             if not on_learner:
                 rollouts.set_weights(self.learner.get_weights())
@@ -390,7 +397,10 @@ class Member:
     def _set_stage(self, stage_index: int) -> None:
         if not 0 <= stage_index < len(self.config.curriculum):
             raise MemberError(f"stage_index = {stage_index!r}: expected 0..{len(self.config.curriculum) - 1}")
-        self.rollouts.set_env(self.config.stage_env(stage_index))
+        if self.shared_interaction:  # the stage also picks the ring of worlds that draw their members
+            self.rollouts.set_env(self.config.stage_env(stage_index), stage_index)
+        else:
+            self.rollouts.set_env(self.config.stage_env(stage_index))
         self.stage_index = stage_index
 
     def _check_can_run(self, generation: int) -> None:
@@ -548,10 +558,11 @@ class Member:
         return row
 
     # ------------------------------------------------------------------ interaction: shared
-    # The coordinator drives a shared generation in rounds (coordinator module doc): every member's
-    # worlds hold every member's agents, so each round is: every member samples its worlds with all
-    # members' published weights (shared_sample, one piece per member), then every member learns from its
-    # pieces of all worlds (shared_learn) and publishes its new weights for the next round.
+    # The coordinator drives a shared generation in rounds (coordinator module doc): a member's worlds hold
+    # the agents of its host set (every member when size <= agents; else the A members of its window on the
+    # ring, population/slots.py), so each round is: every member samples its worlds with its set's
+    # published weights (shared_sample, one piece per member of the set), then every member learns from its
+    # pieces of the worlds of every host whose set holds it (shared_learn) and publishes its new weights.
 
     def publish(self) -> dict[str, Any]:
         """This member's current weights and their version (its update count), for the others' worlds."""
@@ -566,7 +577,13 @@ class Member:
         self._generation = {"generation": generation, "stage": self.config.curriculum[stage_index].name,
                             "stage_index": stage_index, "start": time.perf_counter(), "counted": [],
                             "first": (self.episodes, self.updates, self.env_steps),
-                            "timing": {"sample": 0.0, "update": 0.0, "write": 0.0}}
+                            "timing": {"sample": 0.0, "update": 0.0, "write": 0.0},
+                            "round_traffic": (0, 0), "traffic": {"installs": 0, "bytes": 0, "piece_bytes": 0}}
+        self.rollouts.worker.forget_versions()
+
+    def shared_members(self) -> tuple[int, ...]:
+        """The members whose slots this member's worlds hold (its host set), in the order of its pieces."""
+        return tuple(self.rollouts.worker.shared_members)
 
     def _in_generation(self, generation: int) -> dict[str, Any]:
         state = self._generation
@@ -577,25 +594,40 @@ class Member:
         return state
 
     def shared_sample(self, generation: int, n_steps: int | None, *published: Mapping[str, Any]) -> list[Any]:
-        """One rollout of this member's worlds, every member's slots acting with its ``published``
-        weights; returns one piece ``(batch, episodes, versions)`` per member, in member order."""
+        """One rollout of this member's worlds, every slot acting with its member's ``published`` weights
+        (those of the other members of the host set; this member's own are the learner's); returns one piece
+        ``(batch, episodes, versions, host)`` per member of :meth:`shared_members`, in that order. A weight
+        version already installed this generation is not installed again (``updates.weight_installs``)."""
         state = self._in_generation(generation)
         worker = self.rollouts.worker
         t0 = time.perf_counter()
+        before = dict(worker.traffic)
         for item in published:
             if item["member_id"] != self.member_id:
                 worker.set_member_weights(int(item["member_id"]), item["weights"], int(item["version"]))
+        state["round_traffic"] = (worker.traffic["installs"] - before["installs"],
+                                  worker.traffic["bytes"] - before["bytes"])
         worker.policy_versions[self.member_id] = self.learner.updates
         versions = dict(worker.policy_versions)
-        pieces = [(_copy_batch(batch), rows, versions) for batch, rows in worker.sample_shared(n_steps)]
+        pieces = [(_copy_batch(batch), rows, versions, self.member_id)
+                  for batch, rows in worker.sample_shared(n_steps)]
         state["timing"]["sample"] += time.perf_counter() - t0
         return pieces
 
     def shared_learn(self, generation: int, wall_time_s: float, *pieces: Any) -> tuple[dict[str, Any], dict]:
-        """Learn from this member's pieces of every member's worlds (``pieces``: one per member, each
-        ``(batch, episodes, versions)``); record the rows; return ``(published weights, progress)``."""
+        """Learn from this member's pieces of the worlds of every host whose set holds it (``pieces``: one per
+        such host, by host, each ``(batch, episodes, versions, host)``); record the rows; return ``(published
+        weights, progress)``. The update row carries this round's traffic: the weights this member's own
+        worlds installed (``weight_installs``, ``weight_bytes``) and the bytes of the pieces it got from
+        other hosts (``piece_bytes``)."""
         state = self._in_generation(generation)
         t0 = time.perf_counter()
+        piece_bytes = sum(_batch_bytes(piece[0]) for piece in pieces if piece[3] != self.member_id)
+        installs, weight_bytes = state["round_traffic"]
+        traffic = state["traffic"]
+        traffic["installs"] += installs
+        traffic["bytes"] += weight_bytes
+        traffic["piece_bytes"] += piece_bytes
         batch = concat_batches([piece[0] for piece in pieces])
         lag = max(self.learner.updates - int(piece[2][self.member_id]) for piece in pieces)
         stats = self.learner.update(batch)
@@ -604,21 +636,23 @@ class Member:
         wall = wall_time_s + time.perf_counter() - state["start"]
         rows = []
         interval = self.config.evolution.interval_episodes
-        for _, episodes, _ in pieces:
-            for row in episodes:
+        for piece in pieces:
+            for row in piece[1]:
                 rows.append(self._episode_row(row, generation, state["stage"], wall))
                 if len(state["counted"]) < interval:
                     state["counted"].append((row["return"], row["success_rate"]))
         if rows:
             self.writer.append("episodes", rows)
         update_row = self._update_row(stats, generation, state["stage"], wall)
-        update_row["policy_lag"] = int(lag)
+        update_row.update(policy_lag=int(lag), weight_installs=int(installs), weight_bytes=int(weight_bytes),
+                          piece_bytes=int(piece_bytes))
         self.writer.append("updates", [update_row])
         self.updates += 1
         state["timing"]["update"] += t1 - t0
         state["timing"]["write"] += time.perf_counter() - t1
         return self.publish(), {"member_id": self.member_id, "counted": len(state["counted"]),
-                                "policy_lag": int(lag)}
+                                "policy_lag": int(lag), "weight_installs": int(installs),
+                                "weight_bytes": int(weight_bytes), "piece_bytes": int(piece_bytes)}
 
     def shared_end(self, generation: int, stopped: bool = False) -> dict[str, Any]:
         """Close shared generation ``generation``: flush its rows; the summary of :meth:`run_generation`."""
@@ -632,8 +666,10 @@ class Member:
         state["timing"]["write"] += time.perf_counter() - t0
         self._generation = None
         first_episode, first_update, first_steps = state["first"]
-        return self._summary(generation, state["stage_index"], state["counted"], first_episode, first_update,
-                             first_steps, time.perf_counter() - state["start"], stopped, state["timing"])
+        summary = self._summary(generation, state["stage_index"], state["counted"], first_episode, first_update,
+                                first_steps, time.perf_counter() - state["start"], stopped, state["timing"])
+        summary["traffic"] = dict(state["traffic"])
+        return summary
 
     def shared_abort(self, generation: int) -> int | None:
         """Roll back to the last complete checkpoint (or the initial state) and remove this generation's

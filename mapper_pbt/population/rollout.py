@@ -46,6 +46,7 @@ from ..errors import MapperError
 from ..learning.learner import Policy, RolloutBatch
 from ..seeds import rollout_seeds
 from ..world.batched import BatchedWorld, EpisodeMetrics
+from .slots import draws_members, episode_owners, fixed_owners, host_sets
 
 
 class RolloutError(MapperError, ValueError):
@@ -71,15 +72,22 @@ class _Group:
     """The agent slots one policy drives, as flat indices into the [B*N] agent axis (world-major).
 
     ``member_id`` None: the slots of another member's frozen snapshot (``mixed``), stepped but not
-    recorded. ``slots`` are the slot numbers within one world (the same in every world)."""
+    recorded. ``slots`` are the slot numbers within one world (the same in every world); with ``dealt``
+    (shared worlds that draw their members, ``population/slots.py``) ``slots[b]`` is the member's one slot
+    in world b's episode in progress, re-dealt when that world starts an episode, and ``index`` follows it."""
 
     member_id: int | None
     index: np.ndarray
     slots: np.ndarray
+    dealt: bool = False
 
     @property
     def recorded(self) -> bool:
         return self.member_id is not None
+
+    def slots_in(self, world: int) -> np.ndarray:
+        """The group's slots in world ``world`` (its episode in progress)."""
+        return self.slots[world:world + 1] if self.dealt else self.slots
 
 
 class RolloutWorker:
@@ -88,9 +96,11 @@ class RolloutWorker:
     ``seed`` derives the worlds' seeds and the action-sampling generator. ``policy``: use this Policy
     (e.g. ``learner.policy``, which shares the learner's parameters) instead of building a private copy.
     ``mixed_share`` > 0 turns on mixed interaction (module doc). ``shared = (member_id, size)`` turns on
-    shared interaction: slot k of every world belongs to member ``k mod size``; ``policy`` drives this
-    worker's own member's slots and :meth:`set_member_weights` loads the others'; :meth:`sample_shared`
-    returns one batch per member. ``episodic``: every :meth:`sample` plays one whole episode in every world
+    shared interaction: with size <= agents, slot k of every world belongs to member ``k mod size``; with
+    size > agents, this worker's worlds draw their members (``population/slots.py``: the host set of
+    ``member_id`` on the ring of ``draw_seed`` and the stage ``stage_index``, one slot each per world
+    episode). ``policy`` drives this worker's own member's slots and :meth:`set_member_weights` loads the
+    others'; :meth:`sample_shared` returns one batch per member of :attr:`shared_members`. ``episodic``: every :meth:`sample` plays one whole episode in every world
     (``a2c.returns = 'monte_carlo'``, module doc).
 
     The arrays of the returned batch are this worker's buffers, allocated once per ``n_steps`` and
@@ -101,7 +111,7 @@ class RolloutWorker:
     def __init__(self, env_config: EnvConfig, num_worlds: int, seed: int, model_cfg: ModelConfig,
                  a2c_cfg: A2CConfig, *, policy: Policy | None = None, mixed_share: float = 0.0,
                  torch_threads: int = 1, shared: tuple[int, int] | None = None,
-                 episodic: bool | None = None) -> None:
+                 episodic: bool | None = None, draw_seed: int = 0, stage_index: int = 0) -> None:
         if num_worlds < 1:
             raise RolloutError(f"num_worlds = {num_worlds!r}: expected an integer >= 1")
         if not 0.0 <= mixed_share < 1.0:
@@ -119,6 +129,13 @@ class RolloutWorker:
         self.a2c_cfg = a2c_cfg
         self.mixed_share = float(mixed_share)
         self.shared = shared
+        self.draw_seed = int(draw_seed)
+        self.stage_index = int(stage_index)
+        #: shared: the members whose slots this worker's worlds hold, in the order of :meth:`sample_shared`'s
+        #: batches (every member, or this host's set when the worlds draw their members).
+        self.shared_members: tuple[int, ...] = ()
+        #: weights of other members installed (a new version) and their bytes, over the worker's life.
+        self.traffic = {"installs": 0, "bytes": 0}
         self.episodic = a2c_cfg.returns == "monte_carlo" if episodic is None else bool(episodic)
         # BatchedWorld seeds world b with seed + b; 32 bits keep every seed below its 48-bit mask.
         self.world_seed, act_seed = rollout_seeds(seed)
@@ -148,14 +165,25 @@ class RolloutWorker:
             # Continue the episode counters, so a rebuilt world never replays an episode it already ran.
             self.world.episode_index[:] = episode_index
         agents = self.world.num_agents
+        self.dealt = False
         if self.shared is not None:
             member_id, size = self.shared
-            if size > agents:
-                raise RolloutError(f"shared population of {size}: a world of {agents} agents cannot give every "
-                                   "member a slot; expected size <= num_agents")
-            owner = np.arange(agents) % size
-            self.groups = [self._group(m, np.flatnonzero(owner == m)) for m in range(size)]
-            own_slots = self.groups[member_id].slots
+            if draws_members(size, agents):
+                # One slot per member of the host set in every world; which one is dealt per episode (_deal).
+                self.dealt = True
+                self.shared_members = host_sets(size, agents, self.draw_seed, self.stage_index)[member_id]
+                self.groups = [_Group(m, np.arange(self.num_worlds, dtype=np.int64) * agents,
+                                      np.zeros(self.num_worlds, dtype=np.int64), dealt=True)
+                               for m in self.shared_members]
+                own_slots = np.zeros(1, dtype=np.int64)  # one slot per world, wherever it was dealt
+                keep = set(self.shared_members)
+                self.policies = {m: p for m, p in self.policies.items() if m in keep}
+                self.policy_versions = {m: v for m, v in self.policy_versions.items() if m in keep}
+            else:
+                owner = fixed_owners(size, agents)
+                self.shared_members = tuple(range(size))
+                self.groups = [self._group(m, np.flatnonzero(owner == m)) for m in range(size)]
+                own_slots = self.groups[member_id].slots
         else:
             others = opponent_count(agents, self.mixed_share)
             own_slots = np.arange(agents - others)
@@ -178,9 +206,26 @@ class RolloutWorker:
         index = (np.arange(self.num_worlds)[:, None] * agents + slots[None, :]).reshape(-1)
         return _Group(member_id, index.astype(np.int64), slots.astype(np.int64))
 
-    def set_env(self, env_config: EnvConfig) -> None:
-        """Switch to another environment (a curriculum stage): new worlds, episode counters continue."""
+    def set_env(self, env_config: EnvConfig, stage_index: int | None = None) -> None:
+        """Switch to another environment (a curriculum stage ``stage_index``, which also picks the ring of
+        worlds that draw their members): new worlds, episode counters continue."""
+        if stage_index is not None:
+            self.stage_index = int(stage_index)
         self._build(env_config, episode_index=self.world.episode_index.copy())
+
+    def _deal(self, worlds: Any = None) -> None:
+        """Worlds that draw their members: give the members of the host set their slots of the episode each
+        of ``worlds`` (default: all) is starting (``slots.episode_owners``)."""
+        if not self.dealt:
+            return
+        agents = self.world.num_agents
+        position = {m: j for j, m in enumerate(self.shared_members)}
+        for b in range(self.num_worlds) if worlds is None else worlds:
+            owners = episode_owners(self.shared_members, self.world.seeds[b], int(self.world.episode_index[b]))
+            for slot, member_id in enumerate(owners.tolist()):
+                group = self.groups[position[member_id]]
+                group.slots[b] = slot
+                group.index[b] = b * agents + slot
 
     def set_weights(self, weights: Mapping[str, np.ndarray]) -> None:
         """Load the member's latest weights into the inference policy."""
@@ -199,11 +244,24 @@ class RolloutWorker:
             raise RolloutError("set_member_weights: this worker is not shared (interaction 'shared')")
         if not 0 <= member_id < self.shared[1]:
             raise RolloutError(f"member_id = {member_id}: expected 0..{self.shared[1] - 1}")
+        if member_id not in self.shared_members:
+            raise RolloutError(f"member_id = {member_id}: not in this host's set {list(self.shared_members)} "
+                               "(its worlds hold no slot of it)")
         if member_id != self.shared[0]:
             if member_id not in self.policies:
                 self.policies[member_id] = self._new_policy()
-            self.policies[member_id].set_weights(_writable(weights))
+            if self.policy_versions.get(member_id) != int(version) or int(version) < 0:
+                # A version already installed in this generation is these very weights (forget_versions).
+                self.policies[member_id].set_weights(_writable(weights))
+                self.traffic["installs"] += 1
+                self.traffic["bytes"] += int(sum(getattr(v, "nbytes", 0) for v in weights.values()))
         self.policy_versions[member_id] = int(version)
+
+    def forget_versions(self) -> None:
+        """Shared: the other members' installed versions are not to be trusted any more (a new generation:
+        a selection copy gives a member other weights under the same update count)."""
+        own = self.shared[0] if self.shared is not None else None
+        self.policy_versions = {m: v for m, v in self.policy_versions.items() if m == own}
 
     def _new_policy(self) -> Policy:
         return Policy(self.model_cfg, self.policy.image_shape, channels_last=self.a2c_cfg.channels_last,
@@ -265,12 +323,14 @@ class RolloutWorker:
             # One whole episode in every world: all start together; a world that ended waits (its slots
             # inactive) until the slowest ends. The worker built its worlds without auto-reset.
             world.reset()
+            self._deal()
             self._started = True
             length = int(world.time_limit.max())
         else:
             length = int(n_steps)
             if not self._started:
                 world.reset()
+                self._deal()
                 self._started = True
         recorded = [g for g in self.groups if g.recorded]
         batches = [self._buffer(g.member_id, length, g.index.size) for g in recorded]
@@ -325,6 +385,8 @@ class RolloutWorker:
                     rows.append(self.episode_row(m, group))
                 if episodic:
                     ended[m.world] = True
+            if self.dealt and metrics and not episodic:
+                self._deal([m.world for m in metrics])  # auto-reset worlds started their next episode
             t4 = clock()
             copy += t4 - t3
             env += t3 - t2
@@ -359,7 +421,7 @@ class RolloutWorker:
         """One finished episode as a dict named like the ``episodes`` table (member, generation and
         counters are the member's to add). ``return`` is the mean over the group's (by default this
         member's own) agents; success and collisions are the world's."""
-        slots = group.slots if group is not None else np.arange(self.own_per_world)
+        slots = group.slots_in(metrics.world) if group is not None else np.arange(self.own_per_world)
         own = metrics.returns[slots]
         extra = metrics.extra_time_ratio
         return {
@@ -404,6 +466,7 @@ class RolloutWorker:
         if world is not None and bool(state.get("started", True)):
             try:
                 self.world.set_state(world)
+                self._deal()
                 self._started = True
             except ValueError:  # another world configuration now (a resume with other settings)
                 self.world.episode_index[:] = episode_index
@@ -457,8 +520,8 @@ class LocalRollouts:
     def set_opponent_weights(self, weights: Mapping[str, np.ndarray]) -> None:
         self.worker.set_opponent_weights(weights)
 
-    def set_env(self, env_config: EnvConfig) -> None:
-        self.worker.set_env(env_config)
+    def set_env(self, env_config: EnvConfig, stage_index: int | None = None) -> None:
+        self.worker.set_env(env_config, stage_index)
 
     def state(self) -> list[dict[str, Any]]:
         return [self.worker.get_state()]

@@ -190,6 +190,11 @@ UPDATES = TableSpec("updates", (
     _o("wall_time_s", "float64"),
     _o("policy_lag", "int64", "shared: the most updates any member's acting weights were behind its learner "
        "when these samples were taken (0 = every agent acted with its member's latest weights)"),
+    _o("weight_installs", "int64", "shared: other members' weights (a version new to this generation) that this "
+       "member's own worlds installed for this round (its host set's: A - 1 when the worlds draw their members)"),
+    _o("weight_bytes", "int64", "shared: the bytes of those weights"),
+    _o("piece_bytes", "int64", "shared: the bytes of the rollout pieces this update took from other members' "
+       "worlds (batches through the object store)"),
 ), partition="generation", sort_keys=("generation", "member_id", "update"))
 
 SELECTION = TableSpec("selection", (
