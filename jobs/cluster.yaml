@@ -1,6 +1,6 @@
-# jobs/curriculum.yaml (the full paper setting) on a Ray cluster: the only differences are the population
-# size and the rollout workers per member (tests/test_jobs.py checks that nothing else differs).
-# Needs 64 x (1 + 2) = 192 CPUs; see infra/README.md.
+# jobs/curriculum.yaml (the full paper setting) on a Ray cluster: the only difference is the population
+# size (tests/test_jobs.py checks that nothing else differs).
+# Needs 64 CPUs (one per member, its worlds in its own process); see infra/README.md.
 #   ray job submit ... -- mapper-pbt train jobs/cluster.yaml --run-id <id>
 
 curriculum:
@@ -21,7 +21,8 @@ curriculum:
     generations: 400          # the last stage: twice stage 1's budget
 
 population:
-  # interaction: the default, 'self' (the paper presets set 'shared'): 64 members cannot share worlds of 4
-  # (stage 1) or 20 (stage 2) agents
+  interaction: shared         # the paper's population, as jobs/curriculum.yaml: with 64 members and worlds of 4
+                              # (stage 1) or 20 (stage 2) agents the worlds draw their members (each host's
+                              # worlds hold the 4 or 20 members of its window on a seeded ring, one slot each,
+                              # dealt per episode: population/slots.py), so weight traffic grows linearly
   size: 64                    # the cluster population: 16x the laptop's 4, more diversity for selection
-  num_rollout_workers: 2      # 2 rollout actors per member step 8 worlds while the member learns

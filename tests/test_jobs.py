@@ -158,13 +158,9 @@ def test_curriculum_runs_stage1_then_stage2_and_moves_on() -> None:
 def test_cluster_is_the_curriculum_with_a_larger_population() -> None:
     cluster, curriculum = load("cluster"), load("curriculum")
     assert cluster.population.size == 64
-    assert cluster.population.num_rollout_workers > curriculum.population.num_rollout_workers
-    assert {key.split(".")[0] for key in differences(cluster, curriculum)} == {"population"}
-    # 64 members cannot share worlds of 4 or 20 agents: the cluster population plays in its own worlds.
-    assert cluster.population.interaction == "self"
-    assert differences(cluster, curriculum) <= {"population.size", "population.num_rollout_workers",
-                                                "population.worlds_per_worker", "population.worker_cpus",
-                                                "population.interaction"}
+    # The paper's scheme at 64 members: worlds of 4 or 20 agents draw their members (population/slots.py).
+    assert cluster.population.interaction == curriculum.population.interaction == "shared"
+    assert set(differences(cluster, curriculum)) == {"population.size"}
 
 
 @pytest.mark.parametrize(

@@ -100,7 +100,8 @@ class RolloutWorker:
     size > agents, this worker's worlds draw their members (``population/slots.py``: the host set of
     ``member_id`` on the ring of ``draw_seed`` and the stage ``stage_index``, one slot each per world
     episode). ``policy`` drives this worker's own member's slots and :meth:`set_member_weights` loads the
-    others'; :meth:`sample_shared` returns one batch per member of :attr:`shared_members`. ``episodic``: every :meth:`sample` plays one whole episode in every world
+    others'; :meth:`sample_shared` returns one batch per member of :attr:`shared_members`.
+    ``episodic``: every :meth:`sample` plays one whole episode in every world
     (``a2c.returns = 'monte_carlo'``, module doc).
 
     The arrays of the returned batch are this worker's buffers, allocated once per ``n_steps`` and

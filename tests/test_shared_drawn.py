@@ -1,0 +1,144 @@
+"""interaction 'shared' with more members than agent slots: worlds that draw their members
+(population/slots.py). In one process over LocalHandles, against spies at the worlds and the learners: each
+member learns from exactly its dealt slots of the worlds of the hosts whose set holds it, plays the same number
+of slots at every step, never twice in a world, with every agent acting on its member's latest weights, and the
+weight traffic of a round is N x (A - 1) installs."""
+
+import numpy as np
+
+from mapper_pbt import results
+from mapper_pbt.config import load_config
+from mapper_pbt.population.coordinator import Coordinator, LocalHandle
+from mapper_pbt.population.member import Member, member_seed
+from mapper_pbt.population.slots import episode_owners, host_sets
+
+AGENTS, WORLDS = 4, 2
+TINY = ["env.world.time_limit=12", "a2c.n_steps=8", "evolution.interval_episodes=2",
+        f"population.worlds_per_worker={WORLDS}", "population.interaction=shared", "evolution.eta=0.5",
+        f'curriculum=[{{name: tiny, world: {{map: "20_20", num_agents: {AGENTS}, num_dynamic: 2, goal_range: 5}}}}]',
+        "run.max_generations=2", "run.seed=5"]
+
+
+def drawn_run(tmp_path, size, *overrides):
+    config = load_config(None, [*TINY, f"population.size={size}", *overrides])
+    members = {i: Member(i, config, tmp_path, "run", member_seed(config.run.seed, i)) for i in range(size)}
+    seen = {i: [] for i in members}  # per host: (images before the step, actions, owners of every slot)
+    learned = {i: [] for i in members}
+    ended = {i: [] for i in members}  # per member: the return of its own slot of every world episode it played
+    for host, member in members.items():
+        worker = member.rollouts.worker
+        world = worker.world
+        step = world.step
+        pop = world.pop_finished
+
+        def recording_pop(pop=pop, worker=worker):
+            finished = pop()
+            for m in finished:
+                owners = episode_owners(worker.shared_members, m.seed, m.episode)  # the ended episode's deal
+                for slot, member_id in enumerate(owners.tolist()):
+                    ended[member_id].append(float(m.returns[slot]))
+            return finished
+
+        world.pop_finished = recording_pop
+
+        def recording_step(actions, world=world, step=step, host=host, worker=worker):
+            owners = np.stack([episode_owners(worker.shared_members, world.seeds[b], int(world.episode_index[b]))
+                               for b in range(world.num_worlds)])
+            seen[host].append((world.images.copy(), np.array(actions).copy(), owners))
+            return step(actions)
+
+        world.step = recording_step
+        update = member.learner.update
+
+        def recording_update(batch, update=update, member_id=host):
+            learned[member_id].append(batch)
+            return update(batch)
+
+        member.learner.update = recording_update
+    handles = {i: LocalHandle(m, f"member-{i}") for i, m in members.items()}
+    coordinator = Coordinator(config, tmp_path, "run", config.run.seed, members=handles)
+    summaries = [coordinator.step() for _ in range(2)]
+    for handle in handles.values():
+        handle.shutdown()
+    return config, members, seen, learned, summaries, ended
+
+
+def test_each_member_learns_from_exactly_its_dealt_slots_of_its_hosts_worlds(tmp_path):
+    size = 6
+    config, members, seen, learned, summaries, _ = drawn_run(tmp_path, size)
+    assert all(not s["failures"] for s in summaries) and summaries[-1]["done"]
+    sets = host_sets(size, AGENTS, config.run.seed, 0)
+    horizon = config.a2c.n_steps
+    rounds = len(learned[0])
+    assert all(len(learned[m]) == rounds for m in members)
+    assert all(len(seen[h]) == rounds * horizon for h in members)
+    for host in members:
+        assert members[host].rollouts.worker.shared_members == sets[host]
+        for _, _, owners in seen[host]:
+            # Every world holds each member of the host set exactly once, nobody else.
+            assert all(sorted(row) == sorted(sets[host]) for row in owners.tolist())
+    for member_id in members:
+        hosts = [h for h in members if member_id in sets[h]]
+        assert len(hosts) == AGENTS
+        for r, batch in enumerate(learned[member_id]):
+            assert batch.batch_size == AGENTS * WORLDS  # one slot per world of each of its A hosts
+            for t in range(horizon):
+                images, actions = [], []
+                for h in hosts:
+                    frame, acts, owners = seen[h][r * horizon + t]
+                    flat = [b * AGENTS + int(np.flatnonzero(owners[b] == member_id)[0]) for b in range(WORLDS)]
+                    images.append(frame[flat])
+                    actions.append(acts[flat])
+                np.testing.assert_array_equal(batch.images[t], np.concatenate(images))
+                np.testing.assert_array_equal(batch.actions[t], np.concatenate(actions))
+    updates = results.read(tmp_path, "updates")
+    assert (updates.policy_lag == 0).all()  # every agent acted with its member's latest weights
+    # Linear traffic: each host installs the A - 1 other members of its set once per round.
+    assert (updates.weight_installs == AGENTS - 1).all()
+    weights = sum(v.nbytes for v in members[0].get_weights().values())
+    assert (updates.weight_bytes == (AGENTS - 1) * weights).all()
+    assert (updates.piece_bytes > 0).all()
+    for summary in summaries:
+        traffic = summary["traffic"]
+        assert traffic["weight_installs"] == traffic["rounds"] * size * (AGENTS - 1)
+        assert traffic["max_policy_lag"] == 0
+
+
+def test_episode_rows_are_the_returns_of_the_members_own_dealt_slots(tmp_path):
+    size = 5
+    config, members, seen, learned, summaries, ended = drawn_run(tmp_path, size)
+    episodes = results.read(tmp_path, "episodes")
+    # A world episode yields one row for each member of its host's set: A rows per world episode.
+    assert len(episodes) == sum(len(v) for v in ended.values()) and len(episodes) % AGENTS == 0
+    for member_id in range(size):
+        own = episodes[episodes.member_id == member_id]
+        assert len(own) >= config.evolution.interval_episodes
+        # The row's return is the return of the slot the member was dealt in that world episode (one agent).
+        np.testing.assert_allclose(sorted(own["return"]), sorted(ended[member_id]))
+    # R_i is the sum of the member's own first K episode returns.
+    selection = results.read(tmp_path, "selection").set_index(["generation", "member_id"])
+    for (generation, member_id), row in selection.iterrows():
+        own = episodes[(episodes.generation == generation) & (episodes.member_id == member_id)].sort_values("episode")
+        assert np.isclose(row.accumulated_return, own["return"].head(config.evolution.interval_episodes).sum())
+
+
+def test_every_member_plays_the_same_agent_steps_and_a_refresh_of_two_bounds_the_lag(tmp_path):
+    size = 7
+    _, members, _, _, summaries, _ = drawn_run(tmp_path, size, "population.shared_weight_refresh=2")
+    assert all(not s["failures"] for s in summaries)
+    for summary in summaries:
+        steps = {m: r["env_steps"] for m, r in summary["reports"].items()}
+        assert len(set(steps.values())) == 1  # balanced: A x W slots each at every step
+    updates = results.read(tmp_path, "updates")
+    assert updates.policy_lag.max() == 1 and updates.policy_lag.min() == 0
+    # A refresh every 2 rounds installs new weights every other round only.
+    assert set(updates.weight_installs) == {0, AGENTS - 1}
+
+
+def test_a_drawn_shared_run_is_seeded(tmp_path):
+    drawn_run(tmp_path / "a", 6)
+    drawn_run(tmp_path / "b", 6)
+    from mapper_pbt.results.compare import compare_runs
+
+    report = compare_runs(tmp_path / "a", tmp_path / "b", ("episodes", "updates", "selection"))
+    assert report.same, report.describe()
