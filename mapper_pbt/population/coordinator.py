@@ -55,7 +55,7 @@ from ..seeds import coordinator_seeds, explore_rng
 from .alerts import reward_hacking
 from .explore import explore
 from .selection import fitness_values, select
-from .slots import draws_members, host_sets, hosts_of
+from .slots import routes
 
 
 class CoordinatorError(MapperError, RuntimeError):
@@ -514,7 +514,8 @@ class Coordinator:
             return {}, failures
         interval = self.config.evolution.interval_episodes
         n_steps = None if self.config.a2c.returns == "monte_carlo" else self.config.a2c.n_steps
-        needs, feeds = self._shared_routes(stage_index, member_ids)
+        needs, feeds = routes(size, self.config.stage_env(stage_index).world.num_agents, self.config.run.seed,
+                              stage_index)  # population/slots.py
         published = {m: self.members[m].publish.remote() for m in member_ids}
         acting = published  # the weights the other members' slots act with (refreshed every R rounds)
         refresh = self.config.population.shared_weight_refresh
@@ -551,21 +552,6 @@ class Coordinator:
         reports, failures = self._gather(self._call_all("shared_end", member_ids, generation, stopped),
                                          self.timeout_s)
         return reports, failures
-
-    def _shared_routes(self, stage_index: int, member_ids: list[int]) -> tuple[dict, dict]:
-        """Who sends what in a shared round (``population/slots.py``): ``needs[h] = (members whose published
-        weights host h is handed, members of its worlds in the order of its pieces)`` and ``feeds[m] = [(host,
-        piece index), ...]``, the pieces member m learns from, by host. With size <= agents every host is
-        handed every member's weights and holds every member (the scheme as it always was); with more members
-        than slots, host h is handed the A - 1 others of its set."""
-        agents = self.config.stage_env(stage_index).world.num_agents
-        if not draws_members(len(member_ids), agents):
-            needs = {h: (list(member_ids), list(member_ids)) for h in member_ids}
-            feeds = {m: [(h, index) for h in member_ids] for index, m in enumerate(member_ids)}
-            return needs, feeds
-        sets = host_sets(len(member_ids), agents, self.config.run.seed, stage_index)
-        needs = {h: ([j for j in sets[h] if j != h], list(sets[h])) for h in member_ids}
-        return needs, hosts_of(sets)
 
     def _count_traffic(self, progress: Iterable[Mapping[str, Any]]) -> None:
         # The generation's weight installs and bytes moved between hosts (the summary's `traffic`).

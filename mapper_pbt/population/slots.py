@@ -64,3 +64,17 @@ def hosts_of(sets: list[tuple[int, ...]]) -> dict[int, list[tuple[int, int]]]:
 def episode_owners(members: tuple[int, ...], world_seed: int, episode: int) -> np.ndarray:
     """The owner of each slot of one world episode: the host's set dealt in an order drawn for that episode."""
     return np.asarray(members, dtype=np.int64)[slot_rng(world_seed, episode).permutation(len(members))]
+
+
+def routes(size: int, agents: int, run_seed: int, stage_index: int) -> tuple[dict, dict]:
+    """Who sends what in a shared round: ``needs[h] = (members whose published weights host h is handed,
+    members of its worlds in the order of its pieces)`` and ``feeds[m] = [(host, piece index), ...]``, the
+    pieces member m learns from, by host. With size <= agents every host is handed every member's weights
+    (its own included, as it always was) and holds every member; with more members than slots, host h is
+    handed the A - 1 others of its set."""
+    members = list(range(int(size)))
+    if not draws_members(size, agents):
+        return ({h: (members, members) for h in members},
+                {m: [(h, m) for h in members] for m in members})
+    sets = host_sets(size, agents, run_seed, stage_index)
+    return {h: ([j for j in sets[h] if j != h], list(sets[h])) for h in members}, hosts_of(sets)

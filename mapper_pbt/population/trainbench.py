@@ -34,6 +34,7 @@ from ..learning.learner import A2CLearner, Policy, RolloutBatch
 from ..results import tables as results
 from .member import Member
 from .rollout import opponent_count
+from .slots import draws_members, routes
 
 
 def _synthetic_batch(config: Config, horizon: int, batch: int, rng: np.random.Generator) -> RolloutBatch:
@@ -69,8 +70,10 @@ def network_bound(config: Config, seconds: float, seed: int = 0) -> dict[str, An
     agents = stage.world.num_agents
     pop = config.population
     if config.effective_interaction == "shared":
-        # A member's batch: its own slots of every member's worlds (slot k belongs to member k mod N).
-        own = len([k for k in range(agents) if k % pop.size == 0]) * pop.size
+        # A member's batch: its own slots of every member's worlds (slot k belongs to member k mod N), or,
+        # when the worlds draw their members, one slot of every world of each of the A hosts that hold it.
+        own = (agents if draws_members(pop.size, agents)
+               else len([k for k in range(agents) if k % pop.size == 0]) * pop.size)
     else:
         own = agents - (opponent_count(agents, config.effective_mixed_share) if config.effective_mixed_share else 0)
     batch = pop.worlds_per_worker * own
@@ -104,11 +107,13 @@ def end_to_end_shared(config: Config, seconds: float, seed: int = 0) -> dict[str
         for member in members:
             member.shared_begin(0, 0)
         published = [member.publish() for member in members]
+        needs, feeds = routes(size, config.stage_env(0).world.num_agents, config.run.seed, 0)
 
         def one_round() -> int:
             nonlocal published
-            pieces = [member.shared_sample(0, n_steps, *published) for member in members]
-            outs = [member.shared_learn(0, 0.0, *[pieces[h][i] for h in range(size)])
+            pieces = [member.shared_sample(0, n_steps, *[published[j] for j in needs[h][0]])
+                      for h, member in enumerate(members)]
+            outs = [member.shared_learn(0, 0.0, *[pieces[h][index] for h, index in feeds[i]])
                     for i, member in enumerate(members)]
             published = [out[0] for out in outs]
             return sum(piece[0].horizon * piece[0].batch_size for host in pieces for piece in host)
