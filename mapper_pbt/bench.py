@@ -330,6 +330,13 @@ def main_eval(args: Any) -> int:
     return 0
 
 
+def main_population(args: Any) -> int:
+    """``mapper-pbt bench population``: a generation's cost as the population grows (population/popbench)."""
+    from .population.popbench import main as run
+
+    return run(args)
+
+
 def main_train(args: Any) -> int:
     """``mapper-pbt bench train``: the network bound against end-to-end A2C agent-steps/s (trainbench)."""
     from .population.trainbench import main_train as run

@@ -58,7 +58,8 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="benchmarks: env (world stepping), train (learner bound vs end to end), "
-                       "eval (a policy's evaluation episodes) or render (the replay page in headless Chromium)")
+                       "population (a generation's cost as N grows), eval (a policy's evaluation episodes) "
+                       "or render (the replay page in headless Chromium)")
     bsub = p.add_subparsers(dest="bench", required=True)
     e = bsub.add_parser("env", help="time world stepping with random actions")
     e.add_argument("--map", default="32_32")
@@ -83,6 +84,17 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     t.add_argument("--seconds", type=float, default=20.0)
     t.add_argument("--json", action="store_true")
+    o = bsub.add_parser("population", help="what a generation of the paper's scheme (shared) costs as the "
+                        "population grows: time per phase, bytes moved, memory per member, agent-steps/s per core")
+    o.add_argument("--sizes", default="4,8,16,32", help="population sizes, comma-separated (default 4,8,16,32)")
+    o.add_argument("--generations", type=int, default=3, help="generations per size, the first a warm-up "
+                   "(default 3)")
+    o.add_argument("--config", default=None, help="config YAML under the bench's small worlds (default: none)")
+    o.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    o.add_argument("--address", default=None, help="a Ray cluster (GCS host:port); default: an embedded Ray")
+    o.add_argument("--local", action="store_true", help="every member in this one process (LocalHandles, no "
+                   "Ray): the algorithm's cost without a process per member")
+    o.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     v = bsub.add_parser("eval", help="a learned policy's evaluation episodes: the evaluation controller against "
                         "an earlier path (--before), alternated")
     v.add_argument("--method", default="mapper", help="a shipped policy name, policy directory, run directory "

@@ -346,6 +346,7 @@ class Coordinator:
             for member_id in member_ids:
                 if member_id not in futures:
                     failures[member_id] = "could not submit run_generation"
+        train_s = time.perf_counter() - start
         stopped = self._stop.is_set() or any(r.get("stopped") for r in reports.values())
         returns = {i: r["accumulated_return"] for i, r in reports.items()
                    if not r.get("stopped") and math.isfinite(r["accumulated_return"])}
@@ -427,11 +428,14 @@ class Coordinator:
             rows.append(row)
         self.writer.append("selection", rows)  # last: completed_generations relies on it
         self.writer.flush()
+        rows_s = time.perf_counter() - t0 - copy_s
 
         # Checkpoint: the members that reported, after selection, then the coordinator.
+        t0 = time.perf_counter()
         saved, save_failures = self._gather(self._call_all("save_checkpoint", sorted(reports), generation),
                                             self.timeout_s)
         summary["checkpoint_failures"] = save_failures
+        checkpoint_s = time.perf_counter() - t0
 
         best_success = max(reports[i]["mean_success"] for i in returns)
         mean_success = float(np.mean([reports[i]["mean_success"] for i in returns]))
@@ -445,12 +449,21 @@ class Coordinator:
         population_alert = next((a for a in alerts if a.member_id < 0), None)
         if population_alert is not None and self.config.run.stop_on_alert and not self.done:
             self.done, self.done_reason = True, f"run.stop_on_alert: {population_alert.message}"
+        t0 = time.perf_counter()
+        compact_s = 0.0
         if saved:
             checkpoint.save_coordinator(self.run_dir, generation, self.state())
             checkpoint.mark_complete(self.run_dir, generation, sorted(saved))
             checkpoint.prune(self.run_dir, keep=2)
+            checkpoint_s += time.perf_counter() - t0
             if self.config.run.compact_results:  # complete: nobody adds rows to it any more
+                t1 = time.perf_counter()
                 compact(self.run_dir, generation)
+                compact_s = time.perf_counter() - t1
+        # Where the generation's time went (bench population): training (the members' generation, or the
+        # shared rounds), selection, weight copies, the selection rows, checkpoints, compaction.
+        summary["phases_s"] = {"train": train_s, "selection": selection_s, "copy": copy_s, "rows": rows_s,
+                               "checkpoint": checkpoint_s, "compact": compact_s}
         summary.update(
             wall_s=wall_s, best_success=best_success, mean_success=mean_success,
             mean_return=float(np.mean([reports[i]["mean_return"] for i in returns])),

@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import sys
 import threading
 import time
@@ -93,6 +94,9 @@ def _numpy_to_tensors(tree: Any) -> Any:
     if isinstance(tree, list | tuple):
         return type(tree)(_numpy_to_tensors(value) for value in tree)
     return tree
+
+
+_PAGE_BYTES = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
 
 
 class MemberError(MapperError, ValueError):
@@ -679,6 +683,14 @@ class Member:
         self._remove_own_rows(generation)
         checkpoint.trained_path(self.run_dir, generation, self.member_id).unlink(missing_ok=True)
         return self._roll_back()
+
+    def resident_bytes(self) -> int:
+        """This process's resident memory (Linux ``/proc/self/statm``; 0 elsewhere), for bench population."""
+        try:
+            with open("/proc/self/statm") as handle:
+                return int(handle.read().split()[1]) * _PAGE_BYTES
+        except (OSError, ValueError, IndexError):
+            return 0
 
     def close(self) -> None:
         """Flush pending rows and release the rollout workers."""
