@@ -5,6 +5,7 @@ of slots at every step, never twice in a world, with every agent acting on its m
 weight traffic of a round is N x (A - 1) installs."""
 
 import numpy as np
+import pytest
 
 from mapper_pbt import results
 from mapper_pbt.config import load_config
@@ -142,3 +143,83 @@ def test_a_drawn_shared_run_is_seeded(tmp_path):
 
     report = compare_runs(tmp_path / "a", tmp_path / "b", ("episodes", "updates", "selection"))
     assert report.same, report.describe()
+
+
+def test_bench_population_measures_each_size_with_linear_weight_traffic(tmp_path):
+    from mapper_pbt.population.popbench import bench_config, line, measure
+
+    results_by_size = {}
+    for size in (4, 6):
+        config = bench_config(None, ["evolution.interval_episodes=2", "env.world.time_limit=12", "a2c.n_steps=8"],
+                              size, generations=1, cores=2.0)
+        results_by_size[size] = measure(config, local=True)
+    four, six = results_by_size[4], results_by_size[6]
+    assert not four["draws_members"] and six["draws_members"]
+    for size, result in results_by_size.items():
+        assert result["installs_per_round"] == size * (AGENTS - 1)  # linear in N either way at N >= A
+        parts = ("rollout_s", "learn_s", "writing_s", "selection_s", "copy_s", "checkpoint_s")
+        assert sum(result[p] for p in parts) <= result["wall_s"] * 1.001 and result["agent_steps_per_s"] > 0
+        assert result["resident_mb_per_member"] > 0 and result["max_policy_lag"] == 0
+        assert f"N {size:3d}" in line(result)
+    # Every member plays A x W slots at every step: the population's agent-steps per round grow with N.
+    per_round = {n: r["agent_steps"] / r["rounds"] for n, r in results_by_size.items()}
+    assert per_round[6] / per_round[4] == 6 / 4
+
+
+@pytest.mark.ray
+def test_a_drawn_population_on_real_ray_survives_a_killed_member(tmp_path):
+    """Six members over worlds of four agents as Ray actors: two generations, member 2 killed in the second
+    (Ray restarts it, the shared generation rolls back and runs again), every value as the in-process run's."""
+    import os
+
+    import ray
+
+    from mapper_pbt.population import remote
+    from tests.runs import assert_same_rows
+
+    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    os.environ.pop("RAY_ADDRESS", None)
+    config = load_config(None, [*TINY, "population.size=6", "population.member_cpus=0.3"])
+    control = tmp_path / "control"
+    drawn_run(control, 6)
+    started = remote.connect(None, num_cpus=2)
+    try:
+        run_dir = tmp_path / "ray"
+        job = remote.launch(config, run_dir, run_dir.name)
+        try:
+            first = job.step()
+            pid = ray.get(job.members[2].pid.remote())
+
+            def kill_soon():
+                import signal
+                import time
+
+                time.sleep(1.0)
+                os.kill(pid, signal.SIGKILL)
+
+            import threading
+
+            threading.Thread(target=kill_soon, daemon=True).start()
+            second = job.step()
+        finally:
+            job.close()
+    finally:
+        if started:
+            remote.disconnect()
+    assert not first["failures"] and not second["failures"]
+    assert first["traffic"]["weight_installs"] == first["traffic"]["rounds"] * 6 * (AGENTS - 1)
+    assert_same_rows(control, run_dir, ("episodes", "updates", "selection"))
+
+
+def test_check_accepts_the_readme_population_of_8_and_the_cluster_preset_of_64(capsys):
+    from pathlib import Path
+
+    from mapper_pbt.cli import main
+
+    root = Path(__file__).resolve().parents[1]
+    assert main(["check", str(root / "jobs" / "stage1.yaml"), "--set", "population.size=8"]) == 0
+    assert main(["check", str(root / "jobs" / "cluster.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\nok: ") + out.startswith("ok: ") == 2
+    cluster = load_config(root / "jobs" / "cluster.yaml")
+    assert cluster.population.size == 64 and cluster.effective_interaction == "shared"
