@@ -4,6 +4,8 @@ member learns from exactly its dealt slots of the worlds of the hosts whose set 
 of slots at every step, never twice in a world, with every agent acting on its member's latest weights, and the
 weight traffic of a round is N x (A - 1) installs."""
 
+from functools import partial
+
 import numpy as np
 import pytest
 
@@ -166,6 +168,17 @@ def test_bench_population_measures_each_size_with_linear_weight_traffic(tmp_path
     assert per_round[6] / per_round[4] == 6 / 4
 
 
+def kill_once(pid_file, coordinator, generation, futures):
+    """after_dispatch hook (in the coordinator's process): SIGKILL the pid in ``pid_file`` once, when there."""
+    import os
+    import signal
+
+    if generation == 1 and pid_file.is_file():
+        pid = int(pid_file.read_text())
+        pid_file.unlink()
+        os.kill(pid, signal.SIGKILL)
+
+
 @pytest.mark.ray
 def test_a_drawn_population_on_real_ray_survives_a_killed_member(tmp_path):
     """Six members over worlds of four agents as Ray actors: two generations, member 2 killed in the second
@@ -182,30 +195,26 @@ def test_a_drawn_population_on_real_ray_survives_a_killed_member(tmp_path):
     config = load_config(None, [*TINY, "population.size=6", "population.member_cpus=0.3"])
     control = tmp_path / "control"
     drawn_run(control, 6)
+    pid_file = tmp_path / "victim.pid"
     started = remote.connect(None, num_cpus=2)
     try:
+        import sys
+
+        ray.cloudpickle.register_pickle_by_value(sys.modules[kill_once.__module__])  # the hook, by value
         run_dir = tmp_path / "ray"
-        job = remote.launch(config, run_dir, run_dir.name)
+        job = remote.launch(config, run_dir, run_dir.name, hooks={"after_dispatch": partial(kill_once, pid_file)})
         try:
             first = job.step()
             pid = ray.get(job.members[2].pid.remote())
-
-            def kill_soon():
-                import signal
-                import time
-
-                time.sleep(1.0)
-                os.kill(pid, signal.SIGKILL)
-
-            import threading
-
-            threading.Thread(target=kill_soon, daemon=True).start()
+            pid_file.write_text(str(pid))
             second = job.step()
+            assert ray.get(job.members[2].pid.remote()) != pid  # Ray restarted it
         finally:
             job.close()
     finally:
         if started:
             remote.disconnect()
+    assert second["shared_attempts"] == 2  # killed in its first round: everyone rolled back, run again
     assert not first["failures"] and not second["failures"]
     assert first["traffic"]["weight_installs"] == first["traffic"]["rounds"] * 6 * (AGENTS - 1)
     assert_same_rows(control, run_dir, ("episodes", "updates", "selection"))
