@@ -232,3 +232,26 @@ def test_check_accepts_the_readme_population_of_8_and_the_cluster_preset_of_64(c
     assert out.count("\nok: ") + out.startswith("ok: ") == 2
     cluster = load_config(root / "jobs" / "cluster.yaml")
     assert cluster.population.size == 64 and cluster.effective_interaction == "shared"
+
+
+def test_a_drawn_run_resumed_from_its_checkpoint_repeats_the_uninterrupted_rows(tmp_path):
+    """Stopped after generation 0 (new members and coordinator over the same run directory: they reload the
+    checkpoint, worlds in progress and their deals included), generation 1 has every value of the run that
+    was not stopped."""
+    from mapper_pbt.results.compare import compare_runs
+
+    size = 5
+    drawn_run(tmp_path / "control", size)
+    config = load_config(None, [*TINY, f"population.size={size}"])
+    run_dir = tmp_path / "resumed"
+    for _ in range(2):  # one generation per process life
+        members = {i: Member(i, config, run_dir, "run", member_seed(config.run.seed, i)) for i in range(size)}
+        handles = {i: LocalHandle(m, f"member-{i}") for i, m in members.items()}
+        coordinator = Coordinator(config, run_dir, "run", config.run.seed, members=handles)
+        summary = coordinator.step()
+        for handle in handles.values():
+            handle.shutdown()
+        coordinator.close()
+        assert not summary["failures"]
+    report = compare_runs(tmp_path / "control", run_dir, ("episodes", "updates", "selection"))
+    assert report.same, report.describe()
