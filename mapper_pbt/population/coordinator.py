@@ -55,6 +55,7 @@ from ..seeds import coordinator_seeds, explore_rng
 from .alerts import reward_hacking
 from .explore import explore
 from .selection import fitness_values, select
+from .slots import routes
 
 
 class CoordinatorError(MapperError, RuntimeError):
@@ -185,6 +186,8 @@ class Coordinator:
         self.empty_generations = 0
         self.late: set[int] = set()  # members that did not answer in time in the last generation
         self.shared_attempts: int | None = None  # shared: attempts the last generation took
+        #: shared: the last attempt's rounds, weight installs and bytes moved (weights, pieces), the most lag
+        self.shared_traffic: dict[str, int] = {}
         self.agent_steps = 0  # the population's agent-steps over the run (run.max_agent_steps)
         #: (mean return, mean success) per generation of each member and of the population (-1), for the
         #: reward-hacking alert; in the checkpoint, so a resumed run alerts where the uninterrupted one does.
@@ -343,6 +346,7 @@ class Coordinator:
             for member_id in member_ids:
                 if member_id not in futures:
                     failures[member_id] = "could not submit run_generation"
+        train_s = time.perf_counter() - start
         stopped = self._stop.is_set() or any(r.get("stopped") for r in reports.values())
         returns = {i: r["accumulated_return"] for i, r in reports.items()
                    if not r.get("stopped") and math.isfinite(r["accumulated_return"])}
@@ -353,6 +357,8 @@ class Coordinator:
             "generation": generation, "stage_index": stage_index, "stage": stage.name,
             "reports": reports, "failures": failures, "stopped": stopped, "done": False, "replaced": {},
             "selection_s": 0.0, "copy_s": 0.0, "shared_attempts": self.shared_attempts}
+        if self.config.effective_interaction == "shared":
+            summary["traffic"] = dict(self.shared_traffic)
         if stopped:
             summary["wall_s"] = time.perf_counter() - start
             self.history.append(summary)
@@ -422,11 +428,14 @@ class Coordinator:
             rows.append(row)
         self.writer.append("selection", rows)  # last: completed_generations relies on it
         self.writer.flush()
+        rows_s = time.perf_counter() - t0 - copy_s
 
         # Checkpoint: the members that reported, after selection, then the coordinator.
+        t0 = time.perf_counter()
         saved, save_failures = self._gather(self._call_all("save_checkpoint", sorted(reports), generation),
                                             self.timeout_s)
         summary["checkpoint_failures"] = save_failures
+        checkpoint_s = time.perf_counter() - t0
 
         best_success = max(reports[i]["mean_success"] for i in returns)
         mean_success = float(np.mean([reports[i]["mean_success"] for i in returns]))
@@ -440,12 +449,21 @@ class Coordinator:
         population_alert = next((a for a in alerts if a.member_id < 0), None)
         if population_alert is not None and self.config.run.stop_on_alert and not self.done:
             self.done, self.done_reason = True, f"run.stop_on_alert: {population_alert.message}"
+        t0 = time.perf_counter()
+        compact_s = 0.0
         if saved:
             checkpoint.save_coordinator(self.run_dir, generation, self.state())
             checkpoint.mark_complete(self.run_dir, generation, sorted(saved))
             checkpoint.prune(self.run_dir, keep=2)
+            checkpoint_s += time.perf_counter() - t0
             if self.config.run.compact_results:  # complete: nobody adds rows to it any more
+                t1 = time.perf_counter()
                 compact(self.run_dir, generation)
+                compact_s = time.perf_counter() - t1
+        # Where the generation's time went (bench population): training (the members' generation, or the
+        # shared rounds), selection, weight copies, the selection rows, checkpoints, compaction.
+        summary["phases_s"] = {"train": train_s, "selection": selection_s, "copy": copy_s, "rows": rows_s,
+                               "checkpoint": checkpoint_s, "compact": compact_s}
         summary.update(
             wall_s=wall_s, best_success=best_success, mean_success=mean_success,
             mean_return=float(np.mean([reports[i]["mean_return"] for i in returns])),
@@ -501,12 +519,16 @@ class Coordinator:
         if size != self.config.population.size:
             missing = sorted(set(range(self.config.population.size)) - set(member_ids))
             return {}, {m: "member handle missing: a shared world needs every member" for m in missing}
+        self.shared_traffic = {"rounds": 0, "weight_installs": 0, "weight_bytes": 0, "piece_bytes": 0,
+                               "max_policy_lag": 0}
         _, failures = self._gather(self._call_all("shared_begin", member_ids, generation, stage_index),
                                    self.timeout_s)
         if failures:
             return {}, failures
         interval = self.config.evolution.interval_episodes
         n_steps = None if self.config.a2c.returns == "monte_carlo" else self.config.a2c.n_steps
+        needs, feeds = routes(size, self.config.stage_env(stage_index).world.num_agents, self.config.run.seed,
+                              stage_index)  # population/slots.py
         published = {m: self.members[m].publish.remote() for m in member_ids}
         acting = published  # the weights the other members' slots act with (refreshed every R rounds)
         refresh = self.config.population.shared_weight_refresh
@@ -519,11 +541,11 @@ class Coordinator:
                 acting = published
             round_index += 1
             try:
-                pieces = {h: self._submit(h, "shared_sample", size, generation, n_steps,
-                                          *[acting[j] for j in member_ids]) for h in member_ids}
+                pieces = {h: self._submit(h, "shared_sample", len(needs[h][1]), generation, n_steps,
+                                          *[acting[j] for j in needs[h][0]]) for h in member_ids}
                 outs = {m: self._submit(m, "shared_learn", 2, generation, self.elapsed_s,
-                                        *[pieces[h][index] for h in member_ids])
-                        for index, m in enumerate(member_ids)}
+                                        *[pieces[h][index] for h, index in feeds[m]])
+                        for m in member_ids}
             except Exception as error:  # a handle that cannot even submit
                 return {}, {-1: self.runtime.describe(error)}
             published = {m: outs[m][0] for m in member_ids}
@@ -534,6 +556,7 @@ class Coordinator:
             progress, failures = self._gather(progress_refs, self.timeout_s)
             if failures:
                 return {}, failures
+            self._count_traffic(progress.values())
             if self._stop.is_set():
                 stopped = True
                 break
@@ -542,6 +565,15 @@ class Coordinator:
         reports, failures = self._gather(self._call_all("shared_end", member_ids, generation, stopped),
                                          self.timeout_s)
         return reports, failures
+
+    def _count_traffic(self, progress: Iterable[Mapping[str, Any]]) -> None:
+        # The generation's weight installs and bytes moved between hosts (the summary's `traffic`).
+        rounds = list(progress)
+        traffic = self.shared_traffic
+        traffic["rounds"] += 1
+        for name in ("weight_installs", "weight_bytes", "piece_bytes"):
+            traffic[name] += int(sum(p.get(name, 0) for p in rounds))
+        traffic["max_policy_lag"] = max([traffic["max_policy_lag"], *(int(p.get("policy_lag", 0)) for p in rounds)])
 
     def _advance_curriculum(self, best_success: float) -> None:
         stage = self.config.curriculum[self.stage_index]
