@@ -72,3 +72,23 @@ def test_paper_policies_more_continues_a_shipped_policy_and_its_manifest_keeps_b
     chain = policies.lineage(after)
     assert [link["run_id"] for link in chain] == [run_id, "smoke"]
     assert chain[1]["wall_time_s"] == first["wall_time_s"] and chain[1]["generations"] == first["generations"]
+
+
+def test_code_recipe_trains_an_arm_to_its_budget_and_started_again_skips_it(tmp_path):
+    """jobs/experiments/code_recipe.sh (through common.sh's budget_run, as recipe.sh and fig3.sh): one arm, a
+    budget the first generation reaches, the arm's overrides in the run's config; a second start skips it."""
+    env = dict(os.environ, MAPPER_PBT=f"{sys.executable} -m mapper_pbt.cli", PYTHON=sys.executable,
+               ONLY="^code-mask-s0$", EXTRA="--set evolution.interval_episodes=2 --set population.worlds_per_worker=1 "
+               "--set env.world.time_limit=16")
+    env.pop("RAY_ADDRESS", None)
+    command = ["bash", str(ROOT / "jobs" / "experiments" / "code_recipe.sh"), str(tmp_path), "1"]
+    first = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stdout + first.stderr
+    manifest = results.read(tmp_path / "code-mask-s0", "run")
+    assert manifest.status.iloc[0] == "completed", (tmp_path / "code-mask-s0.log").read_text()[-2000:]
+    config = json.loads(manifest.config_json.iloc[0])
+    assert config["model"]["mask_blocked_moves"] is True and config["env"]["reward"]["preset"] == "code"
+    assert config["run"]["max_agent_steps"] == 1 and config["run"]["seed"] == 0
+    assert set(results.read(tmp_path / "code-mask-s0", "selection").generation) == {0}
+    again = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and "skip code-mask-s0 (completed)" in again.stdout, again.stdout + again.stderr

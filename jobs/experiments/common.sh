@@ -11,3 +11,17 @@ run_status() {  # run_status RUN_DIR -> completed | running | stopped | failed |
   $PY -c "from mapper_pbt import results
 m = results.read('$1', 'run'); print(m.status.iloc[0] if len(m) else 'none')" 2>/dev/null || echo none
 }
+
+budget_run() {  # budget_run OUT RUN PRESET SEED BUDGET [--set ...]: train RUN to BUDGET agent-steps (the population's
+  # total), resuming it when its directory exists; a completed run is skipped. Its log: OUT/RUN.log
+  local out=$1 run=$2 preset=$3 seed=$4 budget=$5 status rc
+  shift 5
+  status=$(run_status "$out/$run")
+  if [[ $status == completed ]]; then echo "skip $run (completed)"; return 0; fi
+  local mode=(--run-id "$run"); [[ -d $out/$run ]] && mode=(--resume "$run")
+  echo "$(date -u +%FT%TZ) start $run ($status)"
+  $BIN train "$preset" --output "$out" "${mode[@]}" --quiet "$@" \
+    --set run.seed="$seed" --set run.max_agent_steps="$budget" --set run.max_wall_time_s=null > "$out/$run.log" 2>&1
+  rc=$?  # before the echo: its $(date) would reset $?
+  echo "$(date -u +%FT%TZ) end $run rc=$rc"
+}

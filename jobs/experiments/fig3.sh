@@ -32,15 +32,7 @@ for seed in $SEEDS; do
     IFS='|' read -r name preset policy <<< "$entry"
     run="$name-s$seed"
     [[ $run =~ $ONLY ]] || continue
-    status=$(run_status "$OUT/$run")
-    if [[ $status == completed ]]; then echo "skip $run (completed)"; [[ $seed == 0 ]] && keep "$OUT/$run" "$policy"; continue; fi
-    mode=(--run-id "$run"); [[ -d $OUT/$run ]] && mode=(--resume "$run")
-    echo "$(date -u +%FT%TZ) start $run ($status)"
-    $BIN train "$preset" --output "$OUT" "${mode[@]}" --quiet \
-      --set run.seed=$seed --set run.max_agent_steps=$BUDGET --set run.max_wall_time_s=null \
-      > "$OUT/$run.log" 2>&1
-    rc=$?  # before the echo: its $(date) would reset $?
-    echo "$(date -u +%FT%TZ) end $run rc=$rc"
+    budget_run "$OUT" "$run" "$preset" "$seed" "$BUDGET"
     [[ $seed == 0 ]] && keep "$OUT/$run" "$policy"
   done
 done

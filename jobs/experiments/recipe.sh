@@ -33,15 +33,7 @@ for seed in $SEEDS; do
     if [[ $seed == 2 && $name != *-evo && $name != *-bf16 ]]; then continue; fi
     run="$name-s$seed"
     [[ $run =~ $ONLY ]] || continue
-    status=$(run_status "$OUT/$run")
-    if [[ $status == completed ]]; then echo "skip $run (completed)"; continue; fi
-    mode=(--run-id "$run"); [[ -d $OUT/$run ]] && mode=(--resume "$run")
-    echo "$(date -u +%FT%TZ) start $run ($status)"
-    # shellcheck disable=SC2086
-    $BIN train jobs/stage1.yaml --output "$OUT" "${mode[@]}" --quiet $overrides \
-      --set run.seed=$seed --set run.max_agent_steps=$BUDGET --set run.max_wall_time_s=null $EXTRA \
-      > "$OUT/$run.log" 2>&1
-    rc=$?  # before the echo: its $(date) would reset $?
-    echo "$(date -u +%FT%TZ) end $run rc=$rc"
+    # shellcheck disable=SC2086  # the overrides are words
+    budget_run "$OUT" "$run" jobs/stage1.yaml "$seed" "$BUDGET" $overrides $EXTRA
   done
 done
