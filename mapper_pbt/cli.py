@@ -51,6 +51,9 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
                         "repeatable): each becomes the method 'NAME [acting: ...]' and its rows carry "
                         "acting_override. Default: every policy acts as it was trained")
     p.add_argument("--workers", type=int, default=None, help="parallel episode workers (default: CPUs)")
+    p.add_argument("--flush-s", type=float, default=30.0, metavar="S",
+                   help="seconds between writes of the finished episodes' rows (default 30): what a killed "
+                        "eval plays again on --resume")
     p.add_argument("--resume", action="store_true",
                    help="continue the evaluation --run-id names: play only the episodes whose rows are not there "
                         "yet (after a stop, on another machine with the run copied over, or with more --episodes)")

@@ -660,6 +660,9 @@ def main_eval(args: Any) -> int:
         raise ConfigError(f"--run-id {run_id!r}: expected {run_ids.EXPECTED}")
     if args.workers is not None and args.workers < 0:
         raise ConfigError(f"--workers {args.workers}: expected >= 0 (0 = in this process, no Ray)")
+    flush_s = getattr(args, "flush_s", 30.0)
+    if not (math.isfinite(flush_s) and flush_s >= 0):
+        raise ConfigError(f"--flush-s {flush_s:g}: expected a number of seconds >= 0")
     run_dir = location(args.output) / run_id
     if args.greedy and args.sample:
         raise ConfigError("--greedy and --sample: expected one (learned policies sample by default)")
@@ -692,7 +695,7 @@ def main_eval(args: Any) -> int:
     _warm_kernels()
     writer = ResultWriter(run_dir, run_id, "eval")
     outcome = run_plan(the_plan, writer, address=args.address, workers=args.workers,
-                       progress=Progress(the_plan.episodes))
+                       progress=Progress(the_plan.episodes), flush_every_s=flush_s)
     earlier = before[before["suite"] == suite.name].to_dict("records") if resume else []
     print(summarize(earlier + outcome["rows"], suite))  # a resumed evaluation: every sitting's rows
     wall, steps = outcome["wall_s"], outcome["agent_steps"]

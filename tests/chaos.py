@@ -1,0 +1,405 @@
+"""The chaos harness (issue 28): one training run on a real loopback cluster under a seeded storm of faults,
+compared row by row with the same run without faults.
+
+    python tests/chaos.py --seed 1 --faults 20 --generations 24
+
+It starts a Ray head (no CPUs, as infra/cluster.yaml) and two worker nodes (``ray start``, each its own
+process group and temporary directory), moto's S3 server on loopback behind a TCP relay (tests/servers.py),
+trains the control run (the smoke job cut down, 3 members, K = 2, on ``s3://``) without faults, then the same
+config and seed again while it injects, from a schedule drawn from ``--seed`` (the kinds, the generation each
+fault waits for, the delay after that generation starts, the target and the duration):
+
+- ``member_busy``: a member actor SIGKILLed while it runs ``run_generation`` (a random moment of it: with
+  ``a2c.n_steps = 8`` rollouts and updates alternate every 8 steps, so it lands mid-rollout or mid-update);
+- ``member_idle``: a member actor SIGKILLed between calls;
+- ``node_kill``: a worker node's raylet SIGKILLed (the rest of that node's process group after it), the node
+  started again 5-15 s later;
+- ``coordinator_kill``: the coordinator actor SIGKILLed (the driver stops with the ``--resume`` command);
+- ``driver_kill``: the driver SIGKILLed;
+- ``store_outage``: the relay in front of the object store stopped for 5 to ``--max-outage`` s, then back;
+- ``node_freeze``: a worker node's process group SIGSTOPped for 5-15 s (longer than a round), then SIGCONT.
+
+Whenever the driver ends without completing the run, the harness resumes it (``train ... --resume``). At the
+end it compares the ``episodes``, ``updates``, ``selection`` and ``alerts`` tables with the control's
+(``results.compare``, timing columns aside), prints one line per fault and a summary line, and checks that
+every process it started (the nodes' whole trees, moto, the drivers) is gone. Exit 0 only if the rows are the
+control's and nothing is left behind.
+
+The run is configured so that every fault is absorbed (see docs/ARCHITECTURE.md, "Faults and guarantees"):
+``population.member_timeout_s`` and ``run.storage_retry_s`` exceed the longest freeze and outage, worker
+nodes hold 2 CPUs each so one node holds the whole population (1.5 CPUs) when the other is down, and
+``population.max_restarts`` exceeds the number of faults. A member left out of a generation would change
+selection by design.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import queue
+import random
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from faults import children, title  # noqa: E402
+from servers import TcpProxy, end_group, exported, moto_s3, ray_cluster  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "jobs" / "smoke.yaml"
+KINDS = ("member_busy", "member_idle", "node_kill", "coordinator_kill", "driver_kill", "store_outage",
+         "node_freeze")
+WORKER_CPUS = 2.0
+GEN_LINE = re.compile(r"^gen +(\d+) \|")
+
+
+def overrides(generations: int, max_outage_s: float, faults: int) -> list[str]:
+    """The smoke job cut down (tests/runs.py's TINY with 3 members and 12-step episodes, so episodes cross
+    generation boundaries), with limits that absorb every fault of the storm."""
+    return ["env.world.time_limit=12", "population.size=3", "population.member_cpus=0.5",
+            "population.worlds_per_worker=1", "evolution.interval_episodes=2", "a2c.n_steps=8",
+            f"run.max_generations={generations}", "run.max_wall_time_s=null",
+            "population.member_timeout_s=600", "population.placement_timeout_s=600",
+            f"population.max_restarts={max(3, 2 * faults + 3)}", f"run.storage_retry_s={max_outage_s + 120:g}"]
+
+
+@dataclass
+class Fault:
+    index: int
+    kind: str
+    generation: int  # fires once the driver prints this generation's line (or a later one)
+    delay_s: float  # after that line
+    duration_s: float  # outage, freeze, node down
+    pick: int  # which member / node, modulo what is there
+    injected: bool = False
+    detail: str = ""
+
+    def line(self) -> str:
+        state = "injected" if self.injected else "NOT injected"
+        return f"fault {self.index:2d} gen {self.generation:3d} {self.kind:16s} {state}: {self.detail}"
+
+
+def schedule(seed: int, count: int, generations: int, max_outage_s: float) -> list[Fault]:
+    """``count`` faults, every kind at least once when ``count`` >= 7, at generations 1 .. generations - 2."""
+    rng = random.Random(seed)
+    kinds = list(KINDS[:count]) if count < len(KINDS) else list(KINDS)
+    kinds += [rng.choice(KINDS) for _ in range(count - len(kinds))]
+    rng.shuffle(kinds)
+    drawn = []
+    for kind in kinds:
+        duration = (rng.uniform(5.0, max_outage_s) if kind == "store_outage"
+                    else rng.uniform(5.0, 15.0) if kind in ("node_freeze", "node_kill") else 0.0)
+        drawn.append((rng.randint(1, max(1, generations - 2)), kind, rng.uniform(0.0, 3.0), duration,
+                      rng.randrange(1 << 30)))
+    drawn.sort(key=lambda item: item[0])
+    return [Fault(i, kind, g, delay, duration, pick) for i, (g, kind, delay, duration, pick) in enumerate(drawn)]
+
+
+@dataclass
+class Seen:
+    """Every process the harness started or saw in its nodes' trees: (pid, start time) to check at the end."""
+
+    processes: dict[int, str] = field(default_factory=dict)
+
+    def add(self, pid: int) -> None:
+        start = _start_time(pid)
+        if start is not None:
+            self.processes.setdefault(pid, start)
+
+    def add_tree(self, pid: int) -> None:
+        for p in (pid, *children(pid)):
+            self.add(p)
+
+    def alive(self) -> list[tuple[int, str]]:
+        return [(pid, title(pid)) for pid, start in self.processes.items()
+                if _start_time(pid) == start and not _zombie(pid)]
+
+
+def _start_time(pid: int) -> str | None:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
+def _zombie(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except (OSError, IndexError):
+        return True
+
+
+class Driver:
+    """``mapper-pbt train`` in its own process group, its stdout read in a thread (lines into a queue)."""
+
+    def __init__(self, command: list[str], env: dict[str, str], log: Path) -> None:
+        self.lines: queue.Queue[str | None] = queue.Queue()
+        self.err = open(log, "ab")  # noqa: SIM115 (closed in wait)
+        self.process = subprocess.Popen(command, cwd=log.parent, env=env, stdout=subprocess.PIPE,
+                                        stderr=self.err, text=True, start_new_session=True)
+        self.output: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.process.stdout:
+            self.output.append(line)
+            self.lines.put(line)
+        self.lines.put(None)
+
+    def wait(self) -> int:
+        code = self.process.wait()
+        end_group(self.process, grace_s=2)
+        self.err.close()
+        return code
+
+
+class Storm:
+    def __init__(self, args, cluster, proxy: TcpProxy, seen: Seen, work: Path) -> None:
+        self.args, self.cluster, self.proxy, self.seen, self.work = args, cluster, proxy, seen, work
+        self.driver: Driver | None = None
+        self.frozen: list[int] = []  # the processes of a node SIGSTOPped now
+
+    # -- what is there ------------------------------------------------------------------------------
+    def workers(self) -> list[int]:
+        return [i for i, node in enumerate(self.cluster.nodes) if i > 0 and node.poll() is None]
+
+    def actors(self, prefix: str) -> list[tuple[int, str]]:
+        """``[(pid, title)]`` of the processes in the live nodes' trees whose title starts with ``prefix``
+        (one scan of /proc)."""
+        parents: dict[int, list[int]] = {}
+        for entry in Path("/proc").iterdir():
+            if entry.name.isdigit():
+                try:
+                    ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+                except (OSError, IndexError, ValueError):
+                    continue
+                parents.setdefault(ppid, []).append(int(entry.name))
+        found, stack = [], [node.pid for node in self.cluster.nodes if node.poll() is None]
+        while stack:
+            for child in parents.get(stack.pop(), []):
+                stack.append(child)
+                name = title(child)
+                if name.startswith(prefix):
+                    self.seen.add(child)
+                    found.append((child, name))
+        return found
+
+    def wait_for_actor(self, prefix: str, accept, timeout_s: float = 60.0) -> tuple[int, str] | None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and self.driver.process.poll() is None:
+            candidates = [(p, t) for p, t in self.actors(prefix) if accept(t)]
+            if candidates:
+                return candidates[0] if len(candidates) == 1 else candidates[random.randrange(len(candidates))]
+            time.sleep(0.02)
+        return None
+
+    # -- the faults ---------------------------------------------------------------------------------
+    def inject(self, fault: Fault) -> None:
+        random.seed(fault.pick)
+        kind = fault.kind
+        if kind in ("member_busy", "member_idle"):
+            busy = kind == "member_busy"
+            found = self.wait_for_actor("ray::MemberActor", lambda t: ("run_generation" in t) == busy
+                                        and (busy or t == "ray::MemberActor"), 30.0 if busy else 20.0)
+            if found is None:
+                fault.detail = "no member seen in that state before the run ended"
+                return
+            os.kill(found[0], signal.SIGKILL)
+            fault.injected, fault.detail = True, f"SIGKILL pid {found[0]} ({found[1][:60]})"
+        elif kind == "coordinator_kill":
+            found = self.wait_for_actor("ray::CoordinatorActor", lambda t: True)
+            if found is None:
+                fault.detail = "no coordinator actor found"
+                return
+            os.kill(found[0], signal.SIGKILL)
+            fault.injected, fault.detail = True, f"SIGKILL pid {found[0]} ({found[1][:60]})"
+        elif kind == "driver_kill":
+            pid = self.driver.process.pid
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(pid, signal.SIGKILL)
+            self.driver.process.wait(timeout=60)
+            fault.injected, fault.detail = True, f"SIGKILL driver pid {pid}"
+        elif kind == "store_outage":
+            self.proxy.stop()
+            time.sleep(fault.duration_s)
+            self.proxy.start()
+            fault.injected, fault.detail = True, f"object store unreachable for {fault.duration_s:.1f} s"
+        elif kind in ("node_kill", "node_freeze"):
+            workers = self.workers()
+            index = workers[fault.pick % len(workers)]
+            node = self.cluster.nodes[index]
+            self.seen.add_tree(node.pid)
+            tree = [node.pid, *children(node.pid)]  # Ray's workers run in process groups of their own
+            if kind == "node_freeze":
+                self.frozen = tree
+                for pid in tree:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(pid, signal.SIGSTOP)
+                time.sleep(fault.duration_s)
+                for pid in tree:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(pid, signal.SIGCONT)
+                self.frozen = []
+                fault.injected = True
+                fault.detail = f"node {index} ({len(tree)} processes) SIGSTOP for {fault.duration_s:.1f} s, SIGCONT"
+                return
+            raylets = [p for p in tree if "/raylet" in title(p).split(" ")[0]]
+            for pid in raylets:
+                os.kill(pid, signal.SIGKILL)
+            time.sleep(1.0)
+            for pid in tree:  # what is left of that machine
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+            self.cluster.kill_node(index)
+            time.sleep(fault.duration_s)
+            self.cluster.add_workers([WORKER_CPUS])
+            self.seen.add_tree(self.cluster.nodes[-1].pid)
+            fault.injected = True
+            fault.detail = (f"node {index} raylet (pid {raylets}) SIGKILL, node started again as node "
+                            f"{len(self.cluster.nodes) - 1} after {fault.duration_s:.1f} s")
+
+    # -- the run ------------------------------------------------------------------------------------
+    def train(self, output: str, run_id: str, faults: list[Fault], env: dict[str, str]) -> tuple[int, list[str]]:
+        """The run, resumed whenever its driver ends without completing it; returns (drivers started,
+        notes)."""
+        sets = [item for value in overrides(self.args.generations, self.args.max_outage, len(faults))
+                for item in ("--set", value)]
+        base = [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), "--output", output]
+        pending = list(faults)
+        drivers, notes, progress = 0, [], -1
+        log = self.work / f"{run_id}.stderr.log"
+        while True:
+            command = base + (["--resume", run_id] if drivers else ["--run-id", run_id]) + sets
+            drivers += 1
+            assert drivers <= 3 * len(faults) + 3, f"{run_id}: more than {drivers - 1} drivers; see {log}"
+            self.driver = Driver(command, env, log)
+            self.seen.add(self.driver.process.pid)
+            ending = False  # a fault that ends this driver was injected: no further fault hits it
+            while True:
+                line = self.driver.lines.get()
+                if line is None:
+                    break
+                match = GEN_LINE.match(line)
+                if match and not ending:
+                    progress = max(progress, int(match.group(1)))
+                    while pending and pending[0].generation <= progress and self.driver.process.poll() is None:
+                        fault = pending.pop(0)
+                        time.sleep(0.0 if fault.kind == "member_idle" else fault.delay_s)
+                        self.inject(fault)
+                        if not fault.injected and fault.kind.startswith("member_"):
+                            fault.generation = progress + 1  # not seen in that state: at the next generation
+                            pending.insert(0, fault)
+                            break
+                        print(fault.line(), flush=True)
+                        if fault.kind in ("driver_kill", "coordinator_kill") and fault.injected:
+                            ending = True
+                            break
+            code = self.driver.wait()
+            text = "".join(self.driver.output)
+            if code == 0 and f"run {run_id} completed" in text:
+                return drivers, notes
+            notes.append(f"driver {drivers} exited {code}")
+            if code != 0 and not any(f.injected and f.kind in ("driver_kill", "coordinator_kill")
+                                     for f in faults):
+                tail = log.read_text(errors="replace")[-1500:]
+                notes.append(f"unexpected exit: {tail.strip().splitlines()[-1] if tail.strip() else ''}")
+
+
+def summary_line(seed, faults: list[Fault], report, left: list, completed: bool) -> str:
+    """Survived: injected, and the run completed after it (resumed as needed)."""
+    injected = [f for f in faults if f.injected]
+    survived = len(injected) if completed else 0
+    return (f"chaos seed {seed}: faults injected {len(injected)} of {len(faults)}, survived {survived}, "
+            f"rows lost {report.lost}, rows doubled {report.doubled}, rows extra {report.extra}, "
+            f"rows differing {report.differing}, processes left {len(left)}")
+
+
+def run(args) -> int:
+    from mapper_pbt.results.compare import COMPARED_TABLES, compare_runs
+
+    work = Path(args.work or "/tmp") / f"chaos-{args.seed}-{os.getpid()}"
+    work.mkdir(parents=True, exist_ok=True)
+    faults = schedule(args.seed, args.faults, args.generations, args.max_outage)
+    seen = Seen()
+    started = time.monotonic()
+    report, completed, drivers = None, False, 0
+    with moto_s3() as server:
+        for pid in children(os.getpid()):  # moto (and nothing else yet) under this process
+            seen.add_tree(pid)
+        proxy = TcpProxy(int(server.endpoint.rsplit(":", 1)[1])).start()
+        store = dict(server.env, AWS_ENDPOINT_URL=proxy.endpoint)
+        bucket = server.make_bucket("chaos")
+        try:
+            env = dict(os.environ, **store, RAY_health_check_failure_threshold="10")
+            with ray_cluster([WORKER_CPUS, WORKER_CPUS], env=env) as cluster:
+                for node in cluster.nodes:
+                    seen.add_tree(node.pid)
+                storm = Storm(args, cluster, proxy, seen, work)
+                driver_env = dict(cluster.env, RAY_ADDRESS=cluster.address)
+                try:
+                    control_s = time.monotonic()
+                    storm.train(f"{bucket}/runs", "control", [], driver_env)
+                    control_s = time.monotonic() - control_s
+                    print(f"control run: {args.generations} generations in {control_s:.0f} s", flush=True)
+                    try:
+                        drivers, notes = storm.train(f"{bucket}/runs", "chaos", faults, driver_env)
+                        completed = True
+                    except AssertionError as error:  # the run could not be completed
+                        notes, completed = [str(error)], False
+                    for note in notes:
+                        print(f"note: {note}", flush=True)
+                    with exported(store):
+                        report = compare_runs(f"{bucket}/runs/control", f"{bucket}/runs/chaos", COMPARED_TABLES)
+                finally:
+                    for pid in storm.frozen:
+                        with contextlib.suppress(ProcessLookupError):
+                            os.kill(pid, signal.SIGCONT)
+                    for node in cluster.nodes:
+                        if node.poll() is None:
+                            seen.add_tree(node.pid)
+        finally:
+            proxy.stop()
+    deadline = time.monotonic() + 60
+    while seen.alive() and time.monotonic() < deadline:  # the groups were ended; their members exit
+        time.sleep(0.5)
+    left = seen.alive()
+    for fault in faults:
+        if not fault.injected:  # the run ended before it could be
+            print(fault.line(), flush=True)
+    if report is not None and not report.same:
+        print(report.describe(), flush=True)
+    for pid, name in left:
+        print(f"left behind: pid {pid} {name[:100]}", flush=True)
+    print(f"chaos run: {drivers} driver(s), {time.monotonic() - started:.0f} s in all", flush=True)
+    print(summary_line(args.seed, faults, report, left, completed), flush=True)
+    return 0 if completed and report.same and not left and all(f.injected for f in faults) else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seed", type=int, default=0, help="the fault schedule's seed")
+    parser.add_argument("--faults", type=int, default=20, help="how many faults to inject")
+    parser.add_argument("--generations", type=int, default=24, help="run.max_generations of both runs")
+    parser.add_argument("--max-outage", type=float, default=60.0, help="the longest object-store outage (s)")
+    parser.add_argument("--work", default=None, help="where the drivers' logs go (default /tmp)")
+    args = parser.parse_args(argv)
+    for name in ("faults", "generations"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} = {getattr(args, name)}: expected an integer >= 1")
+    if args.generations < 3:
+        parser.error(f"--generations = {args.generations}: expected >= 3 (faults fire in generations 1 .. n-2)")
+    if not 5.0 <= args.max_outage <= 600.0:
+        parser.error(f"--max-outage = {args.max_outage:g}: expected 5 to 600 seconds")
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

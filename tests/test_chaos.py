@@ -1,0 +1,35 @@
+"""A short chaos run (tests/chaos.py): a loopback cluster of a head and two worker nodes, moto behind a TCP
+relay, the smoke population trained once without faults and once under one fault of every kind (a member
+killed busy and idle, a worker node's raylet killed and the node started again, the coordinator killed, the
+driver killed, the object store away, a node frozen), the harness resuming the driver as needed: the same
+rows as the control, nothing left running. Nothing is skipped: a server that does not start fails."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.ray, pytest.mark.subprocess]
+
+HARNESS = Path(__file__).resolve().parent / "chaos.py"
+
+
+def test_a_short_storm_of_every_fault_kind_ends_with_the_rows_of_the_run_without_faults(tmp_path):
+    from runs import ray_env
+
+    done = subprocess.run([sys.executable, str(HARNESS), "--seed", "3", "--faults", "7", "--generations", "8",
+                           "--max-outage", "6", "--work", str(tmp_path)], env=ray_env(), capture_output=True,
+                          text=True, timeout=1500)
+    out = done.stdout
+    summary = [line for line in out.splitlines() if line.startswith("chaos seed 3:")]
+    assert len(summary) == 1, out[-4000:] + done.stderr[-4000:]
+    assert re.search(r"faults injected 7 of 7, survived 7, rows lost 0, rows doubled 0, rows extra 0, "
+                     r"rows differing 0, processes left 0$", summary[0]), out[-4000:]
+    assert done.returncode == 0, out[-4000:] + done.stderr[-4000:]
+    kinds = {line.split()[4] for line in out.splitlines() if line.startswith("fault ")}
+    assert kinds == {"member_busy", "member_idle", "node_kill", "coordinator_kill", "driver_kill",
+                     "store_outage", "node_freeze"}, out
