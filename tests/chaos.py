@@ -294,8 +294,8 @@ class Storm:
                         fault = pending.pop(0)
                         time.sleep(0.0 if fault.kind == "member_idle" else fault.delay_s)
                         self.inject(fault)
-                        if not fault.injected and fault.kind.startswith("member_"):
-                            fault.generation = progress + 1  # not seen in that state: at the next generation
+                        if not fault.injected:
+                            fault.generation = progress + 1  # its target not seen: at the next generation
                             pending.insert(0, fault)
                             break
                         print(fault.line(), flush=True)
