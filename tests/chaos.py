@@ -359,6 +359,8 @@ def run(args) -> int:
                     with exported(store):
                         report = compare_runs(f"{bucket}/runs/control", f"{bucket}/runs/chaos", COMPARED_TABLES)
                 finally:
+                    if storm.driver is not None and storm.driver.process.poll() is None:  # interrupted
+                        end_group(storm.driver.process, grace_s=5)
                     for pid in storm.frozen:
                         with contextlib.suppress(ProcessLookupError):
                             os.kill(pid, signal.SIGCONT)
