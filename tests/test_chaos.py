@@ -33,3 +33,20 @@ def test_a_short_storm_of_every_fault_kind_ends_with_the_rows_of_the_run_without
     kinds = {line.split()[4] for line in out.splitlines() if line.startswith("fault ")}
     assert kinds == {"member_busy", "member_idle", "node_kill", "coordinator_kill", "driver_kill",
                      "store_outage", "node_freeze"}, out
+
+
+def test_a_coordinator_killed_by_rays_memory_monitor_is_the_one_line_error_with_the_resume_command(monkeypatch):
+    """Seen in the chaos runs on a machine short of memory: Ray's memory monitor killed the coordinator, and
+    the driver died with OutOfMemoryError's traceback (exit 1) instead of the coordinator's one-line error."""
+    import ray
+    from ray.exceptions import OutOfMemoryError
+
+    from mapper_pbt.population import remote
+
+    def oom(ref):
+        raise OutOfMemoryError("Task was killed due to the node running low on memory.\nMemory on the node ...")
+
+    monkeypatch.setattr(ray, "get", oom)
+    with pytest.raises(remote.ActorDied, match=r"^the coordinator actor died \(OutOfMemoryError: Task was killed "
+                                               r"due to the node running low on memory\.\)$"):
+        remote.RayJob._result(object())

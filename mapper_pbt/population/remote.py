@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 import ray
-from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError
+from ray.exceptions import GetTimeoutError, OutOfMemoryError, RayActorError, RayTaskError
 from ray.util.placement_group import placement_group, remove_placement_group
 from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 
@@ -414,7 +414,7 @@ class RayJob:
             if isinstance(error.cause, MapperError):
                 raise error.cause from None
             raise
-        except RayActorError as error:
+        except (RayActorError, OutOfMemoryError) as error:  # OutOfMemoryError: Ray's memory monitor killed it
             lines = [line.strip() for line in str(error).splitlines() if line.strip()]
             reason = next((line for line in lines if "died" in line or "killed" in line), lines[0] if lines else "")
             raise ActorDied(f"the coordinator actor died ({type(error).__name__}: {reason[:300]})") from None
