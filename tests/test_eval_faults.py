@@ -108,3 +108,15 @@ def test_an_eval_worker_killed_mid_chunk_and_a_killed_eval_driver_resumed_end_as
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert f"resuming driver: {len(first)} of the plan's 60 episodes are there already" in resumed.stdout
     assert_same_eval(whole, results.read(out / "driver", "eval"))
+
+
+@pytest.mark.parametrize("value", ["-1", "nan", "inf"])
+def test_a_bad_flush_interval_is_one_line_naming_it(tmp_path, capsys, value):
+    suite = tmp_path / "suite.yaml"
+    suite.write_text(SUITE % (1, 1))
+    code = cli.main(["eval", "--suite", str(suite), "--method", "lra_star", "--output", str(tmp_path / "out"),
+                     "--flush-s", value, "--workers", "0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"error: --flush-s {float(value):g}: expected a number of seconds >= 0"), err
+    assert not (tmp_path / "out").exists()
