@@ -88,7 +88,8 @@ class Fault:
 
 
 def schedule(seed: int, count: int, generations: int, max_outage_s: float) -> list[Fault]:
-    """``count`` faults, every kind at least once when ``count`` >= 7, at generations 1 .. generations - 2."""
+    """``count`` faults, every kind at least once when ``count`` >= 7, at generations 1 .. generations - 3 (the
+    last generations left for a fault whose target was not seen to wait for)."""
     rng = random.Random(seed)
     kinds = list(KINDS[:count]) if count < len(KINDS) else list(KINDS)
     kinds += [rng.choice(KINDS) for _ in range(count - len(kinds))]
@@ -97,7 +98,7 @@ def schedule(seed: int, count: int, generations: int, max_outage_s: float) -> li
     for kind in kinds:
         duration = (rng.uniform(5.0, max_outage_s) if kind == "store_outage"
                     else rng.uniform(5.0, 15.0) if kind in ("node_freeze", "node_kill") else 0.0)
-        drawn.append((rng.randint(1, max(1, generations - 2)), kind, rng.uniform(0.0, 3.0), duration,
+        drawn.append((rng.randint(1, max(1, generations - 3)), kind, rng.uniform(0.0, 3.0), duration,
                       rng.randrange(1 << 30)))
     drawn.sort(key=lambda item: item[0])
     return [Fault(i, kind, g, delay, duration, pick) for i, (g, kind, delay, duration, pick) in enumerate(drawn)]
@@ -294,10 +295,10 @@ class Storm:
                         fault = pending.pop(0)
                         time.sleep(0.0 if fault.kind == "member_idle" else fault.delay_s)
                         self.inject(fault)
-                        if not fault.injected:
-                            fault.generation = progress + 1  # its target not seen: at the next generation
-                            pending.insert(0, fault)
-                            break
+                        if not fault.injected:  # its target not seen: at the next generation, after those due
+                            fault.generation = progress + 1
+                            pending = sorted([*pending, fault], key=lambda f: f.generation)
+                            continue
                         print(fault.line(), flush=True)
                         if fault.kind in ("driver_kill", "coordinator_kill") and fault.injected:
                             ending = True
@@ -396,8 +397,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("faults", "generations"):
         if getattr(args, name) < 1:
             parser.error(f"--{name} = {getattr(args, name)}: expected an integer >= 1")
-    if args.generations < 3:
-        parser.error(f"--generations = {args.generations}: expected >= 3 (faults fire in generations 1 .. n-2)")
+    if args.generations < 4:
+        parser.error(f"--generations = {args.generations}: expected >= 4 (faults fire in generations 1 .. n-3)")
     if not 5.0 <= args.max_outage <= 600.0:
         parser.error(f"--max-outage = {args.max_outage:g}: expected 5 to 600 seconds")
     return run(args)
