@@ -213,6 +213,11 @@ class Storm:
             if found is None:
                 fault.detail = "no member seen in that state before the run ended"
                 return
+            if busy:  # a random moment of its run_generation, if it still runs it then
+                time.sleep(fault.delay_s / 3)
+                if "run_generation" not in title(found[0]):
+                    fault.detail = "its run_generation ended before the moment drawn"
+                    return
             os.kill(found[0], signal.SIGKILL)
             fault.injected, fault.detail = True, f"SIGKILL pid {found[0]} ({found[1][:60]})"
         elif kind == "coordinator_kill":
@@ -293,7 +298,7 @@ class Storm:
                     progress = max(progress, int(match.group(1)))
                     while pending and pending[0].generation <= progress and self.driver.process.poll() is None:
                         fault = pending.pop(0)
-                        time.sleep(0.0 if fault.kind == "member_idle" else fault.delay_s)
+                        time.sleep(0.0 if fault.kind.startswith("member_") else fault.delay_s)
                         self.inject(fault)
                         if not fault.injected:  # its target not seen: at the next generation, after those due
                             fault.generation = progress + 1
