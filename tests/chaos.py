@@ -167,6 +167,16 @@ class Storm:
         self.args, self.cluster, self.proxy, self.seen, self.work = args, cluster, proxy, seen, work
         self.driver: Driver | None = None
         self.frozen: list[int] = []  # the processes of a node SIGSTOPped now
+        self.restarting: threading.Thread | None = None  # a killed node being started again
+        self.restart_error: BaseException | None = None
+
+    def settle(self) -> None:
+        """Wait for a killed node to be back (its start failing is the harness's failure)."""
+        if self.restarting is not None:
+            self.restarting.join()
+            self.restarting = None
+        if self.restart_error is not None:
+            raise self.restart_error
 
     # -- what is there ------------------------------------------------------------------------------
     def workers(self) -> list[int]:
@@ -239,6 +249,7 @@ class Storm:
             self.proxy.start()
             fault.injected, fault.detail = True, f"object store unreachable for {fault.duration_s:.1f} s"
         elif kind in ("node_kill", "node_freeze"):
+            self.settle()
             workers = self.workers()
             index = workers[fault.pick % len(workers)]
             node = self.cluster.nodes[index]
@@ -265,12 +276,21 @@ class Storm:
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, signal.SIGKILL)
             self.cluster.kill_node(index)
-            time.sleep(fault.duration_s)
-            self.cluster.add_workers([WORKER_CPUS])
-            self.seen.add_tree(self.cluster.nodes[-1].pid)
+
+            def restart(seconds: float = fault.duration_s) -> None:
+                try:
+                    time.sleep(seconds)
+                    self.cluster.add_workers([WORKER_CPUS])
+                    self.seen.add_tree(self.cluster.nodes[-1].pid)
+                except BaseException as error:  # raised again by settle
+                    self.restart_error = error
+
+            # The node comes back in the background: the storm goes on meanwhile (node faults wait for it).
+            self.restarting = threading.Thread(target=restart, daemon=True)
+            self.restarting.start()
             fault.injected = True
-            fault.detail = (f"node {index} raylet (pid {raylets}) SIGKILL, node started again as node "
-                            f"{len(self.cluster.nodes) - 1} after {fault.duration_s:.1f} s")
+            fault.detail = (f"node {index} raylet (pid {raylets}) SIGKILL, a node started again "
+                            f"{fault.duration_s:.1f} s later")
 
     # -- the run ------------------------------------------------------------------------------------
     def train(self, output: str, run_id: str, faults: list[Fault], env: dict[str, str]) -> tuple[int, list[str]]:
@@ -311,6 +331,7 @@ class Storm:
             code = self.driver.wait()
             text = "".join(self.driver.output)
             if code == 0 and f"run {run_id} completed" in text:
+                self.settle()
                 return drivers, notes
             notes.append(f"driver {drivers} exited {code}")
             if code != 0 and not any(f.injected and f.kind in ("driver_kill", "coordinator_kill")
@@ -365,6 +386,8 @@ def run(args) -> int:
                     with exported(store):
                         report = compare_runs(f"{bucket}/runs/control", f"{bucket}/runs/chaos", COMPARED_TABLES)
                 finally:
+                    if storm.restarting is not None:
+                        storm.restarting.join()
                     if storm.driver is not None and storm.driver.process.poll() is None:  # interrupted
                         end_group(storm.driver.process, grace_s=5)
                     for pid in storm.frozen:

@@ -21,7 +21,7 @@ HARNESS = Path(__file__).resolve().parent / "chaos.py"
 def test_a_short_storm_of_every_fault_kind_ends_with_the_rows_of_the_run_without_faults(tmp_path):
     from runs import ray_env
 
-    done = subprocess.run([sys.executable, str(HARNESS), "--seed", "3", "--faults", "7", "--generations", "8",
+    done = subprocess.run([sys.executable, str(HARNESS), "--seed", "3", "--faults", "7", "--generations", "10",
                            "--max-outage", "6", "--work", str(tmp_path)], env=ray_env(), capture_output=True,
                           text=True, timeout=1500)
     out = done.stdout
