@@ -106,7 +106,7 @@ def redraw(frame: pd.DataFrame) -> None:
         ax.plot(g.x, g.success.rolling(3, min_periods=1).mean(), label=policy)
         for start in sorted(set(g.start_generation) - {0}):  # where a later sitting began
             ax.axvline(start, color=ax.lines[-1].get_color(), ls=":", lw=0.8)
-    ax.set_xlabel("stage-2 generation (K = 50 episodes per member)")
+    ax.set_xlabel("stage-2 generation (K = 50 episodes per member; mapper-code, the code's recipe: K = 100)")
     ax.set_ylabel("training success (3-generation mean)")
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
