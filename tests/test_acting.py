@@ -109,3 +109,22 @@ def test_init_from_records_the_source_weights_digest_and_trained_acting():
     assert record["weights_digest"] == weights_digest(load_checkpoint("mapper-general").weights) \
         == weights_digest(weights)
     assert record["trained_acting"]["guidance.mode"] == "waypoints"  # mapper-general's actor trained so
+
+
+def test_eval_act_without_a_learned_method_is_refused_in_one_line(tmp_path, capsys):
+    suite = tmp_path / "tiny.yaml"
+    suite.write_text(TINY_SUITE)
+    code = cli.main(["eval", "--suite", str(suite), "--workers", "0", "--output", str(tmp_path), "--method",
+                     "lra_star", "--act", "guidance.mode=carrot"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--act 'guidance.mode=carrot': only learned policies" in err and "Traceback" not in err
+
+
+def test_render_act_plays_otherwise_and_says_so(tmp_path, capsys):
+    out = tmp_path / "episode.html"
+    assert cli.main(["render", "--policy", "mapper", "--act", "model.mask_blocked_moves=true", "--map", "20_20",
+                     "--agents", "4", "--dynamic", "2", "--steps", "6", "--output", str(out)]) == 0
+    assert "acting off-training: model.mask_blocked_moves=true" in out.read_text()
+    code = cli.main(["render", "--policy", "lra_star", "--act", "guidance.mode=carrot", "--output",
+                     str(tmp_path / "x.gif")])
+    assert code == 2 and "--act: only for a learned policy" in capsys.readouterr().err

@@ -652,6 +652,9 @@ def main_eval(args: Any) -> int:
     suite = load_suite(args.suite).with_episodes(args.episodes)
     methods = [parse_method(m) for m in args.method]
     act = acting.parse(getattr(args, "act", None) or ())
+    if act and all(m.builtin for m in methods):
+        raise ConfigError(f"--act {acting.label(act)!r}: only learned policies act as they were trained; the "
+                          f"methods given ({', '.join(m.name for m in methods)}) are planners or random")
     if act:  # acting otherwise than trained is its own method: its rows never mix with the trained acting's
         methods = [m if m.builtin else dataclasses.replace(m, name=f"{m.name} [acting: {acting.label(act)}]")
                    for m in methods]
