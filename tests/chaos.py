@@ -184,19 +184,12 @@ class Storm:
 
     def actors(self, prefix: str) -> list[tuple[int, str]]:
         """``[(pid, title)]`` of the processes in the live nodes' trees whose title starts with ``prefix``
-        (one scan of /proc)."""
-        parents: dict[int, list[int]] = {}
-        for entry in Path("/proc").iterdir():
-            if entry.name.isdigit():
-                try:
-                    ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-                except (OSError, IndexError, ValueError):
-                    continue
-                parents.setdefault(ppid, []).append(int(entry.name))
-        found, stack = [], [node.pid for node in self.cluster.nodes if node.poll() is None]
-        while stack:
-            for child in parents.get(stack.pop(), []):
-                stack.append(child)
+        (faults.children: the /proc scan the fault tests use)."""
+        found = []
+        for node in self.cluster.nodes:
+            if node.poll() is not None:
+                continue
+            for child in children(node.pid):
                 name = title(child)
                 if name.startswith(prefix):
                     self.seen.add(child)
