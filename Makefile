@@ -25,8 +25,11 @@ lint: setup
 	$(BIN)/lint-imports
 	$(BIN)/shellcheck -x --severity=warning jobs/experiments/*.sh .ci/run
 
+# TEST_WORKERS processes share the tests (pytest-xdist), a module to a process (--dist loadscope: a module's
+# fixtures, such as a fault test's control run, are made once); TEST_WORKERS=0 runs them in this process.
+TEST_WORKERS ?= 2
 test: lint
-	$(BIN)/python -m pytest -q --durations=30
+	$(BIN)/python -m pytest -q --durations=30 $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadscope)
 
 # The edit-test loop: everything but the Ray, subprocess and notebook tests (markers in pyproject.toml).
 test-fast: lint

@@ -29,20 +29,33 @@ def free_port() -> int:
 
 def end_group(process: subprocess.Popen, grace_s: float = 20.0) -> None:
     """SIGTERM the process group of ``process`` (started with start_new_session), then SIGKILL."""
+    end_groups([process], grace_s)
+
+
+def end_groups(processes: list[subprocess.Popen], grace_s: float = 20.0) -> None:
+    """:func:`end_group` of every process at once: SIGTERM to every group, one grace of ``grace_s`` for all of
+    them (not one after the other), then SIGKILL to every group whose leader is still there and to what is left
+    of the others."""
+    every, processes = list(processes), list(processes)
     for number, wait in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 10.0)):
-        try:
-            os.killpg(process.pid, number)
-        except ProcessLookupError:
-            return
-        try:
-            process.wait(timeout=wait)
-            if number == signal.SIGKILL:
-                return
-        except subprocess.TimeoutExpired:
-            continue
-    # the leader is gone; children of the group may linger a moment after SIGTERM: make sure
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(process.pid, signal.SIGKILL)
+        signalled = []
+        for process in processes:
+            try:
+                os.killpg(process.pid, number)
+                signalled.append(process)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + wait
+        for process in signalled:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                process.wait(timeout=max(0.0, deadline - time.monotonic()))
+        processes = [process for process in signalled if process.poll() is None]
+        if not processes:
+            break
+    # a leader that is gone may leave children of its group a moment after SIGTERM: make sure
+    for process in every:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
 
 
 @dataclass
@@ -217,8 +230,8 @@ def ray_cluster(worker_cpus: list[float], env: dict[str, str], head_cpus: float 
         cluster.add_workers = add_workers  # type: ignore[attr-defined]
         yield cluster
     finally:
-        for node in reversed(cluster.nodes):
-            end_group(node, grace_s=5)  # `ray start --block` can take 30 s to stop on a busy machine
+        # `ray start --block` can take 30 s to stop on a busy machine: one 5 s grace for all the nodes at once
+        end_groups(list(reversed(cluster.nodes)), grace_s=5)
         for temp_dir in cluster.temp_dirs:
             shutil.rmtree(temp_dir, ignore_errors=True)
 

@@ -170,3 +170,32 @@ def test_the_code_recipe_probe_table_is_its_rows():
         got = rows[(rows.setting == setting) & (rows.method == method)].success_rate
         assert len(got) == 4 and round(float(got.mean()), 3) == value, (setting, method, got.tolist())
     assert (probe.collisions_static == 0).all()
+
+
+def _passages():
+    spec = importlib.util.spec_from_file_location("passages", ROOT / "analysis" / "passages.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_passage_table_has_each_runs_stages_and_its_summary_is_plain_means(tmp_path):
+    """analysis/passages.py: only passages-s<seed> runs are compacted, each generation carries its stage, and a
+    stage's summary row is the plain mean of its first and last 3 generations, in curriculum order."""
+    passages = _passages()
+    runs = tmp_path / "runs"
+    synthetic_run(runs / "passages-s0", "passages-s0", "jobs/code_passages.yaml", generations=7)
+    synthetic_run(runs / "code-s0", "code-s0", "jobs/code_stage1.yaml", generations=2)  # not a passage run
+    frame = passages.compact(runs, tmp_path / "passages.parquet")
+    assert set(frame.run) == {"passages-s0"} and frame.generation.tolist() == list(range(7))
+    assert set(frame.stage) == {"stage1"}  # what the synthetic run's episodes say
+    frame["stage"] = ["open"] * 2 + ["tight"] * 2 + ["doors"] * 3  # as a curriculum would have moved on
+    frame["own_success"] = [0.1, 0.5, 0.2, 0.9, 0.3, 0.6, 0.8]  # synthetic runs write no own_success_rate
+    table = passages.summary(frame)
+    assert table.stage.tolist() == ["open", "doors", "tight"]
+    doors = table[table.stage == "doors"].iloc[0]
+    assert doors.generations == "4-6"
+    assert doors.success_first3 == pytest.approx(frame.own_success[4:7].mean())
+    tight = table[table.stage == "tight"].iloc[0]
+    assert tight.return_last3 == pytest.approx(frame.ret[2:4].mean())
+    assert tight.agent_steps_end == frame.agent_steps[3]

@@ -198,8 +198,8 @@ def test_an_object_store_outage_is_waited_out_and_a_longer_one_stops_the_run_wit
                                                                                                    control):
     """Results on S3 (moto) behind a relay: the relay stopped for 8 s during generation 1 (run.storage_retry_s =
     60): the run waits, says so, and ends with the control's values. Then a run whose store stays away longer
-    than run.storage_retry_s = 3: exit 2, one line with the exact --resume command, which (the store back)
-    ends with the control's values too."""
+    than run.storage_retry_s = 3 (until its driver has ended): exit 2, one line with the exact --resume command,
+    which (the store back) ends with the control's values too."""
     with moto_s3() as server:
         bucket = server.make_bucket("outage")
         proxy = TcpProxy(int(server.endpoint.rsplit(":", 1)[1])).start()
@@ -214,8 +214,8 @@ def test_an_object_store_outage_is_waited_out_and_a_longer_one_stops_the_run_wit
                     try:
                         wait_for_line(driver, "gen    0", lines)
                         proxy.stop()
-                        time.sleep(outage_s)
-                        if outage_s < retry_s:
+                        if outage_s is not None:  # None: away until the driver has ended (it gives up after
+                            time.sleep(outage_s)  # retry_s), instead of a fixed wait longer than that
                             proxy.start()
                         lines += driver.stdout.readlines()
                         driver.wait(timeout=400)
@@ -231,7 +231,7 @@ def test_an_object_store_outage_is_waited_out_and_a_longer_one_stops_the_run_wit
             assert waited.returncode == 0, waited.stdout[-3000:] + waited.stderr[-3000:]
             assert "warning: the object store does not answer" in waited.stderr, waited.stderr[-3000:]
             assert "note: the object store answers again after" in waited.stderr, waited.stderr[-3000:]
-            stopped = run("stops", 3, 30)
+            stopped = run("stops", 3, None)
             line = assert_one_error_line(stopped, "the object store did not answer for", "run.storage_retry_s = 3",
                                          "the run stopped (status failed); continue with: mapper-pbt train")
             command = shlex.split(line.split("continue with: ", 1)[1])

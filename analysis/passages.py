@@ -1,0 +1,144 @@
+"""Compact results and figure of the passage curriculum (jobs/experiments/passages.sh; issue 24).
+
+    python analysis/passages.py RUNS_DIR [--validation EVAL_RUN]   # compact RUNS_DIR/passages-s<seed> (and the
+                                                  # validation suite's eval rows) into docs/experiments/, then draw
+    python analysis/passages.py --redraw          # passages.png and passages_summary.md from the compact rows
+
+One row per (run, completed generation), as analysis/experiments.py's table (its ``generation_rows``), plus the
+curriculum stage the generation trained in. The summary has a row per run and stage: generations spent there,
+agent-steps at its end, training success and return over its first and last 3 generations (so a stage in which
+success fell while the return rose, the reward-hacking pattern, shows), collisions by kind and how often the
+alert fired. The validation table (jobs/eval/validation.yaml: seeds disjoint from every reported suite) has the
+mean success and static collisions per setting and policy: what chose the policy to ship.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from experiments import _RUN, COLLISIONS, generation_rows, markdown, merge_kept  # noqa: E402
+
+from mapper_pbt import results  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "docs" / "experiments"
+COMPACT = OUT / "passages.parquet"
+VALIDATION = OUT / "passages_validation.parquet"
+STAGES = ("open", "doors", "tight")  # jobs/code_passages.yaml, open to tight
+EDGE = 3  # generations averaged at a stage's start and end
+
+
+def run_rows(run_dir: Path) -> pd.DataFrame:
+    rows = generation_rows(run_dir)
+    if rows.empty:
+        return rows
+    episodes = results.read(run_dir, "episodes")
+    stage = episodes.groupby("generation").stage.last()
+    rows.insert(1, "stage", rows.generation.map(stage))
+    return rows
+
+
+def compact(runs_dir: Path, compact_path: Path = COMPACT) -> pd.DataFrame:
+    frames = []
+    for run_dir in sorted(p for p in runs_dir.iterdir() if p.is_dir()):
+        match = _RUN.fullmatch(run_dir.name)
+        if not match or not match["variant"].startswith("passages"):
+            continue
+        rows = run_rows(run_dir)
+        if rows.empty:
+            continue
+        rows.insert(0, "seed", int(match["seed"]))
+        rows.insert(0, "run", run_dir.name)
+        frames.append(rows)
+    if not frames:
+        raise SystemExit(f"analysis/passages.py: {runs_dir}: no passages-s<seed> run with a completed generation")
+    frame = merge_kept(pd.concat(frames, ignore_index=True), compact_path)
+    frame = frame.sort_values(["seed", "generation"], ignore_index=True)
+    frame.to_parquet(compact_path, index=False)
+    return frame
+
+
+def summary(frame: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for (run, stage), g in frame.groupby(["run", "stage"], sort=False):
+        g = g.sort_values("generation")
+        head, tail = g.head(EDGE), g.tail(EDGE)
+        rows.append({"run": run, "stage": stage, "generations": f"{g.generation.min()}-{g.generation.max()}",
+                     "agent_steps_end": int(g.agent_steps.iloc[-1]), "wall_min_end": g.wall_time_s.iloc[-1] / 60,
+                     "success_first3": head.own_success.mean(), "success_last3": tail.own_success.mean(),
+                     "return_first3": head.ret.mean(), "return_last3": tail.ret.mean(),
+                     **{f"{k.removeprefix('collisions_')}_per_episode": g[k].mean() for k in COLLISIONS},
+                     "alerts": int(g.alerts.sum())})
+    table = pd.DataFrame(rows)
+    table["order"] = table.stage.map({s: i for i, s in enumerate(STAGES)})
+    return table.sort_values(["run", "order"]).drop(columns="order")
+
+
+def compact_validation(eval_dir: Path, path: Path = VALIDATION) -> pd.DataFrame:
+    rows = results.read(eval_dir, "eval")
+    if rows.empty:
+        raise SystemExit(f"analysis/passages.py: {eval_dir}: no eval rows")
+    keep = [c for c in ("setting", "method", "acting", "episode", "success_rate", "all_success", "steps",
+                        "collisions_static", "collisions_agent", "collisions_dynamic", "weights_digest")
+            if c in rows]
+    rows = rows[keep].sort_values(["setting", "method", "episode"], ignore_index=True)
+    rows.to_parquet(path, index=False)
+    return rows
+
+
+def validation_table(rows: pd.DataFrame) -> pd.DataFrame:
+    return (rows.groupby(["setting", "method"]).agg(episodes=("episode", "size"), success=("success_rate", "mean"),
+                                                    static_per_episode=("collisions_static", "mean"))
+            .reset_index())
+
+
+def redraw(frame: pd.DataFrame) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    colours = {"open": "#dde8f5", "doors": "#f5ecd9", "tight": "#f5dada"}
+    for ax, column, label in ((axes[0], "own_success", "training success (own agents)"),
+                              (axes[1], "collisions_static", "static-obstacle collisions per episode")):
+        for seed, g in frame.groupby("seed"):
+            g = g.sort_values("generation")
+            ax.plot(g.generation, g[column], marker=".", lw=1, label=f"seed {seed}")
+            for stage, s in g.groupby("stage"):  # every seed's stage spans, shaded under its curve
+                ax.axvspan(s.generation.min() - 0.5, s.generation.max() + 0.5, color=colours.get(stage, "#eee"),
+                           alpha=0.35, lw=0)
+        ax.set_xlabel("generation (K = 100 episodes per member)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, title="shaded: open / doors / tight", title_fontsize=8)
+    fig.suptitle("passage curriculum (jobs/code_passages.yaml) from mapper-code: every seed")
+    fig.tight_layout()
+    fig.savefig(OUT / "passages.png", dpi=110)
+    text = "# Passage curriculum: every run, by stage\n\n" + markdown(summary(frame))
+    if VALIDATION.exists():
+        text += ("\n# Validation suite (jobs/eval/validation.yaml), what chose the shipped policy\n\n"
+                 + markdown(validation_table(pd.read_parquet(VALIDATION))))
+    (OUT / "passages_summary.md").write_text(text)
+    print(text)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs_dir", nargs="?", type=Path)
+    parser.add_argument("--validation", type=Path, help="an eval run of jobs/eval/validation.yaml")
+    parser.add_argument("--redraw", action="store_true")
+    args = parser.parse_args()
+    frame = compact(args.runs_dir) if args.runs_dir else pd.read_parquet(COMPACT)
+    if args.validation:
+        compact_validation(args.validation)
+    redraw(frame)
+
+
+if __name__ == "__main__":
+    main()
