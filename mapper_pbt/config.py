@@ -81,7 +81,7 @@ class WorldConfig(_Section):
 
     map: str = Field("20_20", description="Bundled map name (20_20, 32_32, 60_65_easy, 60_65_hard, 120_130, "
                      "costco, ...), a path to a MovingAI .map file, 'random', or a generated map "
-                     "'generate:KIND?NAME=VALUE&...' (mapper_pbt.generators; KIND warehouse, random, rooms).")
+                     "'generate:KIND?NAME=VALUE&...' (mapper_pbt.world.generators; KIND warehouse, random, rooms).")
     random_height: int = Field(32, ge=2, le=1024, description="Rows of a map='random' map.")
     random_width: int = Field(32, ge=2, le=1024, description="Columns of a map='random' map (may differ).")
     random_density: float = Field(0.15, ge=0.0, lt=1.0, description="Obstacle share of a random map.")

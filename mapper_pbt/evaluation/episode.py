@@ -1,7 +1,7 @@
 """Run one episode with a chosen controller and render it: ``mapper-pbt render``.
 
 A controller is a callable ``act(world) -> actions [B*N]`` over a BatchedWorld. ``'random'`` is built in;
-``'lra_star'``, shipped policies (``mapper``, ... see :mod:`mapper_pbt.policies`) and trained-policy
+``'lra_star'``, shipped policies (``mapper``, ... see :mod:`mapper_pbt.learning.policies`) and trained-policy
 checkpoints are resolved by :func:`load_controller`. Learned policies sample their actions (the paper's
 stochastic policy) unless ``greedy``.
 """

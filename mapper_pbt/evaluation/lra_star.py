@@ -7,7 +7,7 @@ conflicts between agents." The paper replaces A* by D* Lite, so the repair is in
     controller = LRAStarController(env_config)
     world.reset()
     while not over:
-        actions = controller(world)              # [B*N]; a controller as in mapper_pbt.episode; it reads
+        actions = controller(world)              # [B*N]; a controller as in mapper_pbt.evaluation.episode; it reads
                                                  # each world through world.view(b), read-only
         world.step(actions)
 

@@ -425,7 +425,7 @@ def plan(suite: Suite, methods: Sequence[Method], run_id: str, greedy: bool = Fa
                             f"dynamic obstacles do not fit the {grid.num_free} free cells of map "
                             f"{world.map!r}")
         else:
-            try:  # the check train makes of its stages (mapper_pbt.preflight): a few seeded task draws
+            try:  # the check train makes of its stages (mapper_pbt.world.preflight): a few seeded task draws
                 check_world(world, f"setting {setting.name!r}", suite.seed)
             except MapperError as error:
                 problems.append(str(error))

@@ -11,7 +11,7 @@ Layout under ``<run_dir>/checkpoints/``::
     latest.json                       {"generation": g, "member_ids": [...]}: the newest complete one
 
 Files are written with ``torch.save`` to a temporary name, synced and renamed (``os.replace``; a failed write
-raises :class:`~mapper_pbt.files.WriteError` and leaves the target as it was), and loaded with
+raises :class:`~mapper_pbt.results.files.WriteError` and leaves the target as it was), and loaded with
 ``torch.load(weights_only=True)`` only, so a checkpoint can never run code. Values that the
 weights-only unpickler refuses are encoded on save and decoded on load: numpy arrays (an MT19937 key,
 for instance) and numpy scalars. Big Python ints (PCG64's 128-bit state) pass as they are.

@@ -1,6 +1,6 @@
 """The actor-critic network (paper IV-D; the authors' code's ``ActorCritic``, code notes 'Network').
 
-The network only computes: no loss, no optimiser, no sampling (those are :mod:`mapper_pbt.learner`'s).
+The network only computes: no loss, no optimiser, no sampling (those are :mod:`mapper_pbt.learning.learner`'s).
 
     image [B, 3, V, V] -> 6 x (conv 3x3, pad 1 -> ReLU) with max-pools after ``pool_after``
                        -> flatten -> FC image_fc -> ReLU                     \

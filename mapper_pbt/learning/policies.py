@@ -141,7 +141,7 @@ def read_manifest(directory: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def load_policy_checkpoint(directory: str | os.PathLike[str]) -> PolicyCheckpoint:
-    """A policy directory as the :class:`~mapper_pbt.policy_io.PolicyCheckpoint` that evaluation runs."""
+    """A policy directory as the :class:`~mapper_pbt.learning.policy_io.PolicyCheckpoint` that evaluation runs."""
     directory = Path(directory)
     manifest = read_manifest(directory)
     config = load_stored(manifest["config"], f"policy manifest {str(directory / MANIFEST_FILE)!r}")
@@ -291,7 +291,7 @@ def trained_acting(ckpt: PolicyCheckpoint, state: Mapping[str, Any], init_from: 
 def export(spec: str | os.PathLike[str], name: str, root: str | os.PathLike[str] | None = None,
            overwrite: bool = False) -> Path:
     """Write the policy of ``spec`` (a run directory: its best member of the latest complete generation, see
-    :mod:`mapper_pbt.policy_io`; or a member checkpoint file) to ``root/name/``; returns that directory.
+    :mod:`mapper_pbt.learning.policy_io`; or a member checkpoint file) to ``root/name/``; returns that directory.
     The directory appears whole or not at all (written beside it, then renamed)."""
     import torch
 
@@ -341,7 +341,7 @@ class TrainedPolicy:
     guidance switch it was trained with; :meth:`parallel_env` builds a world that matches them."""
 
     checkpoint: PolicyCheckpoint
-    policy: Any  # mapper_pbt.learner.Policy
+    policy: Any  # mapper_pbt.learning.learner.Policy
     greedy: bool = False
     seed: int = 0
 

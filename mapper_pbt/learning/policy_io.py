@@ -1,7 +1,7 @@
 """Trained policies as controllers: find a member checkpoint, read how it was trained, act with it.
 
 A *policy spec* is a member checkpoint file (``<run>/checkpoints/generation=<g>/member_<i>.pt``), a run
-directory, or a shipped policy (:mod:`mapper_pbt.policies`: a name such as ``mapper``, or a
+directory, or a shipped policy (:mod:`mapper_pbt.learning.policies`: a name such as ``mapper``, or a
 ``policies/<name>/`` directory, whose ``manifest.json`` carries the training config).
 For a run directory the checkpoint is the one of the latest complete generation
 (``checkpoints/latest.json``) and, in it, the best member: the ``best_member_id`` of that generation's

@@ -275,7 +275,8 @@ class Coordinator:
 
     def _fence(self, generation: int, member_ids: Iterable[int]) -> None:
         """A member that did not answer in time has left ``generation``: a fence file that it reads before its
-        rows of it count (mapper_pbt.member, "Frozen"), and its rows of it so far removed, before selection."""
+        rows of it count (mapper_pbt.population.member, "Frozen"), and its rows of it so far removed, before
+        selection."""
         for member_id in sorted(member_ids):
             text = json.dumps({"generation": generation, "member_id": member_id,
                                "reason": f"no answer within population.member_timeout_s = {self.timeout_s:g} s"})
@@ -514,7 +515,7 @@ class Coordinator:
 
     def _shared_attempt(self, generation: int, stage_index: int,
                         member_ids: list[int]) -> tuple[dict[int, Any], dict[int, str]]:
-        """Rounds until every member has counted K episodes (module doc of mapper_pbt.member, 'shared')."""
+        """Rounds until every member has counted K episodes (module doc of mapper_pbt.population.member, 'shared')."""
         size = len(member_ids)
         if size != self.config.population.size:
             missing = sorted(set(range(self.config.population.size)) - set(member_ids))
@@ -602,7 +603,7 @@ class Coordinator:
             self.done, self.done_reason = True, f"run.max_agent_steps = {run.max_agent_steps} reached"
 
     def _alerts(self, generation: int, reports: Mapping[int, Mapping[str, Any]]) -> list[Any]:
-        """The reward-hacking rule (mapper_pbt.alerts) on each member's and the population's trend; a
+        """The reward-hacking rule (mapper_pbt.population.alerts) on each member's and the population's trend; a
         member alerted once is not alerted again within the same window."""
         window = self.config.run.alert_window
         points = {i: (float(r["mean_return"]), float(r["mean_success"])) for i, r in reports.items()}

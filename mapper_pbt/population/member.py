@@ -27,7 +27,7 @@ on exactly K episodes.
 A replaced member takes the winner's weights and Adam state together (``evolution.reset_optimizer``
 gives it fresh Adam state instead); its own counters (episodes, updates, agent-steps) continue.
 
-Rows are written with the member's own :class:`~mapper_pbt.results.ResultWriter` (``writer_id``
+Rows are written with the member's own :class:`~mapper_pbt.results.tables.ResultWriter` (``writer_id``
 ``member-<id>``) and flushed when a generation ends, before :meth:`run_generation` returns. A generation
 that is run again (the same actor retried after a restart) first removes this member's own files of that
 generation, so a row is never written twice.

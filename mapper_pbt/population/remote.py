@@ -164,7 +164,7 @@ def cluster_cpus() -> float:
 
 
 class RayRuntime:
-    """Waits on and resolves ObjectRefs for the :class:`~mapper_pbt.coordinator.Coordinator`."""
+    """Waits on and resolves ObjectRefs for the :class:`~mapper_pbt.population.coordinator.Coordinator`."""
 
     def wait(self, refs: Any, timeout: float | None) -> set[Any]:
         refs = list(refs)
@@ -182,7 +182,7 @@ class RayRuntime:
 
 
 class RemoteRollouts:
-    """The rollout-source interface of :mod:`mapper_pbt.rollout` over RolloutWorker actors.
+    """The rollout-source interface of :mod:`mapper_pbt.population.rollout` over RolloutWorker actors.
 
     A worker that died is restarted by Ray (its constructor builds stage-0 worlds with random weights),
     so before it samples again it is sent the current environment, weights and opponent snapshot."""
@@ -291,7 +291,7 @@ def make_rollout_workers(config: Config, member_seed: int, stage_index: int = 0,
 
 
 class MemberActor(Member):
-    """:class:`~mapper_pbt.member.Member` as a Ray actor, with its rollout-worker actors when
+    """:class:`~mapper_pbt.population.member.Member` as a Ray actor, with its rollout-worker actors when
     ``population.num_rollout_workers`` > 0."""
 
     def __init__(self, member_id: int, config: Config, run_dir: str, run_id: str, seed: int) -> None:
@@ -312,7 +312,7 @@ class MemberActor(Member):
 
 
 class CoordinatorActor(Coordinator):
-    """:class:`~mapper_pbt.coordinator.Coordinator` as a Ray actor over member actor handles."""
+    """:class:`~mapper_pbt.population.coordinator.Coordinator` as a Ray actor over member actor handles."""
 
     def __init__(self, config: Config, run_dir: str, run_id: str, seed: int, members: Mapping[int, Any],
                  hooks: Mapping[str, Callable[..., Any]] | None = None) -> None:

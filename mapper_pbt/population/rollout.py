@@ -1,7 +1,7 @@
 """The runner of one population member: it owns worlds and samples n-step rollouts from them.
 
 A :class:`RolloutWorker` steps a :class:`~mapper_pbt.world.BatchedWorld` of ``num_worlds`` worlds with an
-inference :class:`~mapper_pbt.learner.Policy`, one batched forward per step over all the agents it controls
+inference :class:`~mapper_pbt.learning.learner.Policy`, one batched forward per step over all the agents it controls
 in all its worlds (agents are the batch dimension; no per-agent Python loop)::
 
     worker = RolloutWorker(env_config, num_worlds, seed, model_cfg, a2c_cfg)
@@ -19,7 +19,7 @@ reach this member's loss. Episode returns are then the mean over this member's o
 collision rates stay world-level (the team's), as the task is shared.
 
 :class:`LocalRollouts` adapts an in-process worker to the rollout-source interface a
-:class:`~mapper_pbt.member.Member` drives (``remote.RemoteRollouts`` is the Ray version)::
+:class:`~mapper_pbt.population.member.Member` drives (``remote.RemoteRollouts`` is the Ray version)::
 
     sample_all(n_steps) -> [(batch, episodes), ...]      one rollout from every worker (synchronous A2C)
     submit(index, n_steps); next_ready() -> (index, batch, episodes)   asynchronous (A3C)

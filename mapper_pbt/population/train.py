@@ -3,7 +3,7 @@
     config  = load_config(CONFIG, --set ...)
     run_id  = --resume | --run-id | $RAY_JOB_SUBMISSION_ID (under `ray job submit`) | a timestamp
     run_dir = (--output | run.output) / run_id; checked writable (a probe file) before Ray starts
-    the run directory's lease (mapper_pbt.lock): a second train or --resume of a live run is refused, a dead
+    the run directory's lease (mapper_pbt.results.lock): a second train or --resume of a live run is refused, a dead
         run's lease is taken over
     --resume: validate first, before Ray starts (latest.json, the coordinator's and every member's checkpoint
         file load, every kept Parquet file is readable: a named error, nothing deleted); then, connected to
@@ -14,7 +14,7 @@
         which every member without a checkpoint loads (member.initial_weights_path)
     write the `run` manifest (status running; init_from_json: where the weights came from); connect to Ray
         (--address | RAY_ADDRESS | embedded local)
-    launch the members and the coordinator (mapper_pbt.remote); one coordinator step per generation,
+    launch the members and the coordinator (mapper_pbt.population.remote); one coordinator step per generation,
         a progress line after each
     the manifest again, with the end time, the status (completed, stopped or failed) and the budget
         (budget_json: agent-steps, generations, wall time, and each session's machine)

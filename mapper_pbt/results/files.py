@@ -3,7 +3,7 @@ target, synced, and renamed over it (then the directory is synced), so a reader 
 half-written file. A write that fails (disk full, permission, read-only file system) raises
 :class:`WriteError` naming the path and the cause.
 
-On object storage (a :class:`~mapper_pbt.storage.RemotePath`) the content is built in memory and uploaded
+On object storage (a :class:`~mapper_pbt.results.storage.RemotePath`) the content is built in memory and uploaded
 in one request: the object appears whole when the upload completes, which is the same guarantee."""
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ whole when its upload completes), but there is no rename and no exclusive create
 copy-then-delete where a half-done one is harmless (a member's trained state becoming its checkpoint: both
 names hold the same state), trees are deleted without being hidden first (``latest.json`` and the results'
 compaction records say what is complete, not the presence of a directory), and the run's lease uses the
-rule in :mod:`mapper_pbt.lock`.
+rule in :mod:`mapper_pbt.results.lock`.
 
 Outages: an object store that does not answer (connection refused or reset, a timeout, a 5xx answer) is
 asked again with backoff (0.25 s doubling to 5 s), every operation of this module, for up to
@@ -241,7 +241,7 @@ class RemotePath:
         return f"RemotePath({str(self)!r})"
 
     def __fspath__(self) -> str:
-        raise TypeError(f"{self}: an object-store location has no local path (mapper_pbt.storage)")
+        raise TypeError(f"{self}: an object-store location has no local path (mapper_pbt.results.storage)")
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, RemotePath) and (self.scheme, self.path) == (other.scheme, other.path)

@@ -37,7 +37,7 @@ This module is the only one that names a column list or a file path of a table: 
 :func:`has_files` and :func:`generations`.
 
 Every location may be a local path or an object-store URI (``s3://bucket/prefix/run``, see
-:mod:`mapper_pbt.storage`): ``read("s3://bucket/runs/<run_id>", "episodes")``.
+:mod:`mapper_pbt.results.storage`): ``read("s3://bucket/runs/<run_id>", "episodes")``.
 
 Analysis code reads through :func:`read`, which gives every column its schema dtype (partition
 columns int64 or str, never categorical; nullable integers as ``Int64``) and an empty frame with the

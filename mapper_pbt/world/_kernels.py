@@ -6,7 +6,7 @@
     update_guidance(state, rules, lo, hi)     waypoints advance (or the reference path is re-planned)
     build_observations(state, rules)          images and vectors of every agent
 
-Each phase takes the world's :class:`~mapper_pbt.state.WorldState` and :class:`~mapper_pbt.state.StepRules`
+Each phase takes the world's :class:`~mapper_pbt.world.state.WorldState` and :class:`~mapper_pbt.world.state.StepRules`
 and writes in place; inside, it loops over worlds and then entities in compiled code: no per-agent Python loop
 runs in a step. Every search (A*, distance fields, landmarks) is the planners' (``planners.astar``), and so is
 the move rule (``move_cost``): here, moves are checked on ``state.cost_pad``, the cost grid padded with an

@@ -24,9 +24,9 @@ Maps: ``world.map`` (or ``world.map_pool``) is kept per world or drawn anew ever
 smaller map sits in its top-left corner with obstacles beyond it, and ``episode_map_name`` names the map of a
 finished episode.
 
-The world allocates every array once, as one :class:`~mapper_pbt.state.WorldState` (``self.state``; each of
+The world allocates every array once, as one :class:`~mapper_pbt.world.state.WorldState` (``self.state``; each of
 its arrays is also an attribute of the world, the same object), and the rules as one
-:class:`~mapper_pbt.state.StepRules`; it resets worlds, calls the phases in order and collects metrics. A
+:class:`~mapper_pbt.world.state.StepRules`; it resets worlds, calls the phases in order and collects metrics. A
 controller reads a world through :meth:`BatchedWorld.view` (read-only), not through these arrays.
 """
 
@@ -637,7 +637,7 @@ class BatchedWorld:
 
     # ------------------------------------------------------------------ views
     def frame_state(self, b: int = 0):
-        """A renderable snapshot of world ``b`` (see :mod:`mapper_pbt.render`)."""
+        """A renderable snapshot of world ``b`` (see :mod:`mapper_pbt.world.render`)."""
         from .render import FrameState
 
         paths = [self.path[b, i, : self.path_len[b, i]].copy() for i in range(self.num_agents)]

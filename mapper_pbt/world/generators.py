@@ -4,7 +4,7 @@ corridors one or more cells wide.
 A user's site is not the paper's map (issue 12): a policy that has only seen `20_20` and `32_32` meets shelf
 rows, narrow aisles and doors for the first time at deployment. Every generator here is a pure function of
 its parameters and one integer seed, so a map is named by ``(kind, parameters, seed)`` and can be made again
-anywhere; :func:`generate` returns a :class:`~mapper_pbt.maps.GridMap` whose name says all three.
+anywhere; :func:`generate` returns a :class:`~mapper_pbt.world.maps.GridMap` whose name says all three.
 
 Every generated map is checked as the bundled ones are (:func:`check_map`): its free space is one connected
 region under the strict motion rule (no diagonal step past an obstacle, so it is connected under either

@@ -132,7 +132,8 @@ def random_map(height: int, width: int, density: float, seed: int) -> GridMap:
 def load_map(spec: str, *, random_height: int = 32, random_width: int = 32, random_density: float = 0.15,
              seed: int = 0) -> GridMap:
     """A map by bundled name, ``.map`` path, ``'random'`` (then the random_* arguments and seed apply) or a
-    generated map's spec ``generate:KIND?...`` (:mod:`mapper_pbt.generators`; seed applies unless it gives one)."""
+    generated map's spec ``generate:KIND?...`` (:mod:`mapper_pbt.world.generators`; seed applies unless it gives
+    one)."""
     if spec == "random":
         return random_map(random_height, random_width, random_density, seed)
     if spec.startswith("generate:"):

@@ -1,7 +1,7 @@
 """The named structures the world step's phases read and write: the state arrays and the rules of a step.
 
 ``BatchedWorld`` allocates one :class:`WorldState` (every array, ``B`` worlds deep) and one :class:`StepRules`
-(the configuration's numbers) once; each phase in :mod:`mapper_pbt._kernels` takes ``(state, rules)`` and
+(the configuration's numbers) once; each phase in :mod:`mapper_pbt.world._kernels` takes ``(state, rules)`` and
 writes in place, so a phase reads as its step of the paper with the names below instead of 18-31 positional
 arrays. Numba compiles a NamedTuple of arrays like the arrays themselves. Shapes: ``B`` worlds, ``N`` agents,
 ``D`` dynamic obstacles, ``H x W`` cells, ``P`` the padding (an obstacle border as wide as the widest view),
