@@ -97,6 +97,20 @@ def validation_table(rows: pd.DataFrame) -> pd.DataFrame:
             .reset_index())
 
 
+def choice(rows: pd.DataFrame, candidates: list[str] | None = None) -> pd.DataFrame:
+    """The trained policies ranked as the shipped one is chosen: by the lowest success over the validation
+    settings (a policy that jams in one kind of passage loses to one that is fair everywhere), then the mean
+    success, then the fewest static collisions per episode. LRA* and other planners are shown, not ranked."""
+    table = validation_table(rows)
+    table = table[table.method.isin(candidates)] if candidates else table[table.method != "lra_star"]
+    ranked = (table.groupby("method").agg(worst=("success", "min"), mean=("success", "mean"),
+                                          static_per_episode=("static_per_episode", "mean"))
+              .reset_index())
+    ranked = ranked.sort_values(["worst", "mean", "static_per_episode", "method"],
+                                ascending=[False, False, True, True], ignore_index=True)
+    return ranked
+
+
 def redraw(frame: pd.DataFrame) -> None:
     import matplotlib
 
@@ -122,8 +136,11 @@ def redraw(frame: pd.DataFrame) -> None:
     fig.savefig(OUT / "passages.png", dpi=110)
     text = "# Passage curriculum: every run, by stage\n\n" + markdown(summary(frame))
     if VALIDATION.exists():
+        rows = pd.read_parquet(VALIDATION)
         text += ("\n# Validation suite (jobs/eval/validation.yaml), what chose the shipped policy\n\n"
-                 + markdown(validation_table(pd.read_parquet(VALIDATION))))
+                 + markdown(validation_table(rows))
+                 + "\n# The trained policies ranked (worst setting, then mean, then static collisions)\n\n"
+                 + markdown(choice(rows)))
     (OUT / "passages_summary.md").write_text(text)
     print(text)
 

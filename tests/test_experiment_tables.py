@@ -199,3 +199,20 @@ def test_the_passage_table_has_each_runs_stages_and_its_summary_is_plain_means(t
     tight = table[table.stage == "tight"].iloc[0]
     assert tight.return_last3 == pytest.approx(frame.ret[2:4].mean())
     assert tight.agent_steps_end == frame.agent_steps[3]
+
+
+def test_the_shipped_passage_policy_is_the_one_fair_on_every_validation_setting():
+    """analysis/passages.choice ranks by the worst setting first: a policy best on average but jammed on one
+    kind of passage loses; LRA* (a planner, the reference) is never ranked."""
+    passages = _passages()
+    rows = []
+    success = {"a": {"maze": 0.99, "rooms": 0.60}, "b": {"maze": 0.85, "rooms": 0.80},
+               "c": {"maze": 0.80, "rooms": 0.85}, "lra_star": {"maze": 1.0, "rooms": 1.0}}
+    for method, settings in success.items():
+        for setting, value in settings.items():
+            for episode in range(2):
+                rows.append({"setting": setting, "method": method, "episode": episode, "success_rate": value,
+                             "collisions_static": 1.0 if method == "c" else 0.0})
+    ranked = passages.choice(pd.DataFrame(rows))
+    assert ranked.method.tolist() == ["b", "c", "a"]  # b and c tie on the worst (0.80) and the mean: c collides
+    assert ranked.worst.tolist() == pytest.approx([0.80, 0.80, 0.60])
