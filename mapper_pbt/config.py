@@ -19,7 +19,8 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
-from .errors import ConfigError
+from .errors import ConfigError, MapError
+from .map_specs import parse_spec, varies_with_seed
 
 #: Every integer field must fit the kernels' int32 (world state, counters, step limits), seeds excepted: a
 #: field whose name ends in ``seed`` is 64-bit (numpy seeds and ``SeedSequence`` entropy), and so are the
@@ -81,7 +82,7 @@ class WorldConfig(_Section):
 
     map: str = Field("20_20", description="Bundled map name (20_20, 32_32, 60_65_easy, 60_65_hard, 120_130, "
                      "costco, ...), a path to a MovingAI .map file, 'random', or a generated map "
-                     "'generate:KIND?NAME=VALUE&...' (mapper_pbt.world.generators; KIND warehouse, random, rooms).")
+                     "'generate:KIND?NAME=VALUE&...' (mapper_pbt.map_specs; KIND warehouse, random, rooms, maze).")
     random_height: int = Field(32, ge=2, le=1024, description="Rows of a map='random' map.")
     random_width: int = Field(32, ge=2, le=1024, description="Columns of a map='random' map (may differ).")
     random_density: float = Field(0.15, ge=0.0, lt=1.0, description="Obstacle share of a random map.")
@@ -157,9 +158,6 @@ class WorldConfig(_Section):
     def _check(self) -> WorldConfig:
         if self.map == "random" and self.random_height * self.random_width < 2:
             raise ValueError("random map needs at least 2 cells")
-        from .errors import MapError
-        from .world.generators import parse_spec
-
         for where, spec in [("map", self.map)] + [(f"map_pool[{i}]", e) for i, e in enumerate(self.map_pool or ())]:
             if spec.startswith("generate:"):  # a generated map's spec: checked now, not when a world starts
                 try:
@@ -172,8 +170,6 @@ class WorldConfig(_Section):
             if self.random_map_seed is not None:
                 raise ValueError(f"random_map_seed = {self.random_map_seed}: it fixes the map seed, but map_draw "
                                  "= 'per_episode' draws one per episode; expected random_map_seed null")
-            from .world.map_source import varies_with_seed
-
             if self.map_pool is None and not varies_with_seed(self.map):
                 raise ValueError(f"map_draw = 'per_episode': map = {self.map!r} is one fixed map; expected a "
                                  "map_pool, 'random' or a generate: spec without seed=")

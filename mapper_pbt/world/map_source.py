@@ -10,7 +10,8 @@ whose map changes. A :class:`MapSource` turns a world's configuration into maps:
     source.for_episode(world_seed, e)      per_episode: the map of episode e of a world
     source.identity(world_seed, e)         the same map's identity, without building it
 
-Entries are ``map_pool`` (or ``(map,)`` without one), each of three kinds:
+Entries are ``map_pool`` (or ``(map,)`` without one), each of three kinds (:mod:`mapper_pbt.map_specs`, the
+spec grammar):
 
 - a fixed map: a bundled name, a ``.map`` file, a ``generate:`` spec with ``seed=``: loaded once;
 - a family: a ``generate:`` spec without ``seed=``: one layout per seed (its ranges drawn per seed);
@@ -36,43 +37,9 @@ from dataclasses import dataclass
 
 from ..config import WorldConfig
 from ..errors import MapError
+from ..map_specs import FAMILY, FIXED, RANDOM, entry_kind, spec_bounds, varies_with_seed, with_seed  # noqa: F401
 from ..seeds import episode_map, world_map_entry
 from .maps import GridMap, load_map, random_map
-
-FIXED, FAMILY, RANDOM = "fixed", "family", "random"
-
-
-def varies_with_seed(spec: str) -> bool:
-    """Whether map ``spec`` names a family of maps, one per seed ('random', a generate: spec without seed=)."""
-    return _kind(spec) != FIXED
-
-
-def _kind(spec: str) -> str:
-    if spec == "random":
-        return RANDOM
-    if spec.startswith("generate:"):
-        from .generators import parse_spec
-
-        return FIXED if parse_spec(spec)[2] is not None else FAMILY
-    return FIXED
-
-
-def with_seed(spec: str, seed: int) -> str:
-    """A family's spec with its seed: the identity of the member ``seed``."""
-    return f"{spec}{'&' if '?' in spec else '?'}seed={seed}"
-
-
-def spec_bounds(spec: str) -> tuple[int, int]:
-    """The largest (height, width) a generate: spec can give: its ranges' (or the defaults') upper ends (the
-    warehouse and random generators give exactly the drawn size, the rooms generator at most)."""
-    from .generators import PARAMETERS, parse_spec
-
-    kind, params, _ = parse_spec(spec)
-    bounds = []
-    for name in ("height", "width"):
-        value = params.get(name, PARAMETERS[kind][name].default)
-        bounds.append(int(max(value) if isinstance(value, list | tuple) else value))
-    return bounds[0], bounds[1]
 
 
 @dataclass(frozen=True)
@@ -94,7 +61,7 @@ class MapSource:
         self.entries: tuple[str, ...] = tuple(world.map_pool) if world.map_pool else (world.map,)
         self.pooled = world.map_pool is not None
         self.per_episode = world.map_draw == "per_episode"
-        self.kinds = tuple(_kind(e) for e in self.entries)
+        self.kinds = tuple(entry_kind(e) for e in self.entries)
         self._fixed: dict[int, GridMap] = {}
         heights, widths = [], []
         for index, (entry, kind) in enumerate(zip(self.entries, self.kinds, strict=True)):
