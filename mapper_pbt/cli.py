@@ -252,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
 _COMMANDS = {"train": ("population.train", "main_train"), "check": ("world.preflight", "main_check"),
              "eval": ("evaluation.suite", "main_eval"), "render": ("evaluation.replay", "main_render"),
              "policy": ("learning.policies", "main_policy"), "report": ("report", "main_report"),
-             "maps": ("world.generators", "main_maps"), "bench": ("bench", None)}
+             "maps": ("world.maps_command", "main_maps"), "bench": ("bench", None)}
 
 
 def _dispatch(args: argparse.Namespace) -> int:

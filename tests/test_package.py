@@ -98,3 +98,38 @@ def test_docstrings_and_comments_name_only_modules_and_names_that_exist():
     stale = [f"{path.relative_to(ROOT)}:{line}: {name}" for path in files for line, text in prose(path)
              for name in (n.rstrip(".") for n in DOTTED.findall(text)) if not resolves(name)]
     assert not stale, "names that do not exist (moved or renamed?):\n" + "\n".join(stale)
+
+
+def test_no_module_of_the_package_imports_itself_back_through_others():
+    """No import circle, lazy imports included (grimp reads every import statement, as the layers contract
+    does): each grammar and each kind of file has one owner, so what imports it is never imported by it."""
+    import grimp
+
+    graph = grimp.build_graph("mapper_pbt")
+    edges = {m: {i for i in graph.find_modules_directly_imported_by(m) if i.startswith("mapper_pbt.")}
+             for m in graph.modules}
+    order, low, stack, on_stack, circles = {}, {}, [], set(), []
+
+    def visit(module: str) -> None:  # Tarjan's strongly connected components
+        order[module] = low[module] = len(order)
+        stack.append(module)
+        on_stack.add(module)
+        for other in edges.get(module, ()):
+            if other not in order:
+                visit(other)
+                low[module] = min(low[module], low[other])
+            elif other in on_stack:
+                low[module] = min(low[module], order[other])
+        if low[module] == order[module]:
+            component = []
+            while not component or component[-1] != module:
+                component.append(stack.pop())
+                on_stack.discard(component[-1])
+            if len(component) > 1:
+                circles.append(sorted(component))
+
+    for module in sorted(edges):
+        if module not in order:
+            visit(module)
+    assert len(edges) > 60
+    assert not circles, f"modules that import each other: {circles}"

@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -34,16 +35,11 @@ from typing import Any
 import numpy as np
 
 from ..config import Config, EnvConfig, load_stored, validate
-from ..errors import MapperError
 from ..results import tables as results
 from ..results.storage import Location, RemotePath, location
 from ..seeds import action_rng
-from . import acting, checkpoint
-
-
-class PolicyError(MapperError, ValueError):
-    """A policy spec names no usable checkpoint, or the checkpoint cannot run the requested setting."""
-
+from . import acting, checkpoint, policy_dirs
+from .policy_dirs import MANIFEST_FILE, WEIGHTS_FILE, PolicyError, read_manifest
 
 _MEMBER_FILE = re.compile(r"member_(\d+)\.pt")
 _GENERATION_DIR = re.compile(r"generation=(\d+)")
@@ -201,16 +197,29 @@ def load_checkpoint(spec: str | Path, act: acting.Override | None = None) -> Pol
     """Resolve ``spec`` and read its member file and training config (a shipped policy: its weights and
     manifest, whose ``trained_acting`` may differ from its config: a labelled variant). ``act``: an acting
     override on top (:func:`with_acting`)."""
-    from . import policies
-
-    shipped = policies.find(spec)
+    shipped = policy_dirs.find(spec)
     if shipped is not None:
-        return with_acting(policies.load_policy_checkpoint(shipped), act)
+        return with_acting(load_policy_checkpoint(shipped), act)
     path, run_dir, generation, member_id = resolve(spec)
     state = checkpoint.load_state(path)
     ckpt = PolicyCheckpoint(path, run_dir, generation, member_id, _training_config(state, path, run_dir),
                             _model_weights(state, path))
     return with_acting(ckpt, act)
+
+
+def load_policy_checkpoint(directory: str | os.PathLike[str]) -> PolicyCheckpoint:
+    """A policy directory as the :class:`~mapper_pbt.learning.policy_io.PolicyCheckpoint` that evaluation runs."""
+    directory = Path(directory)
+    manifest = read_manifest(directory)
+    config = load_stored(manifest["config"], f"policy manifest {str(directory / MANIFEST_FILE)!r}")
+    state = checkpoint.load_state(directory / WEIGHTS_FILE)
+    if not state or not all(hasattr(v, "shape") for v in state.values()):
+        raise PolicyError(f"policy {str(directory)!r}: {WEIGHTS_FILE} is not a state dict of tensors")
+    weights = {str(k): np.asarray(v.numpy() if hasattr(v, "numpy") else v) for k, v in state.items()}
+    source = manifest.get("source") or {}
+    trained = manifest.get("trained_acting")
+    return PolicyCheckpoint(directory / WEIGHTS_FILE, None, source.get("generation"), source.get("member_id"),
+                            config, weights, trained_acting=dict(trained) if trained is not None else None)
 
 
 def training_env(spec: str | Path | PolicyCheckpoint, *, world: Mapping[str, Any] | None = None,
