@@ -474,3 +474,41 @@ def test_masked_moves_are_never_sampled_and_the_update_stays_finite():
     batch.actions[:] = learner.policy.act(images, batch.vectors.reshape(-1, 3), rng)[0].reshape(batch.actions.shape)
     stats = learner.update(batch)
     assert not stats["skipped"] and np.isfinite([stats["policy_loss"], stats["entropy"]]).all()
+
+
+def _random_batch(rng: np.random.Generator, horizon: int, size: int, collisions: bool = True) -> RolloutBatch:
+    batch = RolloutBatch.zeros(horizon, size, (3, 5, 5), 3)
+    for name in RolloutBatch.TIME_FIELDS + RolloutBatch.BOOTSTRAP_FIELDS:
+        array = getattr(batch, name)
+        array[...] = rng.integers(0, 2, array.shape).astype(array.dtype) if array.dtype == bool else \
+            rng.integers(0, 9, array.shape).astype(array.dtype)
+    batch.collisions[...] = rng.integers(0, 4, batch.collisions.shape)
+    if not collisions:
+        batch.collisions = None
+    return batch
+
+
+def test_a_batch_pads_joins_cuts_and_copies_field_by_field_as_its_arrays_would():
+    """RolloutBatch's own operations against numpy on each field, written out: padding appends inactive, done
+    steps; joining puts agents side by side (bootstrap along their only axis); cutting keeps the first steps;
+    a copy owns its arrays; nbytes counts every array, collision codes included."""
+    rng = np.random.default_rng(0)
+    a, b = _random_batch(rng, 3, 2), _random_batch(rng, 5, 4)
+    joined = RolloutBatch.concat([a, b])
+    assert joined.horizon == 5 and joined.batch_size == 6
+    np.testing.assert_array_equal(joined.images[:3, :2], a.images)
+    assert not joined.active[3:, :2].any() and joined.dones[3:, :2].all() and (joined.rewards[3:, :2] == 0).all()
+    assert (joined.collisions[3:, :2] == 0).all()
+    np.testing.assert_array_equal(joined.actions[:, 2:], b.actions)
+    np.testing.assert_array_equal(joined.bootstrap_vectors, np.concatenate([a.bootstrap_vectors, b.bootstrap_vectors]))
+    joined.validate((3, 5, 5), 9)
+    assert RolloutBatch.concat([a]) is a and a.padded(3) is a
+    assert RolloutBatch.concat([a, _random_batch(rng, 3, 1, collisions=False)]).collisions is None
+    cut = b.truncated(2)
+    np.testing.assert_array_equal(cut.rewards, b.rewards[:2])
+    assert cut.collisions.shape == (2, 4) and cut.bootstrap_images is b.bootstrap_images
+    copy = b.copy()
+    assert all(not np.shares_memory(getattr(copy, n), getattr(b, n))
+               for n in RolloutBatch.TIME_FIELDS + RolloutBatch.BOOTSTRAP_FIELDS + ("collisions",))
+    fields = [getattr(b, n) for n in RolloutBatch.TIME_FIELDS + RolloutBatch.BOOTSTRAP_FIELDS]
+    assert b.nbytes == sum(x.nbytes for x in fields) + b.collisions.nbytes

@@ -21,7 +21,7 @@ import copy
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -67,6 +67,76 @@ class RolloutBatch:
     #: [T, B] int8, what blocked agent b at step t (0 none, 1 static, 2 agent, 3 dynamic), or None: lets a
     #: learner whose collision penalties differ from the world's (``evolution.explore``) reshape the reward.
     collisions: np.ndarray | None = None
+
+    #: the fields with a time axis first ([T, B, ...]), and those of the observation after the last step ([B, ...])
+    TIME_FIELDS: ClassVar[tuple[str, ...]] = ("images", "vectors", "actions", "rewards", "dones", "active")
+    BOOTSTRAP_FIELDS: ClassVar[tuple[str, ...]] = ("bootstrap_images", "bootstrap_vectors", "bootstrap_active")
+
+    @classmethod
+    def zeros(cls, length: int, size: int, image_shape: Sequence[int], vector_size: int) -> RolloutBatch:
+        """A buffer of ``length`` steps of ``size`` agents, every array zero (collisions included)."""
+        image = tuple(image_shape)
+        return cls(images=np.zeros((length, size, *image), dtype=np.float32),
+                   vectors=np.zeros((length, size, vector_size), dtype=np.float32),
+                   actions=np.zeros((length, size), dtype=np.int64),
+                   rewards=np.zeros((length, size), dtype=np.float32),
+                   dones=np.zeros((length, size), dtype=bool),
+                   active=np.zeros((length, size), dtype=bool),
+                   bootstrap_images=np.zeros((size, *image), dtype=np.float32),
+                   bootstrap_vectors=np.zeros((size, vector_size), dtype=np.float32),
+                   bootstrap_active=np.zeros(size, dtype=bool),
+                   collisions=np.zeros((length, size), dtype=np.int8))
+
+    @classmethod
+    def concat(cls, batches: Sequence[RolloutBatch]) -> RolloutBatch:
+        """Several batches side by side along the agent axis; batches of different horizons (whole episodes
+        of different lengths) are padded with inactive steps to the longest first (:meth:`padded`). Collision
+        codes are kept when every batch has them. One batch is returned as it is."""
+        if len(batches) == 1:
+            return batches[0]
+        horizon = max(b.horizon for b in batches)
+        batches = [b.padded(horizon) for b in batches]
+        collisions = None
+        if all(b.collisions is not None for b in batches):
+            collisions = np.concatenate([b.collisions for b in batches], axis=1)
+        return cls(**{name: np.concatenate([getattr(b, name) for b in batches], axis=1)
+                      for name in cls.TIME_FIELDS},
+                   **{name: np.concatenate([getattr(b, name) for b in batches], axis=0)
+                      for name in cls.BOOTSTRAP_FIELDS}, collisions=collisions)
+
+    def padded(self, horizon: int) -> RolloutBatch:
+        """This batch with inactive steps appended up to ``horizon`` (``a2c.returns = 'monte_carlo'``): an
+        inactive step takes part in no loss term and passes no return back (done). Itself when as long."""
+        extra = horizon - self.horizon
+        if extra == 0:
+            return self
+        fills = {"images": 0.0, "vectors": 0.0, "actions": 0, "rewards": 0.0, "dones": True, "active": False}
+
+        def pad(array: np.ndarray, fill: Any) -> np.ndarray:
+            tail = np.full((extra, *array.shape[1:]), fill, dtype=array.dtype)
+            return np.concatenate([array, tail], axis=0)
+
+        return RolloutBatch(**{name: pad(getattr(self, name), fills[name]) for name in self.TIME_FIELDS},
+                            **{name: getattr(self, name) for name in self.BOOTSTRAP_FIELDS},
+                            collisions=None if self.collisions is None else pad(self.collisions, 0))
+
+    def truncated(self, steps: int) -> RolloutBatch:
+        """The first ``steps`` steps (views of this batch's arrays); the bootstrap fields as they are."""
+        return RolloutBatch(**{name: getattr(self, name)[:steps] for name in self.TIME_FIELDS},
+                            **{name: getattr(self, name) for name in self.BOOTSTRAP_FIELDS},
+                            collisions=None if self.collisions is None else self.collisions[:steps])
+
+    def copy(self) -> RolloutBatch:
+        """A batch that owns its arrays (a worker's batch is its reusable buffer)."""
+        return RolloutBatch(**{name: np.array(getattr(self, name))
+                               for name in self.TIME_FIELDS + self.BOOTSTRAP_FIELDS},
+                            collisions=None if self.collisions is None else np.array(self.collisions))
+
+    @property
+    def nbytes(self) -> int:
+        """The bytes of its arrays (what a piece moves between hosts)."""
+        arrays = [getattr(self, name) for name in self.TIME_FIELDS + self.BOOTSTRAP_FIELDS] + [self.collisions]
+        return int(sum(a.nbytes for a in arrays if a is not None))
 
     @property
     def horizon(self) -> int:

@@ -103,55 +103,9 @@ class MemberError(MapperError, ValueError):
     """A member was given an unusable argument (stage index, state)."""
 
 
-def _pad_horizon(batch: RolloutBatch, horizon: int) -> RolloutBatch:
-    """``batch`` with inactive steps appended up to ``horizon`` (episodes of different lengths, ``a2c.returns
-    = 'monte_carlo'``): an inactive step takes part in no loss term and passes no return back (done)."""
-    extra = horizon - batch.horizon
-    if extra == 0:
-        return batch
-
-    def pad(array: np.ndarray, fill: Any) -> np.ndarray:
-        tail = np.full((extra, *array.shape[1:]), fill, dtype=array.dtype)
-        return np.concatenate([array, tail], axis=0)
-
-    return RolloutBatch(images=pad(batch.images, 0.0), vectors=pad(batch.vectors, 0.0),
-                        actions=pad(batch.actions, 0), rewards=pad(batch.rewards, 0.0),
-                        dones=pad(batch.dones, True), active=pad(batch.active, False),
-                        bootstrap_images=batch.bootstrap_images, bootstrap_vectors=batch.bootstrap_vectors,
-                        bootstrap_active=batch.bootstrap_active,
-                        collisions=None if batch.collisions is None else pad(batch.collisions, 0))
-
-
 def concat_batches(batches: list[RolloutBatch]) -> RolloutBatch:
-    """Several workers' batches as one batch, side by side along the agent axis. Batches of different horizons
-    (whole episodes of different lengths) are padded with inactive steps to the longest first."""
-    if len(batches) == 1:
-        return batches[0]
-    horizon = max(b.horizon for b in batches)
-    batches = [_pad_horizon(b, horizon) for b in batches]
-    collisions = None
-    if all(b.collisions is not None for b in batches):
-        collisions = np.concatenate([b.collisions for b in batches], axis=1)
-    return RolloutBatch(**{
-        name: np.concatenate([getattr(b, name) for b in batches], axis=0 if name.startswith("bootstrap") else 1)
-        for name in ("images", "vectors", "actions", "rewards", "dones", "active", "bootstrap_images",
-                     "bootstrap_vectors", "bootstrap_active")}, collisions=collisions)
-
-
-def _copy_batch(batch: RolloutBatch) -> RolloutBatch:
-    # A worker's batch is its reusable buffer: the pieces handed to other members must own their arrays.
-    return RolloutBatch(**{name: np.array(getattr(batch, name)) for name in _BATCH_FIELDS},
-                        collisions=None if batch.collisions is None else np.array(batch.collisions))
-
-
-def _batch_bytes(batch: RolloutBatch) -> int:
-    """The bytes of a batch's arrays (what a piece moves between hosts)."""
-    arrays = [getattr(batch, name) for name in _BATCH_FIELDS] + [batch.collisions]
-    return int(sum(a.nbytes for a in arrays if a is not None))
-
-
-_BATCH_FIELDS = ("images", "vectors", "actions", "rewards", "dones", "active", "bootstrap_images",
-                 "bootstrap_vectors", "bootstrap_active")
+    """Several workers' batches as one batch (:meth:`RolloutBatch.concat`)."""
+    return RolloutBatch.concat(batches)
 
 
 def initial_weights_path(run_dir: str | Path | RemotePath) -> Location:
@@ -613,7 +567,7 @@ class Member:
                                   worker.traffic["bytes"] - before["bytes"])
         worker.policy_versions[self.member_id] = self.learner.updates
         versions = dict(worker.policy_versions)
-        pieces = [(_copy_batch(batch), rows, versions, self.member_id)
+        pieces = [(batch.copy(), rows, versions, self.member_id)
                   for batch, rows in worker.sample_shared(n_steps)]
         state["timing"]["sample"] += time.perf_counter() - t0
         return pieces
@@ -626,7 +580,7 @@ class Member:
         other hosts (``piece_bytes``)."""
         state = self._in_generation(generation)
         t0 = time.perf_counter()
-        piece_bytes = sum(_batch_bytes(piece[0]) for piece in pieces if piece[3] != self.member_id)
+        piece_bytes = sum(piece[0].nbytes for piece in pieces if piece[3] != self.member_id)
         installs, weight_bytes = state["round_traffic"]
         traffic = state["traffic"]
         traffic["installs"] += installs

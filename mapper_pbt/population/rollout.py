@@ -282,19 +282,7 @@ class RolloutWorker:
     def _buffer(self, key: int | None, length: int, size: int) -> RolloutBatch:
         batch = self._buffers.get((key, length))
         if batch is None:
-            image = tuple(self.policy.image_shape)
-            vector = self.world.vectors.shape[1]
-            batch = RolloutBatch(
-                images=np.zeros((length, size, *image), dtype=np.float32),
-                vectors=np.zeros((length, size, vector), dtype=np.float32),
-                actions=np.zeros((length, size), dtype=np.int64),
-                rewards=np.zeros((length, size), dtype=np.float32),
-                dones=np.zeros((length, size), dtype=bool),
-                active=np.zeros((length, size), dtype=bool),
-                bootstrap_images=np.zeros((size, *image), dtype=np.float32),
-                bootstrap_vectors=np.zeros((size, vector), dtype=np.float32),
-                bootstrap_active=np.zeros(size, dtype=bool),
-                collisions=np.zeros((length, size), dtype=np.int8))
+            batch = RolloutBatch.zeros(length, size, self.policy.image_shape, self.world.vectors.shape[1])
             self._buffers[(key, length)] = batch
         return batch
 
@@ -402,9 +390,7 @@ class RolloutWorker:
                 batch.bootstrap_vectors[:] = 0.0
                 batch.bootstrap_active[:] = False  # the episode is over: Monte-Carlo returns, no bootstrap
                 if steps < length:
-                    batch = RolloutBatch(*(getattr(batch, f)[:steps] for f in _TIME_FIELDS),
-                                         batch.bootstrap_images, batch.bootstrap_vectors, batch.bootstrap_active,
-                                         collisions=batch.collisions[:steps])
+                    batch = batch.truncated(steps)
             else:
                 np.take(world.images, group.index, axis=0, out=batch.bootstrap_images)
                 np.take(world.vectors, group.index, axis=0, out=batch.bootstrap_vectors)
@@ -476,7 +462,6 @@ class RolloutWorker:
         return dict(self.timings)
 
 
-_TIME_FIELDS = ("images", "vectors", "actions", "rewards", "dones", "active")
 
 
 class LocalRollouts:
