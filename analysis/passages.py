@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "experiments"
 COMPACT = OUT / "passages.parquet"
 VALIDATION = OUT / "passages_validation.parquet"
+LAYOUTS = OUT / "passages_layouts.parquet"
 STAGES = ("open", "doors", "tight")  # jobs/code_passages.yaml, open to tight
 EDGE = 3  # generations averaged at a stage's start and end
 
@@ -43,8 +44,28 @@ def run_rows(run_dir: Path) -> pd.DataFrame:
     return rows
 
 
-def compact(runs_dir: Path, compact_path: Path = COMPACT) -> pd.DataFrame:
-    frames = []
+def layout(map_identity: str) -> str:
+    """The kind of layout an episode's map is: a generator's kind, or the bundled map's name."""
+    return map_identity.split("?", 1)[0].removeprefix("generate:")
+
+
+def layout_rows(run_dir: Path) -> pd.DataFrame:
+    """One row per completed generation and kind of layout (the pool entries of its stage): the episodes'
+    mean own success, return, length and collisions by kind, so a stage's mean can be told apart by layout."""
+    episodes = results.read(run_dir, "episodes")
+    selection = results.read(run_dir, "selection")
+    if episodes.empty or selection.empty:
+        return pd.DataFrame()
+    episodes = episodes[episodes.generation.isin(set(selection.generation))].copy()
+    episodes["layout"] = episodes["map"].fillna("unknown").astype(str).map(layout)  # a row without a map: unknown
+    return (episodes.groupby(["generation", "stage", "layout"])
+            .agg(episodes=("episode", "size"), own_success=("own_success_rate", "mean"), ret=("return", "mean"),
+                 steps=("steps", "mean"), **{kind: (kind, "mean") for kind in COLLISIONS})
+            .reset_index())
+
+
+def compact(runs_dir: Path, compact_path: Path = COMPACT, layouts_path: Path | None = None) -> pd.DataFrame:
+    frames, layouts = [], []
     for run_dir in sorted(p for p in runs_dir.iterdir() if p.is_dir()):
         match = _RUN.fullmatch(run_dir.name)
         if not match or not match["variant"].startswith("passages"):
@@ -52,15 +73,35 @@ def compact(runs_dir: Path, compact_path: Path = COMPACT) -> pd.DataFrame:
         rows = run_rows(run_dir)
         if rows.empty:
             continue
-        rows.insert(0, "seed", int(match["seed"]))
-        rows.insert(0, "run", run_dir.name)
-        frames.append(rows)
+        for frame, rows_of in ((frames, rows), (layouts, layout_rows(run_dir))):
+            rows_of.insert(0, "seed", int(match["seed"]))
+            rows_of.insert(0, "run", run_dir.name)
+            frame.append(rows_of)
     if not frames:
         raise SystemExit(f"analysis/passages.py: {runs_dir}: no passages-s<seed> run with a completed generation")
     frame = merge_kept(pd.concat(frames, ignore_index=True), compact_path)
     frame = frame.sort_values(["seed", "generation"], ignore_index=True)
     frame.to_parquet(compact_path, index=False)
+    layouts_path = layouts_path or compact_path.with_name(compact_path.stem + "_layouts.parquet")
+    by_layout = merge_kept(pd.concat(layouts, ignore_index=True), layouts_path)
+    by_layout.sort_values(["seed", "generation", "layout"], ignore_index=True).to_parquet(layouts_path, index=False)
     return frame
+
+
+def layout_summary(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per run, stage and layout: the last 3 generations of the stage, plain means of their rows."""
+    out = []
+    for (run, stage), g in rows.groupby(["run", "stage"], sort=False):
+        last = sorted(g.generation.unique())[-EDGE:]
+        tail = g[g.generation.isin(last)]
+        for name, t in tail.groupby("layout"):
+            out.append({"run": run, "stage": stage, "layout": name, "generations": f"{min(last)}-{max(last)}",
+                        "episodes": int(t.episodes.sum()), "success": t.own_success.mean(), "return": t.ret.mean(),
+                        "steps": t.steps.mean(),
+                        **{f"{k.removeprefix('collisions_')}_per_episode": t[k].mean() for k in COLLISIONS}})
+    table = pd.DataFrame(out)
+    table["order"] = table.stage.map({s: i for i, s in enumerate(STAGES)})
+    return table.sort_values(["run", "order", "layout"]).drop(columns="order")
 
 
 def summary(frame: pd.DataFrame) -> pd.DataFrame:
@@ -135,6 +176,9 @@ def redraw(frame: pd.DataFrame) -> None:
     fig.tight_layout()
     fig.savefig(OUT / "passages.png", dpi=110)
     text = "# Passage curriculum: every run, by stage\n\n" + markdown(summary(frame))
+    if LAYOUTS.exists():
+        text += ("\n# By layout: each stage's last 3 generations\n\n"
+                 + markdown(layout_summary(pd.read_parquet(LAYOUTS))))
     if VALIDATION.exists():
         rows = pd.read_parquet(VALIDATION)
         text += ("\n# Validation suite (jobs/eval/validation.yaml), what chose the shipped policy\n\n"

@@ -199,6 +199,25 @@ def test_the_passage_table_has_each_runs_stages_and_its_summary_is_plain_means(t
     tight = table[table.stage == "tight"].iloc[0]
     assert tight.return_last3 == pytest.approx(frame.ret[2:4].mean())
     assert tight.agent_steps_end == frame.agent_steps[3]
+    layouts = pd.read_parquet(tmp_path / "passages_layouts.parquet")  # written beside it, by layout
+    assert layouts.groupby("generation").episodes.sum().tolist() == frame.episodes.tolist()
+    assert passages.layout("generate:rooms?height=20..40&door=1&seed=7") == "rooms"
+    assert passages.layout("32_32") == "32_32"
+
+
+def test_the_layout_summary_is_the_plain_mean_of_each_stages_last_generations():
+    passages = _passages()
+    rows = pd.DataFrame({"run": "passages-s0", "seed": 0, "generation": [0, 0, 1, 1, 2, 2, 3, 3, 4, 4],
+                         "stage": ["open"] * 2 + ["doors"] * 8,
+                         "layout": ["rooms", "maze"] * 5, "episodes": 10,
+                         "own_success": [0.9, 0.8, 0.1, 0.7, 0.2, 0.8, 0.3, 0.9, 0.4, 0.6], "ret": 1.0,
+                         "steps": 100.0, "collisions_static": 0.0, "collisions_agent": 2.0,
+                         "collisions_dynamic": 1.0})
+    table = passages.layout_summary(rows).set_index(["stage", "layout"])
+    assert table.loc[("doors", "rooms"), "generations"] == "2-4"  # the last 3 of generations 1-4
+    assert table.loc[("doors", "rooms"), "success"] == pytest.approx((0.2 + 0.3 + 0.4) / 3)
+    assert table.loc[("doors", "maze"), "episodes"] == 30
+    assert table.loc[("open", "maze"), "success"] == pytest.approx(0.8)
 
 
 def test_the_shipped_passage_policy_is_the_one_fair_on_every_validation_setting():
