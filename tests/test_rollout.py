@@ -173,3 +173,25 @@ def test_resting_agents_get_no_forward_and_nothing_learned_changes(interaction):
     assert fast_next == full_next  # the same draws were taken
     assert inactive > 0, "the test needs resting agents to mean anything"
     assert sum(fast_forwards) < sum(full_forwards)  # ... and the fast path evaluated fewer agents
+
+
+def test_whole_episodes_of_different_lengths_reuse_one_buffer_per_group():
+    """Monte-Carlo returns on maps drawn per episode: every episode's time limit differs (its paths), and the
+    worker keeps one buffer per group, grown to the longest episode so far, not one per length (which held
+    gigabytes per member after an hour of the passage curriculum). Each batch is as long as its episode."""
+    config = load_config(None, ["a2c.returns=monte_carlo",
+                                'curriculum=[{name: drawn, world: {map: "generate:random?height=8..24&width=8..24'
+                                '&density=0.1", map_draw: per_episode, num_agents: 3, num_dynamic: 1, '
+                                'time_limit: null}}]'])
+    w = worker(config, num_worlds=2)
+    limits, horizons = [], []
+    for _ in range(8):
+        batch, episodes = w.sample(None)
+        limits.append(int(w.world.time_limit.max()))
+        horizons.append(batch.horizon)
+        assert batch.horizon == max(row["steps"] for row in episodes)  # the slowest world's episode
+        assert batch.horizon <= limits[-1]
+        batch.validate((3, 15, 15), 9)
+    assert len(set(limits)) > 2, limits  # the test means something only if lengths differ
+    assert len(w._buffers) == 1
+    assert next(iter(w._buffers.values())).horizon == max(limits)

@@ -151,7 +151,7 @@ class RolloutWorker:
         self.policy_versions: dict[int, int] = {}
         self.timings = {"inference": 0.0, "env": 0.0, "copy": 0.0}
         self.agent_steps = 0  # own agent slots stepped, over the worker's life
-        self._buffers: dict[tuple[int | None, int], RolloutBatch] = {}
+        self._buffers: dict[int | None, RolloutBatch] = {}  # a group's (member id's) buffer
         self._build(env_config, episode_index=None)
 
     # ------------------------------------------------------------------ set-up
@@ -280,10 +280,13 @@ class RolloutWorker:
 
     # ------------------------------------------------------------------ sampling
     def _buffer(self, key: int | None, length: int, size: int) -> RolloutBatch:
-        batch = self._buffers.get((key, length))
-        if batch is None:
+        """The group's reusable buffer, at least ``length`` steps long: one per group, grown when a longer
+        episode comes (whole episodes on maps drawn per episode differ in length every time; a buffer per
+        length kept them all, gigabytes per member after an hour). A rollout returns the steps it took."""
+        batch = self._buffers.get(key)
+        if batch is None or batch.horizon < length or batch.batch_size != size:
             batch = RolloutBatch.zeros(length, size, self.policy.image_shape, self.world.vectors.shape[1])
-            self._buffers[(key, length)] = batch
+            self._buffers[key] = batch
         return batch
 
     def sample(self, n_steps: int | None) -> tuple[RolloutBatch, list[dict[str, Any]]]:
@@ -389,7 +392,7 @@ class RolloutWorker:
                 batch.bootstrap_images[:] = 0.0
                 batch.bootstrap_vectors[:] = 0.0
                 batch.bootstrap_active[:] = False  # the episode is over: Monte-Carlo returns, no bootstrap
-                if steps < length:
+                if steps < batch.horizon:
                     batch = batch.truncated(steps)
             else:
                 np.take(world.images, group.index, axis=0, out=batch.bootstrap_images)
@@ -397,6 +400,8 @@ class RolloutWorker:
                 # The agents that will act in the next step: not resting on their goal (a freshly reset
                 # world's agents all act; the done flag of the step before already stops the return).
                 np.take(~world.agent_done.reshape(-1), group.index, out=batch.bootstrap_active)
+                if steps < batch.horizon:  # a buffer grown by a whole episode before
+                    batch = batch.truncated(steps)
             out.append((batch, rows))
         self.timings["copy"] += copy + clock() - t0
         self.timings["inference"] += inference
