@@ -15,6 +15,7 @@ mean success and static collisions per setting and policy: what chose the policy
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 from pathlib import Path
 
@@ -159,19 +160,35 @@ def redraw(frame: pd.DataFrame) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
-    colours = {"open": "#dde8f5", "doors": "#f5ecd9", "tight": "#f5dada"}
-    for ax, column, label in ((axes[0], "own_success", "training success (own agents)"),
-                              (axes[1], "collisions_static", "static-obstacle collisions per episode")):
-        for seed, g in frame.groupby("seed"):
+    colours = {}
+    ax = axes[0]
+    for seed, g in frame.groupby("seed"):
+        g = g.sort_values("generation")
+        (line,) = ax.plot(g.generation, g.own_success, marker=".", lw=1, label=f"seed {seed}")
+        colours[seed] = line.get_color()
+        for stage, s in g.groupby("stage", sort=False):  # where this seed's run moved on to the next stage
+            if s.generation.min() > g.generation.min():
+                ax.axvline(s.generation.min() - 0.5, color=line.get_color(), ls="--", lw=0.8)
+                ax.text(s.generation.min() - 0.4, ax.get_ylim()[0], stage, color=line.get_color(), fontsize=7,
+                        va="bottom")
+    ax.set_ylabel("training success (own agents), every episode")
+    ax.set_title("by generation; dashed: the run moves on to the next stage", fontsize=9)
+    ax = axes[1]
+    if LAYOUTS.exists():
+        layouts = pd.read_parquet(LAYOUTS)
+        names = sorted(layouts.layout.unique())
+        styles = dict(zip(names, itertools.cycle(("-", "--", ":", "-.")), strict=False))
+        for (seed, name), g in layouts.groupby(["seed", "layout"]):
             g = g.sort_values("generation")
-            ax.plot(g.generation, g[column], marker=".", lw=1, label=f"seed {seed}")
-            for stage, s in g.groupby("stage"):  # every seed's stage spans, shaded under its curve
-                ax.axvspan(s.generation.min() - 0.5, s.generation.max() + 0.5, color=colours.get(stage, "#eee"),
-                           alpha=0.35, lw=0)
+            ax.plot(g.generation, g.own_success, ls=styles[name], marker=".", lw=1,
+                    color=colours.get(seed), label=f"seed {seed}: {name}")
+        ax.legend(fontsize=7, ncol=2)
+    ax.set_ylabel("training success by layout")
+    ax.set_title("the same episodes by layout (rooms: one-cell doors in the doors stage)", fontsize=9)
+    for ax in axes:
         ax.set_xlabel("generation (K = 100 episodes per member)")
-        ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, title="shaded: open / doors / tight", title_fontsize=8)
+    axes[0].legend(fontsize=8)
     fig.suptitle("passage curriculum (jobs/code_passages.yaml) from mapper-code: every seed")
     fig.tight_layout()
     fig.savefig(OUT / "passages.png", dpi=110)

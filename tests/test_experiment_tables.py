@@ -235,3 +235,57 @@ def test_the_shipped_passage_policy_is_the_one_fair_on_every_validation_setting(
     ranked = passages.choice(pd.DataFrame(rows))
     assert ranked.method.tolist() == ["b", "c", "a"]  # b and c tie on the worst (0.80) and the mean: c collides
     assert ranked.worst.tolist() == pytest.approx([0.80, 0.80, 0.60])
+
+
+def test_the_passage_section_says_what_its_rows_say():
+    """docs/experiments/code_recipe.md, 'The passage curriculum': every figure it quotes, recomputed from the
+    committed compact rows (passages*.parquet) and found in the page as written."""
+    passages = _passages()
+    page = (ROOT / "docs" / "experiments" / "code_recipe.md").read_text()
+    section = page[page.index("### The passage curriculum"):]
+
+    def quoted(value: float, digits: int = 3) -> str:
+        text = f"{value:.{digits}f}"
+        assert text in section, (text, value)
+        return text
+
+    frame = pd.read_parquet(passages.COMPACT)
+    table = passages.summary(frame).set_index(["run", "stage"])
+    assert "tight" not in set(frame.stage)  # "neither run reached the tight stage"
+    assert [table.loc[k, "generations"] for k in (("passages-s0", "open"), ("passages-s0", "doors"),
+                                                  ("passages-s1", "open"), ("passages-s1", "doors"))] == \
+        ["0-6", "7-14", "0-1", "2-12"]
+    assert quoted(table.loc[("passages-s0", "doors"), "agent_steps_end"] / 1e6, 2) == "6.44"
+    assert quoted(table.loc[("passages-s1", "doors"), "agent_steps_end"] / 1e6, 2) == "5.32"
+    quoted(table.loc[("passages-s0", "open"), "success_first3"])
+    quoted(table.loc[("passages-s0", "open"), "success_last3"])
+    for run in ("passages-s0", "passages-s1"):
+        doors = table.loc[(run, "doors")]
+        assert doors.success_last3 < doors.success_first3 and doors.return_last3 < doors.return_first3
+        quoted(doors.success_first3), quoted(doors.success_last3)
+        quoted(doors.return_first3, 1), quoted(doors.return_last3, 1)
+    assert (table.alerts == 0).all() and (table.static_per_episode == 0).all()
+
+    layouts = passages.layout_summary(pd.read_parquet(passages.LAYOUTS)).set_index(["run", "stage", "layout"])
+    for run in ("passages-s0", "passages-s1"):
+        for name in ("rooms", "maze", "warehouse"):
+            quoted(layouts.loc[(run, "doors", name), "success"])
+    rooms = layouts.xs(("doors", "rooms"), level=("stage", "layout"))
+    maze = layouts.xs(("doors", "maze"), level=("stage", "layout"))
+    assert f"{rooms.agent_per_episode.min():.0f}-{rooms.agent_per_episode.max():.0f}" in section
+    assert f"{rooms.dynamic_per_episode.min():.0f}-{rooms.dynamic_per_episode.max():.0f}" in section
+    assert f"{maze.agent_per_episode.min():.0f}-{maze.agent_per_episode.max():.0f}" in section
+    assert f"{maze.dynamic_per_episode.min():.0f}-{maze.dynamic_per_episode.max():.0f}" in section
+
+    rows = pd.read_parquet(passages.VALIDATION)
+    ranked = passages.choice(rows)
+    assert ranked.method.tolist() == ["mapper-code", "passages-s1", "passages-s0"]  # "mapper-code stays"
+    for row in ranked.itertuples():
+        quoted(row.worst), quoted(row.mean)
+    per_setting = passages.validation_table(rows).pivot(index="setting", columns="method", values="success")
+    assert (per_setting[["passages-s0", "passages-s1"]].max(axis=1) < per_setting["mapper-code"]).all()
+    for method in ("lra_star", "mapper-code", "passages-s0", "passages-s1"):
+        for setting in per_setting.index:
+            if method.startswith("passages") and not setting.startswith("val_random"):
+                continue
+            quoted(per_setting.loc[setting, method])
