@@ -9,6 +9,13 @@ from types import SimpleNamespace
 import pytest
 
 
+def pytest_configure(config):
+    """Ray's token file exists before any test starts a cluster or an embedded Ray (tests/servers.py)."""
+    from servers import ensure_ray_token
+
+    ensure_ray_token()
+
+
 @pytest.fixture(autouse=True, scope="session")
 def _torch_on_one_thread():
     import torch

@@ -139,6 +139,31 @@ class RayCluster:
         self.nodes[index].wait(timeout=30)
 
 
+def ensure_ray_token(env: dict[str, str] | None = None) -> Path:
+    """The token file of Ray's token authentication (``RAY_AUTH_TOKEN_PATH``, else ``~/.ray/auth_token``), made
+    if missing, as a local ``ray.init()`` makes it. ``ray start`` refuses to start without one, and on a fresh
+    machine no ``ray.init()`` may have run yet (with pytest-xdist a cluster test can be a worker's first).
+    Made atomically (a hard link that fails if the file exists), so two test processes, or one and a
+    ``ray.init()``, never write two different tokens."""
+    import secrets
+
+    env = os.environ if env is None else env
+    path = Path(env.get("RAY_AUTH_TOKEN_PATH") or Path(env.get("HOME", str(Path.home()))) / ".ray" / "auth_token")
+    if path.exists():
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, draft = tempfile.mkstemp(dir=path.parent, prefix=".auth_token.")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(secrets.token_hex(32))
+        os.chmod(draft, 0o600)
+        with contextlib.suppress(FileExistsError):
+            os.link(draft, path)
+    finally:
+        os.unlink(draft)
+    return path
+
+
 def cluster_nodes(address: str, env: dict[str, str]) -> list[tuple[str, int]]:
     """``[(node id, node manager port)]`` of the live nodes (from a short-lived driver); [] if none answers."""
     probe = (f"import ray; ray.init(address={address!r}, logging_level='error'); "
@@ -165,6 +190,7 @@ def ray_cluster(worker_cpus: list[float], env: dict[str, str], head_cpus: float 
     env = dict(env, RAY_AUTH_MODE="token", RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="1", OMP_NUM_THREADS="1",
                PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}")
     env.pop("RAY_ADDRESS", None)
+    ensure_ray_token(env)
     port = free_port()
     cluster = RayCluster(f"127.0.0.1:{port}", env)
     common = ["--block", "--node-ip-address=127.0.0.1", "--disable-usage-stats"]

@@ -112,3 +112,17 @@ def test_the_comparison_counts_lost_doubled_extra_and_differing_rows_and_ignores
     assert report.same == (not any(expected.values()))
     if expected.get("differing"):
         assert report.columns == ("return",) and report.first == "member_id 1, episode 0"
+
+
+def test_a_tolerance_accepts_floats_within_it_and_nothing_else():
+    control = frame([["a", 0, 0, 0, -1.0, 0.5], ["a", 0, 1, 0, -2.5, 0.6]])
+    near = frame([["a", 0, 0, 0, -1.00005, 0.5], ["a", 0, 1, 0, -2.5, 0.6]])      # 5e-5 relative
+    far = frame([["a", 0, 0, 0, -1.001, 0.5], ["a", 0, 1, 0, -2.5, 0.6]])         # 1e-3 relative
+    other_episode = frame([["a", 0, 0, 0, -1.0, 0.5], ["a", 0, 1, 1, -2.5, 0.6]])  # an integer key moved
+    assert not compare_tables(control, near, "episodes").same                       # exact by default
+    assert compare_tables(control, near, "episodes", rtol=1e-4).same
+    assert compare_tables(control, far, "episodes", rtol=1e-4).differing == 1
+    report = compare_tables(control, other_episode, "episodes", rtol=1.0, atol=1.0)
+    assert (report.lost, report.extra) == (1, 1)
+    with pytest.raises(ValueError, match="rtol=-1"):
+        compare_tables(control, near, "episodes", rtol=-1)

@@ -4,6 +4,13 @@ population in one process, every value of ``episodes``, ``updates`` and ``select
 ``results.compare``) compared with the rows recorded on main at b4f4ea9, before worlds that draw their members
 (issue 26) were built. A change that moves them changes the paper's scheme.
 
+The rows were recorded in fp32 on a CPU without native bf16, so the runs here pin ``a2c.bf16=false`` (``auto``
+would train in bf16 where the CPU has it, and move every loss by a few per cent). On another CPU fp32 kernels
+sum in another order: float values then differ in the last bits (measured on an AVX-512 machine against the
+rows from an AVX2 one: at most 6.6e-5 relative, in a gradient norm, and 1.3e-7 absolute in a policy loss near
+0), so floats are compared within ``ATOL + RTOL * |pinned|``; every action, counter and selection decision is
+compared exactly, and a change of scheme moves the returns by far more than the tolerance.
+
 Regenerate only when that change is the point of a commit (and say so in it)::
 
     python tests/test_shared_golden.py
@@ -23,6 +30,7 @@ from mapper_pbt.population.member import Member, member_seed
 from mapper_pbt.results.compare import compare_tables
 
 GOLDEN = Path(__file__).parent / "data" / "golden_shared"
+RTOL, ATOL = 1e-4, 1e-5
 TABLES = ("episodes", "updates", "selection")
 #: name -> overrides. size 2 of 4 agents (two slots per member per world), size 4 of 4 (one each), and a
 #: weight refresh of 2 rounds (a lag of up to 1).
@@ -34,7 +42,7 @@ CASES = {
 BASE = ["env.world.time_limit=16", "a2c.n_steps=8", "evolution.interval_episodes=3",
         "population.worlds_per_worker=2", "population.interaction=shared", "evolution.eta=0.5",
         'curriculum=[{name: tiny, world: {map: "20_20", num_agents: 4, num_dynamic: 2, goal_range: 5}}]',
-        "run.max_generations=2", "run.seed=11"]
+        "run.max_generations=2", "run.seed=11", "a2c.bf16=false"]
 
 
 def run_case(run_dir: Path, overrides: list[str]) -> dict[str, pd.DataFrame]:
@@ -60,7 +68,7 @@ def test_shared_rows_with_at_most_one_member_per_slot_are_the_pinned_rows(tmp_pa
         pinned = pd.read_parquet(GOLDEN / case / f"{table}.parquet")
         candidate = rows[table][[c for c in pinned.columns if c in rows[table].columns]]
         assert list(candidate.columns) == list(pinned.columns), f"{case}/{table}: a pinned column is gone"
-        report = compare_tables(pinned, candidate, table)
+        report = compare_tables(pinned, candidate, table, rtol=RTOL, atol=ATOL)
         assert report.same, f"{case}: {report.describe()}"
         assert report.rows == len(pinned) > 0
 

@@ -10,8 +10,10 @@ Rows are matched by their key (:data:`KEYS`: a member's episode and update count
 a key the control has and the other run lacks is *lost*, one the other run holds more than once is *doubled*
 (each copy past the first), one only the other run has is *extra*, and a key in both whose values differ in
 any column but :data:`TIMING_COLUMNS` is *differing*. Floats are compared exactly (a seeded run repeats
-bit for bit); NaN equals NaN, null equals null. Reads through ``tables.read``, so either run may lie on
-object storage.
+bit for bit on one machine); NaN equals NaN, null equals null. Rows pinned on another machine differ in the
+last bits of float columns (the CPU's kernels sum in another order), so ``compare_tables(..., rtol=, atol=)``
+accepts float values within ``|a - b| <= atol + rtol * |a|``; every other column stays exact. Reads through
+``tables.read``, so either run may lie on object storage.
 """
 
 from __future__ import annotations
@@ -95,16 +97,22 @@ def _values(frame: pd.DataFrame) -> pd.DataFrame:
     return frame.drop(columns=[c for c in TIMING_COLUMNS if c in frame.columns])
 
 
-def _equal(a: pd.Series, b: pd.Series) -> pd.Series:
+def _equal(a: pd.Series, b: pd.Series, rtol: float = 0.0, atol: float = 0.0) -> pd.Series:
     # Value by value: nullable columns hold pd.NA, whose == is neither True nor False.
     missing_a, missing_b = a.isna().to_numpy(), b.isna().to_numpy()
-    same = [bool(ma and mb) if (ma or mb) else bool(x == y)
+    close = (rtol or atol) and a.dtype.kind == "f" and b.dtype.kind == "f"
+    same = [bool(ma and mb) if (ma or mb) else
+            bool(abs(x - y) <= atol + rtol * abs(x)) if close else bool(x == y)
             for x, y, ma, mb in zip(a.to_numpy(), b.to_numpy(), missing_a, missing_b, strict=True)]
     return pd.Series(same, index=a.index, dtype=bool)
 
 
-def compare_tables(control: pd.DataFrame, candidate: pd.DataFrame, table: str) -> TableComparison:
-    """Compare one table's rows (frames as ``tables.read`` returns them) by its key (module doc)."""
+def compare_tables(control: pd.DataFrame, candidate: pd.DataFrame, table: str, rtol: float = 0.0,
+                   atol: float = 0.0) -> TableComparison:
+    """Compare one table's rows (frames as ``tables.read`` returns them) by its key (module doc); float columns
+    within ``atol + rtol * |control|`` count as equal (default: exactly equal)."""
+    if rtol < 0 or atol < 0:
+        raise ValueError(f"compare_tables: rtol={rtol!r}, atol={atol!r}; expected tolerances >= 0")
     keys = list(KEYS[table])
     control, candidate = _values(control), _values(candidate)
     doubled = int(candidate.duplicated(keys).sum())
@@ -123,7 +131,7 @@ def compare_tables(control: pd.DataFrame, candidate: pd.DataFrame, table: str) -
     unequal = pd.Series(False, index=both.index)
     differing_columns = []
     for column in columns:
-        differs = ~_equal(both[column], both[f"{column} (other)"])
+        differs = ~_equal(both[column], both[f"{column} (other)"], rtol, atol)
         if differs.any():
             differing_columns.append(column)
             unequal |= differs
