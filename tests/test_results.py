@@ -167,7 +167,7 @@ def test_a_second_writer_and_a_restarted_writer_never_overwrite(tmp_path):
 
 def test_files_appear_only_complete(tmp_path, monkeypatch):
     """A crash inside the Parquet write leaves no visible file behind (and no temporary either)."""
-    import mapper_pbt.results.tables as results
+    import pyarrow.parquet as pq
 
     writer = ResultWriter(tmp_path, "run-1")
     writer.append("episodes", [episode()])
@@ -177,7 +177,7 @@ def test_files_appear_only_complete(tmp_path, monkeypatch):
         handle.write(b"PAR1 half a file")
         raise OSError("disk full")
 
-    monkeypatch.setattr(results.pq, "write_table", broken)
+    monkeypatch.setattr(pq, "write_table", broken)
     writer.append("episodes", [episode(number=1)])
     with pytest.raises(OSError):
         writer.flush()

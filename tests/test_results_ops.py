@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 from servers import exported, moto_s3
 
+from mapper_pbt.results import reader as table_reader
 from mapper_pbt.results import tables as results
 
 
@@ -198,12 +199,12 @@ def test_a_compacted_file_rewritten_after_the_listing_is_caught(tmp_path):
     writer = results.ResultWriter(run_dir, "run-1", "late")
     writer.append("episodes", episodes(0, 5, 2))
     (part,) = writer.flush()
-    listing = results._list_readable(run_dir / "episodes")
-    assert part in listing.files and not results._read_twice(listing)
+    listing = table_reader._list_readable(run_dir / "episodes")
+    assert part in listing.files and not table_reader._read_twice(listing)
     data = part.read_bytes()
     results.compact(run_dir, 0)
     part.write_bytes(data)  # the compaction's delete has not happened yet
-    assert results._read_twice(listing) and results._changed(run_dir / "episodes", listing)
+    assert table_reader._read_twice(listing) and table_reader._changed(run_dir / "episodes", listing)
     assert len(results.read(run_dir, "episodes")) == 4 + 2  # each row once
 
 
