@@ -78,7 +78,7 @@ def restated_defaults(tree: dict[str, Any]) -> list[str]:
 
 @pytest.mark.parametrize("path", PRESETS, ids=lambda p: p.name)
 def test_no_preset_restates_a_default(path: Path) -> None:
-    """Each number lives once: the defaults in mapper_pbt/config.py are the paper's (Table II and "Training
+    """Each number lives once: the defaults in mapper_pbt/config/ are the paper's (Table II and "Training
     Details"), and a preset sets only what differs (a comment may point to the default). A curriculum's stages
     are left out: a stage names its whole world (map, agents, obstacles, goal range) so it reads alone, and
     the paper's numbers there are pinned by the tests below."""

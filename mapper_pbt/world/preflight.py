@@ -2,7 +2,7 @@
 first thing ``train`` and ``eval`` do (before the run directory, the lease or Ray).
 
     config = load_config(CFG, overrides)   every field, every cross-field rule (a3c: one member), override
-                                           shadowing (config.py)
+                                           shadowing (config/loading.py)
     for each stage: check_world(stage_env.world, where)
         the map loads (bundled name, .map file, random)
         a task of the stage's world can be placed on it: a few seeded tasks.sample_task draws
