@@ -13,7 +13,8 @@ from PIL import Image
 
 from mapper_pbt.world import render
 from mapper_pbt.world.maps import from_ascii, load_map
-from mapper_pbt.world.render import FrameState, render_frame, save_gif, save_svg
+from mapper_pbt.world.render import FrameState, render_frame, save_gif
+from mapper_pbt.world.render_svg import save_svg
 
 SVG = "{http://www.w3.org/2000/svg}"
 

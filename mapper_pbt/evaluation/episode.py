@@ -128,7 +128,8 @@ def check_output(output: str) -> Path:
 def write_episode(trajectory: Trajectory, out: Path, title: str, facts: dict[str, Any], fps: float = 8,
                   cell_px: int | None = None) -> None:
     """``trajectory`` as the replay page, a GIF or an SVG, by ``out``'s suffix."""
-    from ..world.render import save_gif, save_svg
+    from ..world.render import save_gif
+    from ..world.render_svg import save_svg
 
     suffix = out.suffix.lower()
     try:
