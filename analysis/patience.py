@@ -6,7 +6,7 @@ never give up a goal), on the Table I settings, with LRA* agents (the strongest 
 For each Table I setting (jobs/eval/table1.yaml) and each patience (10, the default before this
 measurement, and None = never), the same seeded episodes (the suite's episode seeds) are played; a row per
 episode records the agents' success, the episode length and `dynamic_stuck`: obstacles that had not moved
-for 50 steps when the episode ended (mapper_pbt.world.batched.STUCK_STEPS).
+for 50 steps when the episode ended (mapper_pbt.world.views.STUCK_STEPS).
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ from mapper_pbt.learning.returns import nstep_returns_reference
 from mapper_pbt.population.coordinator import Coordinator, LocalHandle
 from mapper_pbt.population.member import Member, member_seed
 from mapper_pbt.population.rollout import RolloutError, RolloutWorker
-from mapper_pbt.world.batched import EpisodeMetrics
+from mapper_pbt.world.views import EpisodeMetrics
 
 TINY = ["env.world.time_limit=16", "a2c.n_steps=8", "evolution.interval_episodes=3",
         "population.worlds_per_worker=2", "population.interaction=shared", "population.size=2",

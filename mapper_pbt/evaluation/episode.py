@@ -18,8 +18,9 @@ import numpy as np
 
 from ..config import EnvConfig, load_config
 from ..errors import ConfigError, MapperError
-from ..world.batched import BatchedWorld, EpisodeMetrics
+from ..world.batched import BatchedWorld
 from ..world.trajectory import Trajectory, TrajectoryRecorder
+from ..world.views import EpisodeMetrics
 
 Controller = Callable[[BatchedWorld], np.ndarray]
 

@@ -62,9 +62,9 @@ import numpy as np
 from ..config import EnvConfig
 from ..seeds import lra_star_rng
 from ..world.actions import ACTION_DELTAS
-from ..world.batched import WorldView
 from ..world.planners.astar import move_cost
 from ..world.planners.dstar_lite import DStarLite
+from ..world.views import WorldView
 
 #: action index of each (d_row, d_col), stored at (d_row + 1) * 3 + (d_col + 1).
 _ACTION_OF = np.zeros(9, dtype=np.int64)

@@ -45,7 +45,8 @@ from ..config import A2CConfig, EnvConfig, ModelConfig
 from ..errors import MapperError
 from ..learning.learner import Policy, RolloutBatch
 from ..seeds import rollout_seeds
-from ..world.batched import BatchedWorld, EpisodeMetrics
+from ..world.batched import BatchedWorld
+from ..world.views import EpisodeMetrics
 from .slots import draws_members, episode_owners, fixed_owners, host_sets
 
 

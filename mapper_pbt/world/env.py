@@ -24,7 +24,8 @@ from pettingzoo import ParallelEnv
 
 from ..config import EnvConfig, env_config_from_kwargs
 from .actions import NUM_ACTIONS
-from .batched import COLLISION_KINDS, BatchedWorld
+from .batched import BatchedWorld
+from .views import COLLISION_KINDS
 
 #: Channel 1 adds one fading mark per past step on a cell: with the default trails its minimum is
 #: 0 - (0.8 + 0.7 + 0.6) = -2.1; the bound below is computed from the configured trails.
