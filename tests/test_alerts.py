@@ -7,7 +7,8 @@ from mapper_pbt import results
 from mapper_pbt.config import load_config
 from mapper_pbt.learning import checkpoint
 from mapper_pbt.population.alerts import reward_hacking
-from mapper_pbt.population.coordinator import Coordinator, LocalHandle
+from mapper_pbt.population.coordinator import Coordinator
+from mapper_pbt.population.local import LocalHandle
 
 
 def test_rule_fires_only_when_return_rises_and_success_falls():

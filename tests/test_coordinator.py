@@ -9,7 +9,8 @@ import pytest
 from mapper_pbt import results
 from mapper_pbt.config import load_config
 from mapper_pbt.learning import checkpoint
-from mapper_pbt.population.coordinator import Coordinator, CoordinatorError, LocalHandle
+from mapper_pbt.population.coordinator import Coordinator, CoordinatorError
+from mapper_pbt.population.local import LocalHandle
 from mapper_pbt.population.selection import select
 
 

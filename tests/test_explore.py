@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 from mapper_pbt import results
 from mapper_pbt.config import ConfigError, load_config
 from mapper_pbt.learning.learner import A2CLearner, LearnerError, RolloutBatch
-from mapper_pbt.population.coordinator import Coordinator, LocalHandle
+from mapper_pbt.population.coordinator import Coordinator
 from mapper_pbt.population.explore import ExploreError, explore
+from mapper_pbt.population.local import LocalHandle
 from mapper_pbt.population.member import Member
 from mapper_pbt.seeds import explore_rng
 

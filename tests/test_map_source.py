@@ -296,7 +296,8 @@ def test_episode_map_draws_cover_the_pool_and_keep_their_domains():
 def test_a_short_training_run_moves_from_a_fixed_map_onto_a_drawn_pool(tmp_path):
     """Real members in process: stage 0 on 20_20, stage 1 on a tiny pool drawn per episode; every episode row
     names its map, and each one of the pool stage rebuilds from its name alone."""
-    from mapper_pbt.population.coordinator import Coordinator, LocalHandle
+    from mapper_pbt.population.coordinator import Coordinator
+    from mapper_pbt.population.local import LocalHandle
     from mapper_pbt.population.member import Member, member_seed
 
     pool = '["generate:rooms?height=9..11&width=9..13&room=3", "generate:random?height=8&width=10..12"]'

@@ -9,7 +9,8 @@ from mapper_pbt import results
 from mapper_pbt.config import load_config
 from mapper_pbt.errors import ConfigError
 from mapper_pbt.learning.returns import nstep_returns_reference
-from mapper_pbt.population.coordinator import Coordinator, LocalHandle
+from mapper_pbt.population.coordinator import Coordinator
+from mapper_pbt.population.local import LocalHandle
 from mapper_pbt.population.member import Member, member_seed
 from mapper_pbt.population.rollout import RolloutError, RolloutWorker
 from mapper_pbt.world.views import EpisodeMetrics

@@ -11,7 +11,8 @@ import pytest
 
 from mapper_pbt import results
 from mapper_pbt.config import load_config
-from mapper_pbt.population.coordinator import Coordinator, LocalHandle
+from mapper_pbt.population.coordinator import Coordinator
+from mapper_pbt.population.local import LocalHandle
 from mapper_pbt.population.member import Member, member_seed
 from mapper_pbt.population.slots import episode_owners, host_sets
 

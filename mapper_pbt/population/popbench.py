@@ -35,7 +35,8 @@ from typing import Any
 import numpy as np
 
 from ..config import Config, load_config
-from .coordinator import Coordinator, LocalHandle
+from .coordinator import Coordinator
+from .local import LocalHandle
 from .member import Member, member_seed
 from .slots import draws_members
 
