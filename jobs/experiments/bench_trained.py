@@ -19,7 +19,8 @@ import torch
 
 from mapper_pbt import results
 from mapper_pbt.config import load_config
-from mapper_pbt.population.member import Member, initial_weights_path
+from mapper_pbt.learning.checkpoint import initial_weights_path
+from mapper_pbt.population.member import Member
 
 
 def main() -> None:

@@ -30,6 +30,7 @@ named :class:`CheckpointError` before anything is deleted), ``remove_after(run_d
 
 from __future__ import annotations
 
+import copy
 import io
 import json
 import os
@@ -294,3 +295,66 @@ def prune(run_dir: str | os.PathLike[str], keep: int = 2) -> list[int]:
     for generation in doomed:
         _remove_generation_dir(run_dir, generation)
     return doomed
+
+
+def tensors_to_numpy(tree: Any) -> Any:
+    """A state tree with every tensor as a numpy copy (what travels through the object store)."""
+    if isinstance(tree, torch.Tensor):
+        return tree.detach().cpu().numpy().copy()
+    if isinstance(tree, Mapping):
+        return {key: tensors_to_numpy(value) for key, value in tree.items()}
+    if isinstance(tree, list | tuple):
+        return type(tree)(tensors_to_numpy(value) for value in tree)
+    return copy.deepcopy(tree)
+
+
+def numpy_to_tensors(tree: Any) -> Any:
+    """The inverse of :func:`tensors_to_numpy`: writable tensors from (possibly read-only) arrays."""
+    if isinstance(tree, np.ndarray):
+        return torch.from_numpy(np.array(tree))  # a writable copy: object-store buffers are read-only
+    if isinstance(tree, Mapping):
+        return {key: numpy_to_tensors(value) for key, value in tree.items()}
+    if isinstance(tree, list | tuple):
+        return type(tree)(numpy_to_tensors(value) for value in tree)
+    return tree
+
+
+def initial_weights_path(run_dir: str | os.PathLike[str] | RemotePath) -> Location:
+    """``<run>/init/weights.pt``: the weights ``train --init-from`` gives every member that has no checkpoint
+    yet (a state dict of tensors, as ``policies/<name>/weights.pt``). It lives in the run directory, so a
+    member restarted before the first checkpoint, and a copied run, start from it too."""
+    return location(run_dir) / "init" / "weights.pt"
+
+
+def find_state(run_dir: str | os.PathLike[str] | RemotePath, member_id: int) -> tuple[int, str, Location] | None:
+    """``(generation, phase, path)`` of the newest state file of this member, or None.
+
+    A checkpoint (phase 'saved') or trained state ('trained') of a generation after the latest complete one is
+    this member's progress in the live run (a resume deletes those directories first, see
+    ``remove_after``); a checkpoint beats the trained state of the same generation. Else the
+    newest checkpoint at or before the latest complete one (:func:`find_checkpoint`)."""
+    latest = latest_complete(run_dir)
+    for generation in sorted(checkpoint_generations(run_dir), reverse=True):
+        if latest is not None and generation <= latest:
+            break
+        for phase, path in (("saved", member_path(run_dir, generation, member_id)),
+                            ("trained", trained_path(run_dir, generation, member_id))):
+            if path.is_file():
+                return generation, phase, path
+    generation = find_checkpoint(run_dir, member_id)
+    if generation is None:
+        return None
+    return generation, "saved", member_path(run_dir, generation, member_id)
+
+
+def find_checkpoint(run_dir: str | os.PathLike[str] | RemotePath, member_id: int) -> int | None:
+    """The newest generation, at or before the latest complete one, holding this member's file.
+
+    A member that missed the last checkpoint (dead or late then) falls back to its previous one."""
+    latest = latest_complete(run_dir)
+    if latest is None:
+        return None
+    for generation in sorted(checkpoint_generations(run_dir), reverse=True):
+        if generation <= latest and member_path(run_dir, generation, member_id).is_file():
+            return generation
+    return None

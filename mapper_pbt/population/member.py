@@ -52,7 +52,6 @@ retry) is refused, and the next generation starts from the rolled-back state, as
 
 from __future__ import annotations
 
-import copy
 import json
 import os
 import sys
@@ -70,31 +69,10 @@ from ..errors import MapperError
 from ..learning import checkpoint
 from ..learning.learner import A2CLearner, RolloutBatch
 from ..results.files import atomic_write, write_error
-from ..results.storage import Location, RemotePath, location, replace, set_retry_limit
+from ..results.storage import Location, location, replace, set_retry_limit
 from ..results.tables import ResultWriter, row_values, writer_has_rows
 from ..seeds import member_seed, member_seeds  # noqa: F401 - member_seed: imported from here by callers
 from .rollout import LocalRollouts, RolloutWorker
-
-
-def _tensors_to_numpy(tree: Any) -> Any:
-    if isinstance(tree, torch.Tensor):
-        return tree.detach().cpu().numpy().copy()
-    if isinstance(tree, Mapping):
-        return {key: _tensors_to_numpy(value) for key, value in tree.items()}
-    if isinstance(tree, list | tuple):
-        return type(tree)(_tensors_to_numpy(value) for value in tree)
-    return copy.deepcopy(tree)
-
-
-def _numpy_to_tensors(tree: Any) -> Any:
-    if isinstance(tree, np.ndarray):
-        return torch.from_numpy(np.array(tree))  # a writable copy: object-store buffers are read-only
-    if isinstance(tree, Mapping):
-        return {key: _numpy_to_tensors(value) for key, value in tree.items()}
-    if isinstance(tree, list | tuple):
-        return type(tree)(_numpy_to_tensors(value) for value in tree)
-    return tree
-
 
 _PAGE_BYTES = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
 
@@ -106,47 +84,6 @@ class MemberError(MapperError, ValueError):
 def concat_batches(batches: list[RolloutBatch]) -> RolloutBatch:
     """Several workers' batches as one batch (:meth:`RolloutBatch.concat`)."""
     return RolloutBatch.concat(batches)
-
-
-def initial_weights_path(run_dir: str | Path | RemotePath) -> Location:
-    """``<run>/init/weights.pt``: the weights ``train --init-from`` gives every member that has no checkpoint
-    yet (a state dict of tensors, as ``policies/<name>/weights.pt``). It lives in the run directory, so a
-    member restarted before the first checkpoint, and a copied run, start from it too."""
-    return location(run_dir) / "init" / "weights.pt"
-
-
-def find_state(run_dir: str | Path | RemotePath, member_id: int) -> tuple[int, str, Location] | None:
-    """``(generation, phase, path)`` of the newest state file of this member, or None.
-
-    A checkpoint (phase 'saved') or trained state ('trained') of a generation after the latest complete one is
-    this member's progress in the live run (a resume deletes those directories first, see
-    ``checkpoint.remove_after``); a checkpoint beats the trained state of the same generation. Else the
-    newest checkpoint at or before the latest complete one (:func:`find_checkpoint`)."""
-    latest = checkpoint.latest_complete(run_dir)
-    for generation in sorted(checkpoint.checkpoint_generations(run_dir), reverse=True):
-        if latest is not None and generation <= latest:
-            break
-        for phase, path in (("saved", checkpoint.member_path(run_dir, generation, member_id)),
-                            ("trained", checkpoint.trained_path(run_dir, generation, member_id))):
-            if path.is_file():
-                return generation, phase, path
-    generation = find_checkpoint(run_dir, member_id)
-    if generation is None:
-        return None
-    return generation, "saved", checkpoint.member_path(run_dir, generation, member_id)
-
-
-def find_checkpoint(run_dir: str | Path | RemotePath, member_id: int) -> int | None:
-    """The newest generation, at or before the latest complete one, holding this member's file.
-
-    A member that missed the last checkpoint (dead or late then) falls back to its previous one."""
-    latest = checkpoint.latest_complete(run_dir)
-    if latest is None:
-        return None
-    for generation in sorted(checkpoint.checkpoint_generations(run_dir), reverse=True):
-        if generation <= latest and checkpoint.member_path(run_dir, generation, member_id).is_file():
-            return generation
-    return None
 
 
 class Member:
@@ -217,7 +154,7 @@ class Member:
 
     # ------------------------------------------------------------------ checkpoints
     def _restore(self) -> None:
-        found = find_state(self.run_dir, self.member_id)
+        found = checkpoint.find_state(self.run_dir, self.member_id)
         if found is None:
             self._load_initial_weights()
             return
@@ -264,7 +201,7 @@ class Member:
 
     def _load_initial_weights(self) -> None:
         # train --init-from: the network starts from these weights, Adam and the counters from scratch.
-        path = initial_weights_path(self.run_dir)
+        path = checkpoint.initial_weights_path(self.run_dir)
         if path.is_file():
             self.learner.set_weights({name: np.asarray(value) for name, value in checkpoint.load_state(path).items()})
             self._push_weights()
@@ -307,7 +244,7 @@ class Member:
     def get_state(self) -> dict[str, Any]:
         """Weights and optimiser state, as copied numpy arrays: an in-process receiver never aliases them, and
         Ray's object store moves numpy buffers without pickling (a third of the time of torch tensors)."""
-        return {"learner": _tensors_to_numpy(self.learner.state_dict()), "member_id": self.member_id}
+        return {"learner": checkpoint.tensors_to_numpy(self.learner.state_dict()), "member_id": self.member_id}
 
     def set_state(self, state: Mapping[str, Any], reset_optimizer: bool | None = None,
                   hyperparameters: Mapping[str, float] | None = None) -> None:
@@ -316,7 +253,7 @@ class Member:
         if "learner" not in state:
             raise MemberError(f"member state: expected a mapping with 'learner', got keys {sorted(state)}")
         updates = self.learner.updates
-        self.learner.load_state_dict(_numpy_to_tensors(state["learner"]))
+        self.learner.load_state_dict(checkpoint.numpy_to_tensors(state["learner"]))
         self.learner.updates = updates
         reset = self.config.evolution.reset_optimizer if reset_optimizer is None else reset_optimizer
         if reset:
@@ -400,7 +337,7 @@ class Member:
 
     def _roll_back(self) -> int | None:
         """Back to the last complete checkpoint (or the initial state); returns the generation restored."""
-        restored = find_checkpoint(self.run_dir, self.member_id)
+        restored = checkpoint.find_checkpoint(self.run_dir, self.member_id)
         if restored is None:
             self._load_checkpoint_state(self._initial_state)
             self.generation_state = None

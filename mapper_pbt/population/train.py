@@ -11,7 +11,7 @@
         written twice; a member that the latest checkpoint does not hold restarts from its older one, its rows
         after it removed (a note says so)
     --init-from POLICY_OR_RUN: its weights (checked against this run's network) -> <run>/init/weights.pt,
-        which every member without a checkpoint loads (member.initial_weights_path)
+        which every member without a checkpoint loads (checkpoint.initial_weights_path)
     write the `run` manifest (status running; init_from_json: where the weights came from); connect to Ray
         (--address | RAY_ADDRESS | embedded local)
     launch the members and the coordinator (mapper_pbt.population.remote); one coordinator step per generation,
@@ -396,10 +396,9 @@ def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_di
         import torch
 
         from ..learning import checkpoint
-        from .member import initial_weights_path
 
         tensors = {name: torch.from_numpy(value.copy()) for name, value in init[0].items()}
-        checkpoint.save_state(initial_weights_path(run_dir), tensors)
+        checkpoint.save_state(checkpoint.initial_weights_path(run_dir), tensors)
     writer = results.ResultWriter(run_dir, run_id, "driver")
     manifest = dict(config_json=config.model_dump_json(), start_time=start_time, git_revision=git_revision(),
                     init_from_json=init[1] if init is not None else previous.get("init_from_json"))
