@@ -126,9 +126,16 @@ def compact_validation(eval_dir: Path, path: Path = VALIDATION) -> pd.DataFrame:
     if rows.empty:
         raise SystemExit(f"analysis/passages.py: {eval_dir}: no eval rows")
     keep = [c for c in ("setting", "method", "acting", "episode", "success_rate", "all_success", "steps",
-                        "collisions_static", "collisions_agent", "collisions_dynamic", "weights_digest")
+                        "collisions_static", "collisions_agent", "collisions_dynamic", "weights_digest", "acting_override")
             if c in rows]
-    rows = rows[keep].sort_values(["setting", "method", "episode"], ignore_index=True)
+    rows = rows[keep]
+    if path.exists():  # sittings add up, as `report --pack` does: a method's new rows of a setting replace its old
+        old = pd.read_parquet(path)
+        acting = lambda frame: frame.acting.astype(object).where(frame.acting.notna(), "")  # noqa: E731
+        replaced = set(zip(rows.method, acting(rows), rows.setting, strict=True))
+        kept = [key not in replaced for key in zip(old.method, acting(old), old.setting, strict=True)]
+        rows = pd.concat([old[kept], rows], ignore_index=True)
+    rows = rows.sort_values(["setting", "method", "episode"], ignore_index=True)
     rows.to_parquet(path, index=False)
     return rows
 
@@ -150,6 +157,11 @@ def choice(rows: pd.DataFrame, candidates: list[str] | None = None) -> pd.DataFr
               .reset_index())
     ranked = ranked.sort_values(["worst", "mean", "static_per_episode", "method"],
                                 ascending=[False, False, True, True], ignore_index=True)
+    # A policy evaluated acting otherwise than it was trained (a labelled variant, such as mapper-general) is
+    # ranked with the others and says so: the README names the best one and the best one trained as it acts.
+    overrides = (rows.dropna(subset=["acting_override"]).groupby("method").acting_override.first()
+                 if "acting_override" in rows else pd.Series(dtype=object))
+    ranked["acting_override"] = ranked.method.map(overrides).astype(object).fillna("-")
     return ranked
 
 
@@ -198,9 +210,10 @@ def redraw(frame: pd.DataFrame) -> None:
                  + markdown(layout_summary(pd.read_parquet(LAYOUTS))))
     if VALIDATION.exists():
         rows = pd.read_parquet(VALIDATION)
-        text += ("\n# Validation suite (jobs/eval/validation.yaml), what chose the shipped policy\n\n"
+        text += ("\n# Validation suite (jobs/eval/validation.yaml), what chooses the policy the README names\n\n"
                  + markdown(validation_table(rows))
-                 + "\n# The trained policies ranked (worst setting, then mean, then static collisions)\n\n"
+                 + "\n# The trained policies ranked (worst setting, then mean, then static collisions; acting_override:"
+                 " how a variant acts otherwise than it was trained)\n\n"
                  + markdown(choice(rows)))
     (OUT / "passages_summary.md").write_text(text)
     print(text)

@@ -159,7 +159,11 @@ def test_the_code_recipe_probe_table_is_its_rows():
 
     probe = pd.read_parquet(ROOT / "docs" / "experiments" / "code_probe.parquet")
     packed = results.read(ROOT / "docs" / "results" / "table1", "eval")
-    packed = packed[(packed.episode < 4) & ((packed.acting == "sampled") | packed.acting.isna())]
+    # The probe measured mapper-code mid-way (stage-2 generation 7); the packed mapper-code rows are of the
+    # weights shipped since (another digest), so the probe's own rows stand for it here.
+    assert set(probe.weights_digest).isdisjoint(set(packed[packed.method == "mapper-code"].weights_digest))
+    packed = packed[(packed.episode < 4) & ((packed.acting == "sampled") | packed.acting.isna())
+                    & (packed.method != "mapper-code")]
     expected = {("20x20_a45_d30", "mapper-code"): 0.961, ("60x65hard_a70_d100", "mapper-code"): 0.850,
                 ("20x20_a45_d30", "mapper"): 0.911, ("60x65hard_a70_d100", "mapper"): 0.507,
                 ("20x20_a45_d30", "mapper-general"): 0.933, ("60x65hard_a70_d100", "mapper-general"): 0.846,
@@ -237,6 +241,35 @@ def test_the_shipped_passage_policy_is_the_one_fair_on_every_validation_setting(
     assert ranked.worst.tolist() == pytest.approx([0.80, 0.80, 0.60])
 
 
+def test_validation_sittings_add_up_and_a_method_evaluated_again_replaces_its_own_rows(tmp_path):
+    """analysis/passages.compact_validation keeps the rows of methods another eval run measured and replaces a
+    method's (with its acting) in each setting it is evaluated in again, as `report --pack` does."""
+    from mapper_pbt.results.tables import ResultWriter
+
+    passages = _passages()
+
+    def run(name, rows):
+        with ResultWriter(tmp_path / name, name, "eval") as writer:
+            writer.append("eval", [{"method": m, "acting": a, "suite": "validation", "setting": "maze",
+                                    "map": "20_20", "num_agents": 4, "num_dynamic": 2, "seed": 100 + e,
+                                    "episode": e, "success_rate": v, "all_success": v == 1.0,
+                                    "collision_rate": 0.0, "collisions_static": 0, "collisions_agent": 0,
+                                    "collisions_dynamic": 0, "makespan": 30, "sum_of_costs": 90.0,
+                                    "extra_time_ratio": 0.1, "step_time_ms": 1.0, "status": "ok", "error": None}
+                                   for m, a, e, v in rows])
+        return tmp_path / name
+
+    packed = tmp_path / "validation.parquet"
+    passages.compact_validation(run("a", [("code", "sampled", 0, 0.5), ("code", "sampled", 1, 0.5),
+                                          ("lra_star", None, 0, 1.0), ("lra_star", None, 1, 1.0)]), packed)
+    rows = passages.compact_validation(run("b", [("general", "sampled", 0, 0.75), ("code", "sampled", 0, 0.25),
+                                                 ("code", "greedy", 0, 0.0)]), packed)
+    assert sorted(zip(rows.method, rows.acting.fillna("-"), rows.episode, rows.success_rate, strict=True)) == [
+        ("code", "greedy", 0, 0.0), ("code", "sampled", 0, 0.25), ("general", "sampled", 0, 0.75),
+        ("lra_star", "-", 0, 1.0), ("lra_star", "-", 1, 1.0)]
+    assert pd.read_parquet(packed).equals(rows)
+
+
 def test_the_passage_section_says_what_its_rows_say():
     """docs/experiments/code_recipe.md, 'The passage curriculum': every figure it quotes, recomputed from the
     committed compact rows (passages*.parquet) and found in the page as written."""
@@ -278,7 +311,7 @@ def test_the_passage_section_says_what_its_rows_say():
     assert f"{maze.dynamic_per_episode.min():.0f}-{maze.dynamic_per_episode.max():.0f}" in section
 
     rows = pd.read_parquet(passages.VALIDATION)
-    ranked = passages.choice(rows)
+    ranked = passages.choice(rows, ["mapper-code", "passages-s0", "passages-s1"])  # the section's question
     assert ranked.method.tolist() == ["mapper-code", "passages-s1", "passages-s0"]  # "mapper-code stays"
     for row in ranked.itertuples():
         quoted(row.worst), quoted(row.mean)
