@@ -126,7 +126,8 @@ def compact_validation(eval_dir: Path, path: Path = VALIDATION) -> pd.DataFrame:
     if rows.empty:
         raise SystemExit(f"analysis/passages.py: {eval_dir}: no eval rows")
     keep = [c for c in ("setting", "method", "acting", "episode", "success_rate", "all_success", "steps",
-                        "collisions_static", "collisions_agent", "collisions_dynamic", "weights_digest", "acting_override")
+                        "collisions_static", "collisions_agent", "collisions_dynamic", "weights_digest",
+                        "acting_override")
             if c in rows]
     rows = rows[keep]
     if path.exists():  # sittings add up, as `report --pack` does: a method's new rows of a setting replace its old

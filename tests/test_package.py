@@ -133,3 +133,14 @@ def test_no_module_of_the_package_imports_itself_back_through_others():
             visit(module)
     assert len(edges) > 60
     assert not circles, f"modules that import each other: {circles}"
+
+
+MAX_MODULE_LINES = 600
+
+
+def test_no_module_of_the_package_is_over_600_lines():
+    """A module that grows past 600 lines holds more than one noun (issue 27): split it behind the same names."""
+    lengths = {str(path.relative_to(ROOT)): len(path.read_text().splitlines())
+               for path in (ROOT / "mapper_pbt").rglob("*.py")}
+    assert len(lengths) > 50  # the package was found
+    assert {name: n for name, n in lengths.items() if n > MAX_MODULE_LINES} == {}

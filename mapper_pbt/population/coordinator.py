@@ -54,6 +54,7 @@ from ..seeds import coordinator_seeds, explore_rng
 from .alerts import reward_hacking
 from .explore import explore
 from .local import LocalRuntime
+from .progress import progress_line
 from .selection import fitness_values, select
 from .slots import routes
 
@@ -579,30 +580,9 @@ class Coordinator:
         return min(estimates) if estimates else None
 
     def progress_line(self, summary: Mapping[str, Any]) -> str:
-        """One line per generation: stage, best and mean success, mean return, agent-steps/s, the time left
-        (``left``; ``eta`` is the evolution rate only)."""
-        generation = summary.get("generation", self.generation - 1)
-        if summary.get("done") and "reports" not in summary:
-            return f"gen {generation:4d} | done: {summary.get('done_reason', '')}"
-        if summary.get("stopped"):
-            return f"gen {generation:4d} | stopped before selection; resume point: last complete generation"
-        if "best_success" not in summary:
-            return f"gen {generation:4d} | no member reported: {dict(summary.get('failures', {}))}"
-        stage = self.config.curriculum[summary["stage_index"]]
-        stage_total = f"/{stage.generations}" if stage.generations else ""
-        done_in_stage = self.stage_generations if self.stage_index == summary["stage_index"] else stage_total[1:]
-        rate = summary["agent_steps"] / summary["wall_s"] if summary["wall_s"] > 0 else float("nan")
-        time_left = self.time_left_s()
-        left_text = "?" if time_left is None else time.strftime("%H:%M:%S", time.gmtime(time_left))
-        line = (f"gen {generation:4d} | stage {stage.name} {done_in_stage}{stage_total} | success best "
-                f"{summary['best_success']:.2f} mean {summary['mean_success']:.2f} | return "
-                f"{summary['mean_return']:8.2f} | {rate:8.0f} agent-steps/s | {summary['wall_s']:6.1f} s "
-                f"| replaced {sorted(summary['replaced'])} | left {left_text}")
-        if summary.get("failures"):
-            line += f" | left out {sorted(summary['failures'])}"
-        for alert in summary.get("alerts", ()):
-            line += f" | ALERT {alert.message}"
-        return line
+        """One line per generation (:func:`progress.progress_line`)."""
+        return progress_line(self.config, summary, self.generation, self.stage_index, self.stage_generations,
+                             self.time_left_s())
 
     def close(self) -> None:
         self.writer.flush()
