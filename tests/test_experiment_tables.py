@@ -322,3 +322,18 @@ def test_the_passage_section_says_what_its_rows_say():
             if method.startswith("passages") and not setting.startswith("val_random"):
                 continue
             quoted(per_setting.loc[setting, method])
+
+
+def test_the_policy_the_readme_names_for_a_new_site_is_the_validation_suites_first():
+    """README, 'Which policy to take to a new site': the policy named first is the top of analysis/passages.choice
+    over the committed validation rows, and every figure quoted is that ranking's."""
+    passages = _passages()
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("### Which policy to take to a new site"):readme.index("## Benchmarks")]
+    ranked = passages.choice(pd.read_parquet(passages.VALIDATION)).set_index("method")
+    assert section.split("\n\n", 1)[1].startswith(f"**`{ranked.index[0]}`**")
+    for method in ("mapper-general", "mapper-code", "mapper"):
+        assert f"{ranked.loc[method, 'worst']:.3f}" in section and f"{ranked.loc[method, 'mean']:.3f}" in section
+    assert ranked.loc[ranked.index[0], "acting_override"] != "-"  # "a labelled variant"
+    trained_as_it_acts = ranked[ranked.acting_override == "-"].index[0]
+    assert f"The best policy trained the way it acts is\n**`{trained_as_it_acts}`**" in section
