@@ -290,7 +290,7 @@ def test_a_pack_that_cannot_be_written_leaves_the_packed_rows_as_they_were():
 def test_a_swap_whose_new_rows_cannot_be_moved_in_puts_the_old_ones_back(tmp_path):
     # The last step of a pack: the old rows are moved aside (not deleted) before the new ones are renamed in; if
     # that rename fails (here: the new directory is gone), the old rows are where they were, whole.
-    from mapper_pbt.report import _swap_in
+    from mapper_pbt.analysis.pack import _swap_in
 
     target = tmp_path / "table1" / "eval"
     target.mkdir(parents=True)

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from mapper_pbt.population.selection import SelectionError, fitness_values, select
@@ -185,6 +185,7 @@ def test_success_return_breaks_ties_by_the_return_at_full_strength():
                                rtol=1e-6)
 
 
+@example(returns=[0.0, 5e-324], successes=[0] * 8)  # a subnormal spread: the tie-break once underflowed
 @settings(max_examples=200, deadline=None)
 @given(returns=st.lists(st.floats(-1e4, 1e4, allow_nan=False), min_size=2, max_size=8),
        successes=st.lists(st.integers(0, 40), min_size=8, max_size=8))

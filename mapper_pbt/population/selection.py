@@ -101,7 +101,9 @@ def fitness_values(kind: str, accumulated_returns: Mapping[int, float],
         return success
     low, high = (min(returns.values()), max(returns.values())) if returns else (0.0, 0.0)
     spread = high - low
-    return {m: success[m] + (TIE_BREAK * (returns[m] - low) / spread if spread > 0 else 0.0) for m in returns}
+    # The return's share scaled first, then shrunk: TIE_BREAK * (R - low) first underflows to 0 when the spread is
+    # subnormal (hypothesis: returns 0 and 5e-324), and two different returns would tie.
+    return {m: success[m] + (TIE_BREAK * ((returns[m] - low) / spread) if spread > 0 else 0.0) for m in returns}
 
 
 def select(
