@@ -16,20 +16,6 @@ def pytest_configure(config):
     ensure_ray_token()
 
 
-#: The longest modules (`make test`'s --durations), started first: pytest-xdist's loadscope hands modules to the
-#: workers in collection order, so a long one collected last runs alone at the end (2026-12-24: 16 minutes with
-#: the chaos and outage tests last, one worker idle for the last minutes).
-SLOW_FIRST = ("test_chaos.py", "test_faults.py", "test_train_ray.py", "test_cluster_storage.py",
-              "test_experiment_scripts.py", "test_shared_drawn.py", "test_eval_faults.py", "test_analysis.py",
-              "test_policies.py")
-
-
-def pytest_collection_modifyitems(session, config, items):
-    """Run the longest modules first (:data:`SLOW_FIRST`); every other test keeps its order."""
-    rank = {name: index for index, name in enumerate(SLOW_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
-
-
 @pytest.fixture(autouse=True, scope="session")
 def _torch_on_one_thread():
     import torch
