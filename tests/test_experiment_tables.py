@@ -14,11 +14,16 @@ from test_analysis import synthetic_run
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _experiments():
-    spec = importlib.util.spec_from_file_location("experiments", ROOT / "analysis" / "experiments.py")
+def _analysis(name: str):
+    """analysis/<name>.py, a script beside the notebooks (not a package module), loaded as a module."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "analysis" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _experiments():
+    return _analysis("experiments")
 
 
 def test_compact_keeps_other_runs_rows_and_replaces_a_runs_own(tmp_path):
@@ -177,10 +182,7 @@ def test_the_code_recipe_probe_table_is_its_rows():
 
 
 def _passages():
-    spec = importlib.util.spec_from_file_location("passages", ROOT / "analysis" / "passages.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return _analysis("passages")
 
 
 def test_the_passage_table_has_each_runs_stages_and_its_summary_is_plain_means(tmp_path):
