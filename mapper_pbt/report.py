@@ -48,7 +48,7 @@ from .analysis.frames import (
     generation_table,
     goal_range_suites,
     markdown_table,
-    method_column,
+    method_columns,
     read_runs,
     slug,
 )
@@ -290,7 +290,7 @@ def eval_section(run: RunInfo) -> list[str]:
     for suite, rows in summary.groupby("suite", sort=False):
         order = list(dict.fromkeys(rows["setting"]))
         # a learned policy's sampled and greedy rows are two methods here, never averaged together
-        rows = rows.assign(method=[method_column(m, a) for m, a in zip(rows["method"], rows["acting"], strict=True)])
+        rows = rows.assign(method=method_columns(rows))
         success = rows.pivot_table(index="method", columns="setting", values="success_rate", aggfunc="mean")
         success = success.reindex(columns=order)
         collisions = rows.pivot_table(index="method", columns="setting", values="collision_rate", aggfunc="mean")
@@ -344,6 +344,7 @@ def wait_maps(run_path: Any, worst: pd.DataFrame, out_dir: Path, per_method: int
     for (suite, setting), rows in worst.groupby(["suite", "setting"], sort=False):
         panels = []
         for (method, acting), group in rows.groupby(["method", "acting"], sort=False):
+            label = method_columns(group.head(1))[0]
             heat, obstacles, episodes = None, None, []
             for row in group.head(per_method).to_dict("records"):
                 started = time.perf_counter()
@@ -351,7 +352,7 @@ def wait_maps(run_path: Any, worst: pd.DataFrame, out_dir: Path, per_method: int
                     replayed = replay_row(str(run_path), str(setting), int(row["episode"]), str(method),
                                           greedy=True if acting == "greedy" else None)
                 except MapperError as error:
-                    notes.append(f"suite {suite!r}, setting {setting!r}, {method_column(method, acting)}, episode "
+                    notes.append(f"suite {suite!r}, setting {setting!r}, {label}, episode "
                                  f"{int(row['episode'])}: not replayed ({error})")
                     continue
                 trajectory = replayed.played.trajectory
@@ -359,10 +360,10 @@ def wait_maps(run_path: Any, worst: pd.DataFrame, out_dir: Path, per_method: int
                 obstacles = trajectory.obstacles
                 episodes.append(int(row["episode"]))
                 if say is not None:
-                    say(f"wait map: {setting}, {method_column(method, acting)}, episode {int(row['episode'])} "
+                    say(f"wait map: {setting}, {label}, episode {int(row['episode'])} "
                         f"replayed in {time.perf_counter() - started:.1f} s")
             if heat is not None:
-                panels.append((method_column(method, acting), episodes, heat, obstacles))
+                panels.append((label, episodes, heat, obstacles))
         if not panels:
             continue
         columns = min(len(panels), 3)
@@ -395,7 +396,7 @@ def worst_section(run: RunInfo, out_dir: Path, link: Any, replays: int = 1, say:
     worst = worst_episodes(results.read(run.path, "eval"))
     if not len(worst):
         return []
-    shown = worst.assign(method=[method_column(m, a) for m, a in zip(worst["method"], worst["acting"], strict=True)],
+    shown = worst.assign(method=method_columns(worst),
                          replay=[f"`{replay_command(str(run.path), row)}`" for row in worst.to_dict("records")])
     columns = ["suite", "setting", "method", "episode", "success_rate", "collisions_static", "collisions_agent",
                "collisions_dynamic", "steps", "replay"]

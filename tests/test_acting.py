@@ -128,3 +128,30 @@ def test_render_act_plays_otherwise_and_says_so(tmp_path, capsys):
     code = cli.main(["render", "--policy", "lra_star", "--act", "guidance.mode=carrot", "--output",
                      str(tmp_path / "x.gif")])
     assert code == 2 and "--act: only for a learned policy" in capsys.readouterr().err
+
+
+def test_the_report_labels_rows_that_acted_otherwise_than_trained():
+    """A variant's rows (acting_override) are named so in every table and figure of the report, and are never
+    averaged with the same method's rows that acted as trained."""
+    import pandas as pd
+
+    from mapper_pbt.analysis.frames import eval_summary, method_column, method_columns, table1_details
+
+    assert method_column("mapper", "sampled") == "mapper (sampled)"
+    assert method_column("mapper-general", "sampled", "guidance.mode=carrot") == \
+        "mapper-general (sampled) [acting: guidance.mode=carrot]"
+    assert method_column("mapper [acting: guidance.mode=carrot]", "sampled", "guidance.mode=carrot") == \
+        "mapper [acting: guidance.mode=carrot] (sampled)"  # eval --act named it already
+    rows = pd.DataFrame([
+        {"suite": "s", "setting": "a", "map": "20_20", "num_agents": 4, "num_dynamic": 2, "method": "m",
+         "acting": "sampled", "acting_override": override, "status": "ok", "success_rate": value,
+         "all_success": value == 1.0, "collision_rate": 0.0, "collisions_static": 0.0, "collisions_agent": 0.0,
+         "collisions_dynamic": 0.0, "makespan": 10.0, "extra_time_ratio": 0.1, "step_time_ms": 1.0,
+         "checkpoint": None, "episode": episode}
+        for override, value in ((None, 1.0), ("model.mask_blocked_moves=true", 0.5)) for episode in range(2)])
+    summary = eval_summary(rows)
+    assert sorted(zip(method_columns(summary), summary.success_rate, strict=True)) == [
+        ("m (sampled)", 1.0), ("m (sampled) [acting: model.mask_blocked_moves=true]", 0.5)]
+    variant = "m (sampled) [acting: model.mask_blocked_moves=true]"
+    assert sorted(method_columns(rows)) == ["m (sampled)"] * 2 + [variant] * 2
+    assert sorted(table1_details(summary).acting) == ["sampled", "sampled [acting: model.mask_blocked_moves=true]"]

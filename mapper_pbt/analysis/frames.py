@@ -335,9 +335,24 @@ def bootstrap_interval(values: Sequence[float], level: float = 0.95, resamples: 
     return float(low), float(high)
 
 
-def method_column(method: str, acting: Any) -> str:
-    """A method's name in the tables: a learned policy's with how it acted, 'mapper (sampled)'."""
-    return f"{method} ({acting})" if isinstance(acting, str) and acting else method
+def method_column(method: str, acting: Any, override: Any = None) -> str:
+    """A method's name in the tables: a learned policy's with how it acted, 'mapper (sampled)', and where its rows
+    acted otherwise than it was trained (the ``acting_override`` column) that too, as ``eval --act`` names it:
+    'mapper-general (sampled) [acting: guidance.mode=carrot, ...]'."""
+    name = f"{method} ({acting})" if isinstance(acting, str) and acting else method
+    if isinstance(override, str) and override and "[acting:" not in method:
+        name += f" [acting: {override}]"
+    return name
+
+
+def method_columns(frame: pd.DataFrame) -> list[str]:
+    """:func:`method_column` of every row of an eval frame or summary (``method``, ``acting`` and, where the
+    frame has it, ``acting_override``)."""
+    acting = frame["acting"] if "acting" in frame else pd.Series([None] * len(frame), index=frame.index)
+    override = (frame["acting_override"] if "acting_override" in frame
+                else pd.Series([None] * len(frame), index=frame.index))
+    return [method_column(m, None if pd.isna(a) else a, None if pd.isna(o) else o)
+            for m, a, o in zip(frame["method"], acting, override, strict=True)]
 
 
 def eval_summary(frame: pd.DataFrame) -> pd.DataFrame:
@@ -348,16 +363,19 @@ def eval_summary(frame: pd.DataFrame) -> pd.DataFrame:
     all-success episodes), mean extra-time ratio, mean decision time per step, and the method's paper
     column (``paper_method``). ``acting``: 'sampled' or 'greedy' for learned policies, '' for planners."""
     columns = ["suite", "setting", "map", "map_size", "num_agents", "num_dynamic", "method", "acting",
-               "paper_method", "episodes", "failed", "success_rate", "success_low", "success_high",
+               "acting_override", "paper_method", "episodes", "failed", "success_rate", "success_low", "success_high",
                "all_success", "all_success_low", "all_success_high", "collision_rate", "collisions_static",
                "collisions_agent", "collisions_dynamic", "makespan", "extra_time_ratio", "step_time_ms"]
     if not len(frame):
         return pd.DataFrame(columns=columns)
     acting = frame["acting"] if "acting" in frame else pd.Series([None] * len(frame), index=frame.index)
-    frame = frame.assign(ok=frame["status"] == "ok", acting=acting.astype(object).where(acting.notna(), ""))
+    override = (frame["acting_override"] if "acting_override" in frame
+                else pd.Series([None] * len(frame), index=frame.index))
+    frame = frame.assign(ok=frame["status"] == "ok", acting=acting.astype(object).where(acting.notna(), ""),
+                         acting_override=override.astype(object).where(override.notna(), ""))
     checkpoints = frame.groupby("method")["checkpoint"].agg(lambda s: s.dropna().iloc[0] if s.notna().any() else None)
     labels = {m: eval_label(m, checkpoints.get(m)) for m in frame["method"].unique()}
-    keys = ["suite", "setting", "map", "num_agents", "num_dynamic", "method", "acting"]
+    keys = ["suite", "setting", "map", "num_agents", "num_dynamic", "method", "acting", "acting_override"]
     rows = []
     for key, group in frame.groupby(keys, sort=False):
         ok = group[group["ok"]]
@@ -393,8 +411,7 @@ def table1_comparison(summary: pd.DataFrame) -> pd.DataFrame:
     if not len(summary):
         return pd.DataFrame()
     keys = ["suite", "setting", "map", "map_size", "num_agents", "num_dynamic"]
-    summary = summary.assign(method=[method_column(m, a) for m, a in
-                                     zip(summary["method"], summary.get("acting", [""] * len(summary)), strict=True)])
+    summary = summary.assign(method=method_columns(summary))
     ours = summary.pivot_table(index=keys, columns="method", values="success_rate", aggfunc="mean", sort=False,
                                dropna=False)
     ours = ours.dropna(how="all")  # dropna=False keeps map sizes of None (random maps) and adds empty combinations
@@ -436,7 +453,9 @@ def table1_details(summary: pd.DataFrame) -> pd.DataFrame:
         label = r["paper_method"]
         in_paper = label in PAPER_METHODS and (r["map_size"], r["num_agents"], r["num_dynamic"]) in paper.index
         rows.append({
-            "setting": r["setting"], "method": r["method"], "acting": r.get("acting") or "-",
+            "setting": r["setting"], "method": r["method"],
+            "acting": (r.get("acting") or "-") + (f" [acting: {r['acting_override']}]"
+                                                  if r.get("acting_override") else ""),
             "paper column": label, "episodes": int(r["episodes"]),
             "success [95% CI]": _with_interval(r["success_rate"], r["success_low"], r["success_high"]),
             "paper success": (f"{paper.loc[(r['map_size'], r['num_agents'], r['num_dynamic']), label]:.3f}"
