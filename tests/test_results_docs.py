@@ -93,3 +93,15 @@ def test_the_mapper_code_section_says_what_the_packed_rows_say():
     gen = {s: means["generated", s, "mapper-general (variant)"] - means["generated", s, "mapper-code"]
            for s in set(results.read(PACKED / "generated", "eval").setting)}
     assert f"(by {min(gen.values()):.3f}-{max(gen.values()):.3f})" in section
+
+
+def test_every_packed_row_of_a_learned_policy_carries_its_weights_digest_and_one_per_method():
+    """Issue 24: every eval row carries the weights' digest; a method's packed rows of a suite are of one set of
+    weights (report --pack warns otherwise); a variant's rows say how it acted otherwise than trained."""
+    for suite in ("table1", "generated", "goal_range"):
+        rows = results.read(PACKED / suite, "eval")
+        learned = rows[rows.method != "lra_star"]
+        assert learned.weights_digest.notna().all(), (suite, sorted(set(learned[learned.weights_digest.isna()].method)))
+        assert (learned.groupby("method").weights_digest.nunique() == 1).all(), suite
+        general = rows[rows.method == "mapper-general"]
+        assert len(general) and (general.acting_override == "guidance.mode=carrot, model.mask_blocked_moves=true").all()
