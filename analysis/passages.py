@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from experiments import _RUN, COLLISIONS, generation_rows, markdown, merge_kept  # noqa: E402
 
 from mapper_pbt import results  # noqa: E402
+from mapper_pbt.analysis.pack import acting_key  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "experiments"
@@ -132,9 +133,8 @@ def compact_validation(eval_dir: Path, path: Path = VALIDATION) -> pd.DataFrame:
     rows = rows[keep]
     if path.exists():  # sittings add up, as `report --pack` does: a method's new rows of a setting replace its old
         old = pd.read_parquet(path)
-        acting = lambda frame: frame.acting.astype(object).where(frame.acting.notna(), "")  # noqa: E731
-        replaced = set(zip(rows.method, acting(rows), rows.setting, strict=True))
-        kept = [key not in replaced for key in zip(old.method, acting(old), old.setting, strict=True)]
+        replaced = set(zip(rows.method, acting_key(rows), rows.setting, strict=True))
+        kept = [key not in replaced for key in zip(old.method, acting_key(old), old.setting, strict=True)]
         rows = pd.concat([old[kept], rows], ignore_index=True)
     rows = rows.sort_values(["setting", "method", "episode"], ignore_index=True)
     rows.to_parquet(path, index=False)

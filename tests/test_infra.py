@@ -223,3 +223,21 @@ def test_every_job_path_in_infra_exists_and_loads(job: str) -> None:
     path = ROOT / job
     assert path.is_file(), f"infra/ refers to {job}, which does not exist"
     load_config(path)
+
+
+def test_the_test_clusters_token_file_is_made_once_and_never_rewritten(tmp_path):
+    """tests/servers.ensure_ray_token: on a fresh machine `ray start` needs a token file before any ray.init()
+    has made one; it is made where RAY_AUTH_TOKEN_PATH says, 64 hex characters, private, and a second call (or
+    another test process) keeps the first token."""
+    import stat
+
+    from servers import ensure_ray_token
+
+    env = {"RAY_AUTH_TOKEN_PATH": str(tmp_path / "ray" / "auth_token"), "HOME": str(tmp_path / "home")}
+    path = ensure_ray_token(env)
+    token = path.read_text()
+    assert path == tmp_path / "ray" / "auth_token" and re.fullmatch(r"[0-9a-f]{64}", token)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert ensure_ray_token(env).read_text() == token
+    assert sorted(p.name for p in path.parent.iterdir()) == ["auth_token"]  # no draft left behind
+    assert ensure_ray_token({"HOME": str(tmp_path / "home")}) == tmp_path / "home" / ".ray" / "auth_token"
