@@ -2,7 +2,9 @@
 world belongs to member k mod N, every member's worlds hold every member): two seeded generations of a tiny
 population in one process, every value of ``episodes``, ``updates`` and ``selection`` (timing columns aside,
 ``results.compare``) compared with the rows recorded on main at b4f4ea9, before worlds that draw their members
-(issue 26) were built. A change that moves them changes the paper's scheme.
+(issue 26) were built. A change that moves them changes the paper's scheme. The same two generations of 'self' and 'mixed' are
+pinned beside them (recorded at 23dc504, on the AVX-512 machine, before the coordinator's drivers), so a
+refactor of the generation loop must leave all three interactions' rows as they were.
 
 The rows were recorded in fp32 on a CPU without native bf16, so the runs here pin ``a2c.bf16=false`` (``auto``
 would train in bf16 where the CPU has it, and move every loss by a few per cent). On another CPU fp32 kernels
@@ -13,7 +15,7 @@ compared exactly, and a change of scheme moves the returns by far more than the 
 
 Regenerate only when that change is the point of a commit (and say so in it)::
 
-    python tests/test_shared_golden.py
+    python tests/test_shared_golden.py [CASE ...]
 """
 
 from __future__ import annotations
@@ -39,6 +41,10 @@ CASES = {
     "n2_of_4": ["population.size=2"],
     "n4_of_4": ["population.size=4"],
     "n2_refresh2": ["population.size=2", "population.shared_weight_refresh=2"],
+    # The other two interactions, recorded at 23dc504 before the coordinator's drivers (issue 27, step 1):
+    # three members each alone in its worlds ('self'), and beside a snapshot of another member ('mixed').
+    "self_n3": ["population.size=3", "population.interaction=self"],
+    "mixed_n3": ["population.size=3", "population.interaction=mixed"],
 }
 BASE = ["env.world.time_limit=16", "a2c.n_steps=8", "evolution.interval_episodes=3",
         "population.worlds_per_worker=2", "population.interaction=shared", "evolution.eta=0.5",
@@ -75,9 +81,12 @@ def test_shared_rows_with_at_most_one_member_per_slot_are_the_pinned_rows(tmp_pa
 
 
 if __name__ == "__main__":
+    import sys
     import tempfile
 
     for name, overrides in CASES.items():
+        if len(sys.argv) > 1 and name not in sys.argv[1:]:  # python tests/test_shared_golden.py CASE ...
+            continue
         with tempfile.TemporaryDirectory() as tmp:
             for table, frame in run_case(Path(tmp), overrides).items():
                 (GOLDEN / name).mkdir(parents=True, exist_ok=True)
