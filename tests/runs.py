@@ -55,9 +55,22 @@ def run_job(run_dir, config, hooks=None):
     job = remote.launch(config, run_dir, run_dir.name, hooks=hooks)
     try:
         summaries = []
-        while not summaries or not summaries[-1].get("done"):
+        while not summaries or not summaries[-1].done:
             summaries.append(job.step())
         pids = {i: ray.get(handle.pid.remote()) for i, handle in job.members.items()}
     finally:
         job.close()
     return summaries, pids
+
+
+def scripted_report(member_id, generation, stage_index, accumulated_return, mean_return, mean_success, env_steps,
+                    stopped=False, hyperparameters=None):
+    """What a fake member hands the coordinator for a generation: a real seam.MemberReport with the values a
+    test scripts and plain counters for the rest."""
+    from mapper_pbt.population.seam import MemberReport
+
+    return MemberReport(member_id=member_id, generation=generation, stage_index=stage_index,
+                        accumulated_return=float(accumulated_return), mean_return=float(mean_return),
+                        mean_success=float(mean_success), episodes=1, counted_episodes=1, updates=1,
+                        env_steps=env_steps, wall_s=0.0, stopped=stopped, restored_generation=None,
+                        hyperparameters=dict(hyperparameters or {}))

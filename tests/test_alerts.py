@@ -3,6 +3,8 @@
 import importlib.util
 from pathlib import Path
 
+from runs import scripted_report
+
 from mapper_pbt import results
 from mapper_pbt.config import load_config
 from mapper_pbt.learning import checkpoint
@@ -70,8 +72,7 @@ class Hacker:
         hacking = self.member_id == 1 and generation >= 4
         ret = 10.0 + (generation if hacking else 0.0)
         success = 0.8 - (0.05 * (generation - 3) if hacking else 0.0)
-        return {"member_id": self.member_id, "accumulated_return": ret, "mean_return": ret,
-                "mean_success": success, "env_steps": 100, "stopped": False}
+        return scripted_report(self.member_id, generation, stage_index, ret, ret, success, 100, False)
 
     def get_state(self):
         return {}
@@ -91,12 +92,12 @@ def test_coordinator_reports_the_alert_in_the_progress_line_and_the_alerts_table
                                 "run.max_agent_steps=1000"])
     handles = {i: LocalHandle(Hacker(i, tmp_path)) for i in (0, 1)}
     coordinator = Coordinator(config, tmp_path, "run", 0, members=handles)
-    lines = [coordinator.step()["progress"] for _ in range(5)]
+    lines = [coordinator.step().progress for _ in range(5)]
     assert coordinator.done and "max_agent_steps = 1000" in coordinator.done_reason  # 5 x 2 x 100 steps
     assert not any("ALERT" in line for line in lines)
     coordinator.config = load_config(None, ["population.size=2", "run.alert_window=6", "evolution.enabled=false"])
     coordinator.done = False
-    lines = [coordinator.step()["progress"] for _ in range(4)]
+    lines = [coordinator.step().progress for _ in range(4)]
     alerted = [line for line in lines if "ALERT" in line]
     assert alerted and "member 1" in alerted[0]
     alerts = results.read(tmp_path, "alerts")
@@ -112,8 +113,7 @@ class BothHack(Hacker):
         hacking = generation >= 4
         ret = 10.0 + (generation if hacking else 0.0)
         success = 0.8 - (0.05 * (generation - 3) if hacking else 0.0)
-        return {"member_id": self.member_id, "accumulated_return": ret, "mean_return": ret,
-                "mean_success": success, "env_steps": 100, "stopped": False}
+        return scripted_report(self.member_id, generation, stage_index, ret, ret, success, 100, False)
 
 
 class OneHacks(Hacker):
@@ -124,8 +124,7 @@ class OneHacks(Hacker):
         change = 0.03 * max(generation - 3, 0)
         ret = 10.0 + (generation if self.member_id == 1 else 0.0)
         success = 0.8 - change if self.member_id == 1 else 0.6 + change
-        return {"member_id": self.member_id, "accumulated_return": ret, "mean_return": ret,
-                "mean_success": success, "env_steps": 100, "stopped": False}
+        return scripted_report(self.member_id, generation, stage_index, ret, ret, success, 100, False)
 
 
 def test_stop_on_alert_ends_the_run_at_the_population_alert_and_keeps_its_checkpoints(tmp_path):
@@ -135,7 +134,7 @@ def test_stop_on_alert_ends_the_run_at_the_population_alert_and_keeps_its_checkp
         coordinator = Coordinator(config, root, "run", 0, members={i: LocalHandle(hacker(i, root)) for i in (0, 1)})
         lines = []
         while not coordinator.done:
-            lines.append(coordinator.step()["progress"])
+            lines.append(coordinator.step().progress)
         return coordinator, lines
 
     stopped, lines = run(tmp_path / "stop", BothHack, True)

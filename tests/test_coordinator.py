@@ -5,6 +5,7 @@ import threading
 
 import numpy as np
 import pytest
+from runs import scripted_report
 
 from mapper_pbt import results
 from mapper_pbt.config import load_config
@@ -35,8 +36,8 @@ class FakeMember:
         if generation in self.sleep_at:
             self.release.wait(self.sleep_s)
         value = self.returns[generation] if isinstance(self.returns, dict) else self.returns
-        return {"member_id": self.member_id, "accumulated_return": float(value), "mean_return": value / 2,
-                "mean_success": self.success, "env_steps": 10, "stopped": self.stop.is_set()}
+        return scripted_report(self.member_id, generation, stage_index, float(value), value / 2, self.success, 10,
+                               self.stop.is_set())
 
     def get_state(self):
         self.calls.append(("get_state",))
@@ -74,7 +75,7 @@ def test_selection_rule_is_applied_and_only_replaced_members_copy(tmp_path):
     reference_rng.bit_generator.state = coordinator.rng.bit_generator.state
     expected = select(returns, 2.0, reference_rng)
     summary = coordinator.step()
-    assert summary["replaced"] == expected.replacements and summary["best_member_id"] == 3
+    assert summary.replaced == expected.replacements and summary.best_member_id == 3
     assert expected.replacements, "seed chosen so that somebody is replaced"
     for fake in fakes:
         copied = ("set_state", 3) in fake.calls
@@ -97,7 +98,7 @@ def test_success_fitness_selects_by_success_and_records_it(tmp_path):
     fakes = [FakeMember(0, tmp_path, 100.0, success=0.0), FakeMember(1, tmp_path, 1.0, success=0.8),
              FakeMember(2, tmp_path, 2.0, success=0.4)]
     summary = make(tmp_path, fakes, "evolution.fitness=success").step()
-    assert summary["best_member_id"] == 1
+    assert summary.best_member_id == 1
     rows = results.read(tmp_path, "selection")
     assert rows.accumulated_return.tolist() == [100.0, 1.0, 2.0]
     assert rows.fitness.tolist() == [0.0, 0.8, 0.4] and set(rows.fitness_kind) == {"success"}
@@ -107,7 +108,7 @@ def test_success_fitness_selects_by_success_and_records_it(tmp_path):
 def test_equal_returns_replace_nobody(tmp_path):
     fakes = [FakeMember(i, tmp_path, 5.0) for i in range(3)]
     summary = make(tmp_path, fakes).step()
-    assert summary["replaced"] == {}
+    assert summary.replaced == {}
     assert not any(call[0] == "set_state" for fake in fakes for call in fake.calls)
 
 
@@ -119,9 +120,9 @@ def test_a_member_that_raises_or_is_late_is_left_out_and_the_run_goes_on(tmp_pat
     coordinator = make(tmp_path, fakes, "population.member_timeout_s=0.5", "run.max_generations=2")
     first = coordinator.step()
     # "no answer" for member 2: the coordinator went on at the timeout instead of waiting for its 3 s sleep.
-    assert sorted(first["failures"]) == [1, 2] and "broke" in first["failures"][1]
-    assert "no answer" in first["failures"][2]
-    assert first["best_member_id"] == 3  # among the members that reported
+    assert sorted(first.failures) == [1, 2] and "broke" in first.failures[1]
+    assert "no answer" in first.failures[2]
+    assert first.best_member_id == 3  # among the members that reported
     rows = results.read(tmp_path, "selection")
     assert rows.member_id.tolist() == [0, 3]
     assert checkpoint.latest_complete(tmp_path) == 0
@@ -166,7 +167,7 @@ def test_limits_and_resume_from_the_checkpoint(tmp_path):
     resumed.run()
     assert sorted(set(results.read(tmp_path, "selection").generation)) == [0, 1, 2]
     stopped_at_limit = make(tmp_path, fakes, "run.max_generations=3")
-    assert stopped_at_limit.done and stopped_at_limit.step()["done"]
+    assert stopped_at_limit.done and stopped_at_limit.step().done
 
 
 def test_stop_request_skips_selection_and_checkpoint(tmp_path):
@@ -174,7 +175,7 @@ def test_stop_request_skips_selection_and_checkpoint(tmp_path):
     coordinator = make(tmp_path, fakes)
     threading.Timer(0.3, coordinator.request_stop).start()
     summary = coordinator.step()
-    assert summary["stopped"] and "stopped" in summary["progress"]
+    assert summary.stopped and "stopped" in summary.progress
     assert checkpoint.latest_complete(tmp_path) is None
     assert results.read(tmp_path, "selection").empty
 
@@ -192,7 +193,7 @@ def test_disabled_evolution_writes_rows_but_replaces_nobody(tmp_path):
     fakes = [FakeMember(i, tmp_path, float(i)) for i in range(3)]
     summary = make(tmp_path, fakes, "evolution.enabled=false").step()
     rows = results.read(tmp_path, "selection")
-    assert summary["replaced"] == {} and (rows.p_replace == 0).all() and len(rows) == 3
+    assert summary.replaced == {} and (rows.p_replace == 0).all() and len(rows) == 3
 
 
 def test_real_members_in_process(tmp_path):
@@ -205,12 +206,12 @@ def test_real_members_in_process(tmp_path):
     members = {i: LocalHandle(Member(i, config, tmp_path, "run", member_seed(0, i))) for i in range(2)}
     coordinator = Coordinator(config, tmp_path, "run", 0, members=members)
     lines = []
-    coordinator.run(on_generation=lambda summary: lines.append(summary["progress"]))
+    coordinator.run(on_generation=lambda summary: lines.append(summary.progress))
     assert len(lines) == 2 and all("agent-steps/s" in line for line in lines)
     for table in ("episodes", "updates", "selection"):
         frame = results.read(tmp_path, table)
         assert set(zip(frame.generation, frame.member_id, strict=True)) == {(g, m) for g in (0, 1) for m in (0, 1)}
     last = coordinator.history[-1]
-    for member_id, source in last["replaced"].items():
+    for member_id, source in last.replaced.items():
         a, b = members[member_id].target.get_weights(), members[source].target.get_weights()
         assert all(np.array_equal(a[k], b[k]) for k in a)

@@ -9,6 +9,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from runs import scripted_report
 
 from mapper_pbt import results
 from mapper_pbt.config import ConfigError, load_config
@@ -172,7 +173,7 @@ def test_a_replaced_member_takes_the_winners_weights_with_explored_hyperparamete
     loser.save_checkpoint(0)
     again = Member(1, config, tmp_path, "run", seed=2)
     assert again.learner.hyperparameters == explored
-    assert again.run_generation(1, 0)["hyperparameters"] == explored
+    assert again.run_generation(1, 0).hyperparameters == explored
 
 
 class Reporting:
@@ -185,8 +186,8 @@ class Reporting:
         self.received = None
 
     def run_generation(self, generation, stage_index, wall_time_s=0.0):
-        return {"member_id": self.member_id, "accumulated_return": self.value, "mean_return": self.value,
-                "mean_success": 0.0, "env_steps": 10, "stopped": False, "hyperparameters": dict(self.hp)}
+        return scripted_report(self.member_id, generation, stage_index, self.value, self.value, 0.0, 10, False,
+                               hyperparameters=dict(self.hp))
 
     def get_state(self):
         return {"from": self.member_id, "hp": dict(self.hp)}
@@ -206,7 +207,7 @@ def test_the_coordinator_explores_from_the_winners_values_and_records_them(tmp_p
     fakes[3].hp["lr"] = 5e-4  # the winner's values are the ones perturbed
     coordinator = Coordinator(config, tmp_path, "run", 7, members={f.member_id: LocalHandle(f) for f in fakes})
     summary = coordinator.step()
-    replaced = summary["replaced"]
+    replaced = summary.replaced
     assert replaced, "seed chosen so that somebody is replaced"
     spec = config.evolution.explore
     rows = results.read(tmp_path, "selection").set_index("member_id")

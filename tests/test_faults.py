@@ -42,9 +42,9 @@ def test_a_member_killed_while_idle_rejoins_with_the_rows_and_selection_of_the_u
         killed, killed_pids = run_job(tmp_path / "killed", config, hooks={"after_dispatch": KillWhenTrained(1, 1)})
     finally:
         remote.disconnect()
-    assert all(not s["failures"] and not s.get("checkpoint_failures") for s in plain + killed), killed
-    assert killed[2]["reports"][1]["restored_generation"] == 1  # a new process, from its trained state
-    assert killed[2]["reports"][0]["restored_generation"] is None and killed_pids[1] != plain_pids[1]
+    assert all(not s.failures and not s.checkpoint_failures for s in plain + killed), killed
+    assert killed[2].reports[1].restored_generation == 1  # a new process, from its trained state
+    assert killed[2].reports[0].restored_generation is None and killed_pids[1] != plain_pids[1]
     assert_same_rows(tmp_path / "plain", tmp_path / "killed")
     assert_rows_once(tmp_path / "killed", range(3), members=(0, 1, 2))
     assert checkpoint.latest_complete(tmp_path / "killed") == 2

@@ -37,10 +37,10 @@ def test_a_member_frozen_past_the_timeout_is_left_out_and_writes_no_row_into_the
         wake.set()
         for handle in members.values():
             handle.shutdown()
-    assert not summaries[0]["failures"] and not summaries[2]["failures"], summaries[2]["failures"]
-    assert set(summaries[1]["failures"]) == {2} and "no answer within 8 s" in summaries[1]["failures"][2]
+    assert not summaries[0].failures and not summaries[2].failures, summaries[2].failures
+    assert set(summaries[1].failures) == {2} and "no answer within 8 s" in summaries[1].failures[2]
     assert checkpoint.fence_path(tmp_path, 1, 2).is_file()
-    assert summaries[2]["reports"][2]["restored_generation"] is None  # the same process, rolled back
+    assert summaries[2].reports[2].restored_generation is None  # the same process, rolled back
     selection = results.read(tmp_path, "selection")
     assert sorted(selection[selection.generation == 1].member_id) == [0, 1]
     for table, counter in (("episodes", "episode"), ("updates", "update")):

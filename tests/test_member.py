@@ -28,16 +28,16 @@ def test_run_generation_completes_k_episodes_and_writes_rows(tmp_path):
     summary = member.run_generation(0, 0)
     episodes = results.read(tmp_path, "episodes")
     updates = results.read(tmp_path, "updates")
-    assert summary["counted_episodes"] == 2 and summary["episodes"] == len(episodes) >= 2
-    assert summary["updates"] == len(updates) >= 2  # 16-step episodes, 8-step rollouts
+    assert summary.counted_episodes == 2 and summary.episodes == len(episodes) >= 2
+    assert summary.updates == len(updates) >= 2  # 16-step episodes, 8-step rollouts
     assert set(episodes.generation) == {0} and set(episodes.member_id) == {0}
     assert set(episodes.stage) == {"tiny"} and episodes.episode.tolist() == list(range(len(episodes)))
     # R_i is the sum of the first K episodes' returns (mean over the member's agents).
-    assert summary["accumulated_return"] == pytest.approx(episodes["return"].iloc[:2].sum())
-    assert summary["mean_success"] == pytest.approx(episodes.success_rate.iloc[:2].mean())
+    assert summary.accumulated_return == pytest.approx(episodes["return"].iloc[:2].sum())
+    assert summary.mean_success == pytest.approx(episodes.success_rate.iloc[:2].mean())
     assert updates["update"].tolist() == list(range(len(updates)))
     assert np.isfinite(updates.policy_loss).all() and (updates.samples > 0).all()
-    assert summary["env_steps"] == summary["updates"] * 8 * 4
+    assert summary.env_steps == summary.updates * 8 * 4
     # The next generation continues the counters.
     member.run_generation(1, 0)
     episodes = results.read(tmp_path, "episodes")
@@ -180,7 +180,7 @@ def test_stop_request_ends_a_generation_early(tmp_path):
     member = Member(0, tiny_config("evolution.interval_episodes=1000"), tmp_path, "run", seed=1)
     member.learner.update = _stopping(member, member.learner.update, after=3)
     summary = member.run_generation(0, 0)
-    assert summary["stopped"] and summary["updates"] == 3
+    assert summary.stopped and summary.updates == 3
     assert len(results.read(tmp_path, "updates")) == 3  # flushed on the way out
 
 
@@ -211,7 +211,7 @@ def test_asynchronous_member_updates_per_batch(tmp_path):
     member = Member(0, config, tmp_path, "run", seed=1)
     assert member.asynchronous
     summary = member.run_generation(0, 0)
-    assert summary["counted_episodes"] == 2 and summary["updates"] >= 2
+    assert summary.counted_episodes == 2 and summary.updates >= 2
     assert member.rollouts.pending() == 1  # the next rollout is already asked for, across generations
     member.run_generation(1, 0)
     assert set(results.read(tmp_path, "episodes").generation) == {0, 1}
@@ -224,7 +224,7 @@ def test_monte_carlo_member_updates_once_per_episode_of_its_worlds(tmp_path):
     episodes = results.read(tmp_path, "episodes")
     updates = results.read(tmp_path, "updates")
     # Algorithm 1's inner loop: every update follows one whole episode of each of the 2 worlds.
-    assert summary["updates"] == len(updates) and summary["episodes"] == len(episodes) == 2 * len(updates)
+    assert summary.updates == len(updates) and summary.episodes == len(episodes) == 2 * len(updates)
     assert (episodes.steps <= 16).all()
 
 

@@ -38,8 +38,8 @@ def run(config, run_dir, stop_after=None):
     try:
         while not coordinator.done:
             summary = coordinator.step()
-            assert not summary["failures"], summary["failures"]
-            if summary["generation"] == stop_after:
+            assert not summary.failures, summary.failures
+            if summary.generation == stop_after:
                 return
         coordinator.close()
         for handle in members.values():

@@ -55,7 +55,7 @@ def shared_run(tmp_path, *overrides):
 
 def test_each_member_updates_on_exactly_its_own_slots_of_every_world(tmp_path):
     config, members, seen, learned, summaries = shared_run(tmp_path)
-    assert all(not s["failures"] for s in summaries) and summaries[-1]["done"]
+    assert all(not s.failures for s in summaries) and summaries[-1].done
     size, agents, worlds = 2, 4, config.population.worlds_per_worker
     horizon = config.a2c.n_steps
     rounds = len(learned[0])
@@ -81,7 +81,7 @@ def test_each_member_updates_on_exactly_its_own_slots_of_every_world(tmp_path):
 
 def test_refreshing_other_members_weights_every_r_rounds_bounds_the_lag_by_r_minus_1(tmp_path):
     *_, summaries = shared_run(tmp_path, "population.shared_weight_refresh=2")
-    assert all(not s["failures"] for s in summaries)
+    assert all(not s.failures for s in summaries)
     lag = results.read(tmp_path, "updates").policy_lag
     assert lag.max() == 1 and lag.min() == 0  # a member's own slots on other hosts act 0 or 1 update late
 
@@ -127,8 +127,8 @@ def test_a_member_that_fails_mid_generation_rolls_everyone_back_and_the_generati
     first, second = coordinator.step(), coordinator.step()
     for handle in handles.values():
         handle.shutdown()
-    assert not first["failures"] and not second["failures"]
-    assert first["shared_attempts"] == 2 and second["shared_attempts"] == 1
+    assert not first.failures and not second.failures
+    assert first.shared_attempts == 2 and second.shared_attempts == 1
     episodes = results.read(tmp_path, "episodes")
     assert not episodes.duplicated(["member_id", "episode"]).any()
     for member_id in (0, 1):

@@ -70,7 +70,7 @@ def drawn_run(tmp_path, size, *overrides):
 def test_each_member_learns_from_exactly_its_dealt_slots_of_its_hosts_worlds(tmp_path):
     size = 6
     config, members, seen, learned, summaries, _ = drawn_run(tmp_path, size)
-    assert all(not s["failures"] for s in summaries) and summaries[-1]["done"]
+    assert all(not s.failures for s in summaries) and summaries[-1].done
     sets = host_sets(size, AGENTS, config.run.seed, 0)
     horizon = config.a2c.n_steps
     rounds = len(learned[0])
@@ -103,7 +103,7 @@ def test_each_member_learns_from_exactly_its_dealt_slots_of_its_hosts_worlds(tmp
     assert (updates.weight_bytes == (AGENTS - 1) * weights).all()
     assert (updates.piece_bytes > 0).all()
     for summary in summaries:
-        traffic = summary["traffic"]
+        traffic = summary.traffic
         assert traffic["weight_installs"] == traffic["rounds"] * size * (AGENTS - 1)
         assert traffic["max_policy_lag"] == 0
 
@@ -129,9 +129,9 @@ def test_episode_rows_are_the_returns_of_the_members_own_dealt_slots(tmp_path):
 def test_every_member_plays_the_same_agent_steps_and_a_refresh_of_two_bounds_the_lag(tmp_path):
     size = 7
     _, members, _, _, summaries, _ = drawn_run(tmp_path, size, "population.shared_weight_refresh=2")
-    assert all(not s["failures"] for s in summaries)
+    assert all(not s.failures for s in summaries)
     for summary in summaries:
-        steps = {m: r["env_steps"] for m, r in summary["reports"].items()}
+        steps = {m: r.env_steps for m, r in summary.reports.items()}
         assert len(set(steps.values())) == 1  # balanced: A x W slots each at every step
     updates = results.read(tmp_path, "updates")
     assert updates.policy_lag.max() == 1 and updates.policy_lag.min() == 0
@@ -215,9 +215,9 @@ def test_a_drawn_population_on_real_ray_survives_a_killed_member(tmp_path):
     finally:
         if started:
             remote.disconnect()
-    assert second["shared_attempts"] == 2  # killed in its first round: everyone rolled back, run again
-    assert not first["failures"] and not second["failures"]
-    assert first["traffic"]["weight_installs"] == first["traffic"]["rounds"] * 6 * (AGENTS - 1)
+    assert second.shared_attempts == 2  # killed in its first round: everyone rolled back, run again
+    assert not first.failures and not second.failures
+    assert first.traffic["weight_installs"] == first.traffic["rounds"] * 6 * (AGENTS - 1)
     assert_same_rows(control, run_dir, ("episodes", "updates", "selection"))
 
 
@@ -253,6 +253,6 @@ def test_a_drawn_run_resumed_from_its_checkpoint_repeats_the_uninterrupted_rows(
         for handle in handles.values():
             handle.shutdown()
         coordinator.close()
-        assert not summary["failures"]
+        assert not summary.failures
     report = compare_runs(tmp_path / "control", run_dir, ("episodes", "updates", "selection"))
     assert report.same, report.describe()

@@ -2,9 +2,10 @@
 world belongs to member k mod N, every member's worlds hold every member): two seeded generations of a tiny
 population in one process, every value of ``episodes``, ``updates`` and ``selection`` (timing columns aside,
 ``results.compare``) compared with the rows recorded on main at b4f4ea9, before worlds that draw their members
-(issue 26) were built. A change that moves them changes the paper's scheme. The same two generations of 'self' and 'mixed' are
-pinned beside them (recorded at 23dc504, on the AVX-512 machine, before the coordinator's drivers), so a
-refactor of the generation loop must leave all three interactions' rows as they were.
+(issue 26) were built. A change that moves them changes the paper's scheme. The same two generations of
+'self' and 'mixed' are pinned beside them (recorded at 23dc504, on the AVX-512 machine, before the
+coordinator's drivers), so a refactor of the generation loop must leave all three interactions' rows as
+they were.
 
 The rows were recorded in fp32 on a CPU without native bf16, so the runs here pin ``a2c.bf16=false`` (``auto``
 would train in bf16 where the CPU has it, and move every loss by a few per cent). On another CPU fp32 kernels
@@ -64,7 +65,7 @@ def run_case(run_dir: Path, overrides: list[str]) -> dict[str, pd.DataFrame]:
         for handle in handles.values():
             handle.shutdown()
         coordinator.close()
-    assert all(not s["failures"] for s in summaries)
+    assert all(not s.failures for s in summaries)
     return {table: results.read(run_dir, table) for table in TABLES}
 
 

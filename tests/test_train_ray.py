@@ -98,7 +98,7 @@ def kill_member_mid_generation(ray, config, run_dir, wait_s):
     job = remote.launch(config, run_dir, run_dir.name)
     try:
         first = job.step()
-        assert not first["failures"], first["failures"]
+        assert not first.failures, first.failures
         pid = ray.get(job.members[1].pid.remote())
         ref = job.coordinator.step.remote()
         time.sleep(wait_s)
@@ -120,8 +120,8 @@ def test_a_killed_member_restarts_from_its_checkpoint_and_loses_no_row(tmp_path,
     pid, new_pid, second, third = kill_member_mid_generation(local_ray, config, run_dir, wait_s=1.0)
     # Ray restarted member 1 (a new process), whose constructor reloaded generation 0, and retried the call.
     assert new_pid != pid
-    assert second["reports"][1]["restored_generation"] == 0, second
-    assert not second["failures"] and not third["failures"]
+    assert second.reports[1].restored_generation == 0, second
+    assert not second.failures and not third.failures
     assert third["done"]
     assert_rows_once(run_dir, (0, 1, 2), k=40)
     run_job(tmp_path / "plain", config)  # the same run without the kill: the same values
@@ -141,7 +141,7 @@ def test_a3c_with_remote_rollout_workers(tmp_path, local_ray):
         summaries = [job.step(), job.step()]
     finally:
         job.close()
-    assert all(not s["failures"] for s in summaries) and summaries[-1]["done"]
+    assert all(not s.failures for s in summaries) and summaries[-1].done
     assert_rows_once(run_dir, (0, 1), members=(0,), k=4)
     assert not results.read(run_dir, "selection").replaced.any()
 
@@ -235,8 +235,8 @@ def test_a_killed_shared_member_rolls_the_generation_back_and_loses_no_row(tmp_p
     run_dir = tmp_path / "kill-shared"
     pid, new_pid, second, third = kill_member_mid_generation(local_ray, config, run_dir, wait_s=1.5)
     assert new_pid != pid
-    assert second["shared_attempts"] == 2  # the kill ended attempt 1; everyone rolled back, then ran it again
-    assert not second["failures"] and not third["failures"], (second["failures"], third["failures"])
+    assert second.shared_attempts == 2  # the kill ended attempt 1; everyone rolled back, then ran it again
+    assert not second.failures and not third.failures, (second.failures, third.failures)
     assert third["done"]
     assert_rows_once(run_dir, (0, 1, 2), k=40)
     run_job(tmp_path / "plain", config)  # the rollback replays the generation exactly

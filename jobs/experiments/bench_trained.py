@@ -43,10 +43,10 @@ def main() -> None:
             member.clear_stop()
             cpu = time.process_time() - cpu
         updates = results.read(run_dir, "updates")
-    steps = summary["env_steps"]
-    print(json.dumps({"agent_steps_per_s": steps / summary["wall_s"], "cpu_us_per_agent_step": 1e6 * cpu / steps,
-                      "active_share": float(updates.samples.sum()) / steps, "mean_success": summary["mean_success"],
-                      "updates": summary["updates"]}))
+    steps = summary.env_steps
+    print(json.dumps({"agent_steps_per_s": steps / summary.wall_s, "cpu_us_per_agent_step": 1e6 * cpu / steps,
+                      "active_share": float(updates.samples.sum()) / steps, "mean_success": summary.mean_success,
+                      "updates": summary.updates}))
 
 
 if __name__ == "__main__":

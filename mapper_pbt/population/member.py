@@ -4,7 +4,7 @@ A plain class; ``remote.py`` turns it into a Ray actor. Call sequence (the coord
 
     member = Member(member_id, config, run_dir, run_id, seed)   # reloads its last complete checkpoint
     member.set_opponent_weights(other.get_weights())            # interaction: mixed only
-    summary = member.run_generation(generation, stage_index)    # train until K episodes completed
+    report = member.run_generation(generation, stage_index)     # train until K episodes: a seam.MemberReport
     # selection; for a replaced member: member.set_state(winner.get_state())
     member.save_checkpoint(generation)
 
@@ -73,6 +73,7 @@ from ..results.storage import Location, location, replace, set_retry_limit
 from ..results.tables import ResultWriter, row_values, writer_has_rows
 from ..seeds import member_seed, member_seeds  # noqa: F401 - member_seed: imported from here by callers
 from .rollout import LocalRollouts, RolloutWorker
+from .seam import MemberReport, RoundProgress
 
 _PAGE_BYTES = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
 
@@ -351,15 +352,12 @@ class Member:
         self.writer.remove_generation(generation, ("episodes", "updates"))
 
     # ------------------------------------------------------------------ training
-    def run_generation(self, generation: int, stage_index: int, wall_time_s: float = 0.0) -> dict[str, Any]:
+    def run_generation(self, generation: int, stage_index: int, wall_time_s: float = 0.0) -> MemberReport:
         """Train until K = ``evolution.interval_episodes`` episodes have completed; write their rows.
 
         ``wall_time_s``: the run's wall time when the generation started (rows add the time since).
-        Returns ``member_id, generation, stage_index, accumulated_return`` (R_i), ``mean_return``,
-        ``mean_success`` (over the K episodes), ``episodes`` (all completed, may exceed K), ``updates``,
-        ``env_steps`` (agent-steps this generation), ``wall_s``, ``stopped`` (a stop request cut it
-        short), ``restored_generation`` (the checkpoint loaded at construction, None for a fresh actor),
-        ``timings``."""
+        Returns the generation's :class:`~mapper_pbt.population.seam.MemberReport` (R_i, the means over the K
+        episodes, the counters, the timings, the hyperparameters it trained with)."""
         self._check_fences(generation)
         self._check_can_run(generation)
         if stage_index != self.stage_index:
@@ -419,24 +417,23 @@ class Member:
                                   self.checkpoint_state())
             self.generation_state = (generation, "trained")
         timing["write"] += time.perf_counter() - t0
-        return self._summary(generation, stage_index, counted, first_episode, first_update, first_steps,
+        return self._report(generation, stage_index, counted, first_episode, first_update, first_steps,
                              time.perf_counter() - start, self._stop.is_set(), timing)
 
-    def _summary(self, generation: int, stage_index: int, counted: list[tuple[float, float]], first_episode: int,
+    def _report(self, generation: int, stage_index: int, counted: list[tuple[float, float]], first_episode: int,
                  first_update: int, first_steps: int, wall_s: float, stopped: bool,
-                 timing: Mapping[str, float]) -> dict[str, Any]:
+                 timing: Mapping[str, float], traffic: Mapping[str, int] | None = None) -> MemberReport:
         returns = [r for r, _ in counted]
-        return {
-            "member_id": self.member_id, "generation": generation, "stage_index": stage_index,
-            "accumulated_return": float(np.sum(returns)) if returns else float("nan"),
-            "mean_return": float(np.mean(returns)) if returns else float("nan"),
-            "mean_success": float(np.mean([s for _, s in counted])) if counted else float("nan"),
-            "episodes": self.episodes - first_episode, "counted_episodes": len(counted),
-            "updates": self.updates - first_update, "env_steps": self.env_steps - first_steps,
-            "wall_s": wall_s, "stopped": stopped,
-            "restored_generation": self.restored_generation, "timings": dict(timing),
-            "hyperparameters": dict(self.learner.hyperparameters),
-        }
+        return MemberReport(
+            member_id=self.member_id, generation=generation, stage_index=stage_index,
+            accumulated_return=float(np.sum(returns)) if returns else float("nan"),
+            mean_return=float(np.mean(returns)) if returns else float("nan"),
+            mean_success=float(np.mean([s for _, s in counted])) if counted else float("nan"),
+            episodes=self.episodes - first_episode, counted_episodes=len(counted),
+            updates=self.updates - first_update, env_steps=self.env_steps - first_steps,
+            wall_s=wall_s, stopped=stopped, restored_generation=self.restored_generation, timings=dict(timing),
+            hyperparameters=dict(self.learner.hyperparameters),
+            traffic=None if traffic is None else dict(traffic))
 
     def _episode_row(self, row: Mapping[str, Any], generation: int, stage: str, wall: float) -> dict[str, Any]:
         out = {key: value for key, value in row.items() if key not in ("world", "world_episode")}
@@ -509,7 +506,7 @@ class Member:
         state["timing"]["sample"] += time.perf_counter() - t0
         return pieces
 
-    def shared_learn(self, generation: int, wall_time_s: float, *pieces: Any) -> tuple[dict[str, Any], dict]:
+    def shared_learn(self, generation: int, wall_time_s: float, *pieces: Any) -> tuple[dict[str, Any], RoundProgress]:
         """Learn from this member's pieces of the worlds of every host whose set holds it (``pieces``: one per
         such host, by host, each ``(batch, episodes, versions, host)``); record the rows; return ``(published
         weights, progress)``. The update row carries this round's traffic: the weights this member's own
@@ -545,26 +542,25 @@ class Member:
         self.updates += 1
         state["timing"]["update"] += t1 - t0
         state["timing"]["write"] += time.perf_counter() - t1
-        return self.publish(), {"member_id": self.member_id, "counted": len(state["counted"]),
-                                "policy_lag": int(lag), "weight_installs": int(installs),
-                                "weight_bytes": int(weight_bytes), "piece_bytes": int(piece_bytes)}
+        return self.publish(), RoundProgress(self.member_id, len(state["counted"]), policy_lag=int(lag),
+                                             weight_installs=int(installs), weight_bytes=int(weight_bytes),
+                                             piece_bytes=int(piece_bytes))
 
-    def shared_end(self, generation: int, stopped: bool = False) -> dict[str, Any]:
-        """Close shared generation ``generation``: flush its rows; the summary of :meth:`run_generation`."""
+    def shared_end(self, generation: int, stopped: bool = False) -> MemberReport:
+        """Close shared generation ``generation``: flush its rows; the report of :meth:`run_generation`."""
         state = self._in_generation(generation)
         t0 = time.perf_counter()
         self.writer.flush()
-        if not stopped:  # as run_generation: the trained state is written before the summary returns
+        if not stopped:  # as run_generation: the trained state is written before the report returns
             checkpoint.save_state(checkpoint.trained_path(self.run_dir, generation, self.member_id),
                                   self.checkpoint_state())
             self.generation_state = (generation, "trained")
         state["timing"]["write"] += time.perf_counter() - t0
         self._generation = None
         first_episode, first_update, first_steps = state["first"]
-        summary = self._summary(generation, state["stage_index"], state["counted"], first_episode, first_update,
-                                first_steps, time.perf_counter() - state["start"], stopped, state["timing"])
-        summary["traffic"] = dict(state["traffic"])
-        return summary
+        return self._report(generation, state["stage_index"], state["counted"], first_episode, first_update,
+                             first_steps, time.perf_counter() - state["start"], stopped, state["timing"],
+                             state["traffic"])
 
     def shared_abort(self, generation: int) -> int | None:
         """Roll back to the last complete checkpoint (or the initial state) and remove this generation's

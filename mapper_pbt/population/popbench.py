@@ -88,7 +88,7 @@ def _run(config: Config, run_dir: Path, local: bool) -> tuple[list[dict[str, Any
     job = remote.launch(config, run_dir, run_dir.name)
     try:
         summaries = []
-        while not summaries or not summaries[-1].get("done"):
+        while not summaries or not summaries[-1].done:
             summaries.append(job.step())
         resident = ray.get([handle.resident_bytes.remote() for handle in job.members.values()])
     finally:
@@ -101,23 +101,23 @@ def measure(config: Config, local: bool) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="mapper-bench-population-") as tmp:
         run_dir = Path(tmp) / f"bench-n{config.population.size}"
         summaries, resident, cores = _run(config, run_dir, local)
-    timed = [s for s in summaries[1:] if "phases_s" in s] or [s for s in summaries if "phases_s" in s]
+    timed = [s for s in summaries[1:] if s.phases_s] or [s for s in summaries if s.phases_s]
     size = config.population.size
     per_generation: dict[str, list[float]] = {}
     for s in timed:
-        phases = s["phases_s"]
-        member_times = {k: sum(r["timings"][k] for r in s["reports"].values())
+        phases = s.phases_s
+        member_times = {k: sum(r.timings[k] for r in s.reports.values())
                         for k in ("sample", "update", "write")}
         total = sum(member_times.values()) or 1.0
         rounds = phases["train"]
-        traffic = s.get("traffic", {})
+        traffic = s.traffic or {}
         values = {
             "wall_s": sum(phases.values()),  # the generation end to end, compaction included
             "rollout_s": rounds * member_times["sample"] / total,
             "learn_s": rounds * member_times["update"] / total,
             "writing_s": rounds * member_times["write"] / total + phases["rows"] + phases["compact"],
             "selection_s": phases["selection"], "copy_s": phases["copy"], "checkpoint_s": phases["checkpoint"],
-            "agent_steps": s["agent_steps"], "weight_installs": traffic.get("weight_installs", 0),
+            "agent_steps": s.agent_steps, "weight_installs": traffic.get("weight_installs", 0),
             "weight_bytes": traffic.get("weight_bytes", 0), "piece_bytes": traffic.get("piece_bytes", 0),
             "rounds": traffic.get("rounds", 0), "max_policy_lag": traffic.get("max_policy_lag", 0),
         }

@@ -47,6 +47,7 @@ from ..seeds import rollout_worker_seed
 from .coordinator import Coordinator
 from .member import Member, member_seed
 from .rollout import RolloutError, RolloutWorker
+from .seam import GenerationSummary
 
 HEAD_RESOURCE = "node:__internal_head__"
 _CONTROL = {"control": 1}
@@ -393,7 +394,7 @@ class RayJob:
         self.members = members
         self.group = group
 
-    def step(self, should_stop: Callable[[], bool] = lambda: False, poll_s: float = 0.5) -> dict[str, Any]:
+    def step(self, should_stop: Callable[[], bool] = lambda: False, poll_s: float = 0.5) -> GenerationSummary:
         """Run one generation on the coordinator; a True ``should_stop()`` is forwarded as a stop request."""
         ref = self.coordinator.step.remote()
         asked = False
@@ -406,7 +407,7 @@ class RayJob:
                 asked = True
 
     @staticmethod
-    def _result(ref: Any) -> dict[str, Any]:
+    def _result(ref: Any) -> GenerationSummary:
         # One line instead of Ray's 30-100: the project's own error as it was raised, or what died.
         try:
             return ray.get(ref)

@@ -60,6 +60,7 @@ from ..results import tables as results
 from ..results.files import WriteError, check_writable
 from ..results.lock import RunLock
 from ..results.storage import Location, location, set_retry_limit
+from .seam import GenerationSummary
 
 
 class TrainError(MapperError, RuntimeError):
@@ -349,11 +350,11 @@ def _warn(message: str) -> None:
     print(f"warning: {message}", file=sys.stderr, flush=True)
 
 
-def _warn_left_out(summary: Mapping[str, Any]) -> None:
-    generation = summary.get("generation")
-    for member_id, reason in sorted(summary.get("failures", {}).items()):
+def _warn_left_out(summary: GenerationSummary) -> None:
+    generation = summary.generation
+    for member_id, reason in sorted(summary.failures.items()):
         _warn(f"generation {generation}: member {member_id} left out ({reason})")
-    for member_id, reason in sorted(summary.get("checkpoint_failures", {}).items()):
+    for member_id, reason in sorted(summary.checkpoint_failures.items()):
         _warn(f"generation {generation}: member {member_id} left out of the checkpoint ({reason})")
 
 
@@ -430,17 +431,16 @@ def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_di
         with _Signals() as signals:
             while True:
                 summary = job.step(lambda: signals.received is not None)
-                say(summary["progress"])
+                say(summary.progress)
                 _warn_left_out(summary)
-                placed = _note_moves(job, placed, summary.get("generation"))
-                if summary.get("stopped") or signals.received is not None:
+                placed = _note_moves(job, placed, summary.generation)
+                if summary.stopped or signals.received is not None:
                     status = "stopped"
                     code = 130 if signals.received == signal.SIGINT else 143
                     break
-                if summary.get("done"):
+                if summary.done:
                     status, code = "completed", 0
-                    say(f"run {run_id} completed in {time.perf_counter() - started:.1f} s: "
-                        f"{summary.get('done_reason', '')}")
+                    say(f"run {run_id} completed in {time.perf_counter() - started:.1f} s: {summary.done_reason}")
                     break
     except KeyboardInterrupt:
         status, code = "stopped", 130

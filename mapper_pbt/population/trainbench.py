@@ -133,12 +133,12 @@ def end_to_end_shared(config: Config, seconds: float, seed: int = 0) -> dict[str
         updates = results.read(run_dir, "updates")
     phases = {k: v / wall for k, v in timing.items()}
     phases["other"] = max(0.0, 1.0 - sum(phases.values()))
-    episodes = sum(s["episodes"] for s in summaries)
+    episodes = sum(s.episodes for s in summaries)
     return {"end_to_end_agent_steps_per_s": steps / wall, "updates": int(len(updates)), "episodes": episodes,
             "seconds": wall, "cpu_seconds": cpu, "cpu_us_per_agent_step": 1e6 * cpu / max(1, steps),
             "time_share": phases,
-            "active_share": float(updates.samples.sum()) / max(1, sum(s["env_steps"] for s in summaries)),
-            "mean_success": float(np.mean([s["mean_success"] for s in summaries]))}
+            "active_share": float(updates.samples.sum()) / max(1, sum(s.env_steps for s in summaries)),
+            "mean_success": float(np.mean([s.mean_success for s in summaries]))}
 
 
 def end_to_end(config: Config, seconds: float, seed: int = 0) -> dict[str, Any]:
@@ -168,16 +168,16 @@ def end_to_end(config: Config, seconds: float, seed: int = 0) -> dict[str, Any]:
         after = member.rollouts.timings()
         updates = results.read(run_dir, "updates")
         trained = int(updates.loc[updates.generation == 0, "samples"].sum())
-    wall = summary["wall_s"]
+    wall = summary.wall_s
     phases = {f"rollout_{k}": (after[k] - before.get(k, 0.0)) / wall for k in after}
-    phases.update({k: v / wall for k, v in summary["timings"].items() if k != "sample"})
+    phases.update({k: v / wall for k, v in summary.timings.items() if k != "sample"})
     phases["other"] = max(0.0, 1.0 - sum(phases.values()))
-    return {"end_to_end_agent_steps_per_s": summary["env_steps"] / wall, "updates": summary["updates"],
-            "episodes": summary["episodes"], "seconds": wall, "cpu_seconds": cpu,
-            "cpu_us_per_agent_step": 1e6 * cpu / max(1, summary["env_steps"]), "time_share": phases,
+    return {"end_to_end_agent_steps_per_s": summary.env_steps / wall, "updates": summary.updates,
+            "episodes": summary.episodes, "seconds": wall, "cpu_seconds": cpu,
+            "cpu_us_per_agent_step": 1e6 * cpu / max(1, summary.env_steps), "time_share": phases,
             # Agents resting on their goal are stepped but not trained on: the learner's share of the work.
-            "active_share": trained / summary["env_steps"] if summary["env_steps"] else float("nan"),
-            "mean_success": summary["mean_success"]}
+            "active_share": trained / summary.env_steps if summary.env_steps else float("nan"),
+            "mean_success": summary.mean_success}
 
 
 def bench_train(config: Config, seconds: float = 20.0, seed: int = 0) -> dict[str, Any]:
