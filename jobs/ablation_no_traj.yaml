@@ -2,21 +2,9 @@
 # (channel 1 of the observation is a constant 1, so past positions of others are invisible).
 #   mapper-pbt train jobs/ablation_no_traj.yaml
 
+extends: stage1.yaml        # the paper's stage 1, 30 minutes as jobs/stage1.yaml (so the two compare at equal
+                            # wall time), the paper's population (interaction: shared)
+
 env:
   observation:
     trajectory: false       # the ablation
-
-curriculum:                 # as jobs/stage1.yaml
-  - name: stage1
-    world:
-      map: "20_20"          # paper stage 1
-      num_agents: 4         # paper stage 1
-      num_dynamic: 10       # paper stage 1
-      goal_range: 7         # paper stage 1
-
-run:
-  max_wall_time_s: 1800     # 30 minutes, as jobs/stage1.yaml, so the two compare at equal wall time
-
-population:
-  interaction: shared     # the paper's population: every world holds agents of every member, each learning
-                          # from its own; it learns (docs/experiments/recipe.md), so the paper presets use it

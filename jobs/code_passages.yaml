@@ -6,33 +6,17 @@
 # evaluation suite plays (jobs/eval/generated.yaml's families included); no Table I map is in a pool.
 # Stages move on by training success (the best member's mean over a generation) or after 60 generations.
 
-env:
-  world:
-    non_cooperative_share: 0.6  # the code (the paper: 50 %)
-    dynamic_patience: null      # the code's obstacles keep a goal until they reach it
-  guidance:
-    mode: carrot                # the code: A* every step around what is in view, waypoint 3 cells ahead
-  reward:
-    preset: code                # the code's reward table
+extends: code_stage1.yaml       # the code's world, guidance (carrot), reward table, learner and evolution interval
+                                # (100 episodes); its shared population: every member holds slots in every world,
+                                # the default 4 members of 3 (the tight stage) to 5 agents each, a cheaper stand-in
+                                # for one network per agent (docs/experiments/code_recipe.md)
 
 model:
   mask_blocked_moves: true      # the masked variant of the code's recipe (docs/experiments/code_recipe.md)
 
-a2c:
-  returns: monte_carlo          # the code: one update per agent per episode
-  recipe: paper                 # the code: raw advantages, reward scale 1, no clipping
-  value_coef: 0.001             # the code's value weight (and every preset that starts from trained weights)
-  entropy_reduction: episode_sum  # the code: 0.01 x the entropy summed over the agent's episode
-
 evolution:
-  interval_episodes: 100        # the code's interval (the paper: K = 50)
   fitness: success_return       # ranks by success, so a member that learns to wait in a corridor instead of
                                 # going through it cannot spread (the alert's failure mode on drawn layouts)
-
-population:
-  interaction: shared           # every member holds slots in every world: the default 4 members of 3 (the
-                                # tight stage) to 5 agents each, a cheaper stand-in for one network per agent
-                                # (docs/experiments/code_recipe.md)
 
 curriculum:
   - name: open                  # wide aisles and doors, the paper's 32x32 map

@@ -39,9 +39,5 @@ population:
                                 # slot of every world of 4 agents
 
 curriculum:
-  - name: stage1
-    world:
-      map: "20_20"              # paper and code stage 1
-      num_agents: 4             # paper and code stage 1
-      num_dynamic: 10           # paper and code stage 1
-      goal_range: 7             # the paper's 7 (the code trained with 6 or 7)
+  - stage: stage1               # paper and code stage 1: 20x20 map, 4 agents, 10 dynamic obstacles, goals within
+                                # the paper's 7 cells (the code trained with 6 or 7)

@@ -15,6 +15,10 @@
 # Every map seed is drawn per episode with bit 45 set and never bit 46, so no layout here is one of
 # jobs/eval/generated.yaml's (tests/test_map_source.py). Layouts: mapper-pbt maps generate KIND --list-params.
 
+extends: stage2.yaml        # the paper's population, as stage 2, and the authors' code's value-loss weight 0.001,
+                            # as every preset that starts from trained weights: the default 0.5 collapsed stage 2
+                            # from stage 1 (docs/experiments/stage2.md); the curriculum below replaces stage 2's
+
 curriculum:
   - name: general           # the only stage
     world:
@@ -28,10 +32,3 @@ curriculum:
       num_agents: 20        # the paper's stage-2 crowd
       num_dynamic: 15       # fewer than stage 2's 30: a 20 x 20 rooms map has about 200 free cells
       goal_range: null      # goals anywhere, as stage 2
-
-population:
-  interaction: shared       # the paper's population, as jobs/stage2.yaml
-
-a2c:
-  value_coef: 0.001         # the authors' code's value-loss weight, as every preset that starts from trained
-                            # weights: the default 0.5 collapsed stage 2 from stage 1 (docs/experiments/stage2.md)

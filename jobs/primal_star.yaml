@@ -3,6 +3,9 @@
 # Otherwise the stage-1 setting.
 #   mapper-pbt train jobs/primal_star.yaml
 
+extends: stage1.yaml        # the paper's stage 1, 30 minutes as jobs/stage1.yaml (so the two compare at equal
+                            # wall time)
+
 env:
   guidance:
     enabled: false          # goal-conditioned, as PRIMAL: the vector points to the goal, no off-route term
@@ -13,16 +16,8 @@ a2c:
 population:
   size: 1                   # A3C trains one shared network: there is no population to select from
   num_rollout_workers: 4    # 4 asynchronous workers, each stepping its own worlds (PRIMAL's A3C style)
+  interaction: self         # one network drives every agent: no members to share a world (the default,
+                            # against jobs/stage1.yaml's shared population)
 
 run:
   algorithm: a3c            # the baseline's training procedure
-  max_wall_time_s: 1800     # 30 minutes, as jobs/stage1.yaml, so the two compare at equal wall time
-
-curriculum:                 # as jobs/stage1.yaml
-  - name: stage1
-    world:
-      map: "20_20"          # paper stage 1
-      num_agents: 4         # paper stage 1
-      num_dynamic: 10       # paper stage 1
-      goal_range: 7         # paper stage 1
-

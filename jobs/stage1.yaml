@@ -5,12 +5,9 @@
 # population 4, K = 50 episodes per generation, eta = 2, lr = 3e-4, gamma = 0.99, lambda = 0.3.
 
 curriculum:
-  - name: stage1          # the only stage: the run stays on it until the wall-time limit
-    world:
-      map: "20_20"        # paper: "4 agents and 10 dynamic obstacles in a 20 x 20 map"
-      num_agents: 4       # paper stage 1
-      num_dynamic: 10     # paper stage 1
-      goal_range: 7       # paper: "with 7 grid goal-sample range"
+  - stage: stage1         # the only stage, the paper's (mapper_pbt.config.PAPER_STAGES: "4 agents and 10
+                          # dynamic obstacles in a 20 x 20 map with 7 grid goal-sample range"); the run stays
+                          # on it until the wall-time limit
 
 run:
   max_wall_time_s: 1800   # 30 minutes: long enough to see the success rate climb on a laptop

@@ -5,12 +5,8 @@
 #   mapper-pbt train jobs/stage2.yaml
 
 curriculum:
-  - name: stage2          # the only stage
-    world:
-      map: "32_32"        # paper: "a more complex 32 x 32 map"
-      num_agents: 20      # paper stage 2
-      num_dynamic: 30     # paper stage 2
-      goal_range: null    # paper: "without goal-sample limitation"
+  - stage: stage2         # the only stage, the paper's (PAPER_STAGES: "a more complex 32 x 32 map without
+                          # goal-sample limitation")
 
 population:
   interaction: shared     # the paper's population: every world holds agents of every member, each learning

@@ -221,3 +221,57 @@ def test_the_move_mask_refuses_a_world_with_corner_cutting():
                                           r"world.corner_cutting = true"):
         load_config(None, ["model.mask_blocked_moves=true", "env.world.corner_cutting=true"])
     assert load_config(None, ["model.mask_blocked_moves=true"]).model.mask_blocked_moves
+
+
+def write(folder, name, text):
+    path = folder / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
+
+
+def test_extends_merges_mappings_and_replaces_lists_and_scalars_along_a_chain(tmp_path):
+    write(tmp_path, "base/a.yaml", "a2c: {lr: 1.0e-4, gamma: 0.9}\ncurriculum:\n  - stage: stage1\n  - stage: stage2\n")
+    write(tmp_path, "base/b.yaml", "extends: a.yaml\na2c: {gamma: 0.95}\nrun: {max_wall_time_s: 60}\n")
+    path = write(tmp_path, "c.yaml", "extends: base/b.yaml\nrun: {max_wall_time_s: null}\n"
+                                     "curriculum:\n  - {stage: stage2, world: {goal_range: 15}}\n")
+    cfg = load_config(path)
+    assert (cfg.a2c.lr, cfg.a2c.gamma, cfg.run.max_wall_time_s) == (1e-4, 0.95, None)
+    [stage] = cfg.curriculum  # the list replaced a.yaml's two stages; the named stage's world merged
+    assert stage.name == "stage2"
+    assert stage.world == {"map": "32_32", "num_agents": 20, "num_dynamic": 30, "goal_range": 15}
+    assert "extends" not in cfg.model_dump() and "stage" not in cfg.model_dump()["curriculum"][0]
+
+
+def test_a_named_stage_is_the_papers_and_env_world_overrides_reach_it(tmp_path):
+    path = write(tmp_path, "c.yaml", "curriculum:\n  - stage: stage1\n    generations: 3\n")
+    cfg = load_config(path, ["env.world.num_agents=6"])
+    assert cfg.curriculum[0].model_dump() == {"name": "stage1", "generations": 3, "success_threshold": None,
+                                              "world": {"map": "20_20", "num_agents": 6, "num_dynamic": 10,
+                                                        "goal_range": 7}}
+
+
+@pytest.mark.parametrize("files, words", [
+    ({"a.yaml": "extends: b.yaml\n", "b.yaml": "extends: a.yaml\n"},
+     ["a.yaml", "extends makes a cycle", "a.yaml -> ", "b.yaml -> ", "a.yaml)"]),
+    ({"a.yaml": "extends: a.yaml\n"}, ["extends makes a cycle", "a.yaml -> "]),
+    ({"a.yaml": "extends: nowhere.yaml\n"},
+     ["a.yaml", "extends = 'nowhere.yaml'", "no such file", "expected the path of a YAML preset"]),
+    ({"a.yaml": "extends: [b.yaml]\n"}, ["extends = ['b.yaml']", "expected the path of a YAML preset"]),
+    ({"a.yaml": "extends: 3\n"}, ["extends = 3", "expected the path of a YAML preset"]),
+    ({"a.yaml": "extends: b.yaml\n", "b.yaml": "a2c: [\n"}, ["b.yaml", "not valid YAML"]),
+    ({"a.yaml": "extends: b.yaml\n", "b.yaml": "run: {checkpoint_every: 5}\n"},
+     ["b.yaml", "run.checkpoint_every = 5: removed"]),
+    ({"a.yaml": "curriculum:\n  - stage: stage3\n"},
+     ["curriculum.0.stage = 'stage3': unknown", "['stage1', 'stage2']"]),
+    ({"a.yaml": "a2c:\n  extends: b.yaml\n", "b.yaml": "{}\n"}, ["a2c.extends", "Extra inputs are not permitted"]),
+])
+def test_extends_and_named_stages_are_refused_in_one_line(tmp_path, files, words):
+    for name, text in files.items():
+        write(tmp_path, name, text)
+    with pytest.raises(ConfigError) as info:
+        load_config(tmp_path / "a.yaml")
+    message = str(info.value)
+    assert "\n" not in message
+    for word in words:
+        assert word in message, message

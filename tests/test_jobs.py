@@ -1,7 +1,9 @@
-"""The job presets in jobs/: every file loads, the smoke run is small, and the paper's numbers are pinned."""
+"""The job presets in jobs/: every file loads and resolves to its pinned tree, each states only what differs
+from what it extends, the smoke run is small, and the paper's numbers are pinned."""
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 from typing import Any
@@ -9,10 +11,14 @@ from typing import Any
 import pytest
 import yaml
 
-from mapper_pbt.config import Config, load_config
+from mapper_pbt.cli import main
+from mapper_pbt.config import Config, load_config, read_preset
 
 JOBS = Path(__file__).resolve().parent.parent / "jobs"
 PRESETS = sorted(JOBS.glob("*.yaml"))
+#: Every preset's resolved tree (load_config(...).model_dump(mode="json")), one preset a line: a preset that
+#: resolves otherwise (an edit of it, of a file it extends, of PAPER_STAGES or of a default) fails below.
+RESOLVED = Path(__file__).resolve().parent / "data" / "presets_resolved.json"
 STAGE1_VARIANTS = ["ablation_no_traj", "ablation_no_guid", "primal_star"]
 
 
@@ -52,6 +58,24 @@ def test_every_preset_loads(path: Path) -> None:
         config.stage_env(index)  # every stage's world validates
 
 
+def test_every_preset_resolves_to_its_pinned_tree() -> None:
+    """Written with extends and named stages, each preset is still the tree it was written out as (the pins
+    were taken before the presets were shortened); a change shows as the flat keys that differ. After an
+    intended change, rewrite the pins with `python tests/test_jobs.py --pin` and say why in the commit."""
+    pinned = json.loads(RESOLVED.read_text())
+    assert sorted(pinned) == [path.stem for path in PRESETS]
+    for path in PRESETS:
+        tree, pin = flat(load_config(path).model_dump(mode="json")), flat(pinned[path.stem])
+        changed = {key: (pin.get(key), tree.get(key)) for key in tree.keys() | pin.keys()
+                   if tree.get(key) != pin.get(key)}
+        assert not changed, f"{path.name}: (pinned, now) {changed}"
+
+
+@pytest.mark.parametrize("path", PRESETS, ids=lambda p: p.name)
+def test_every_preset_passes_check(path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check", str(path)]) == 0, capsys.readouterr().err
+
+
 @pytest.mark.parametrize("path", PRESETS, ids=lambda p: p.name)
 def test_every_number_in_a_preset_has_a_comment(path: Path) -> None:
     """nanoGPT style: each number says why it has that value."""
@@ -69,25 +93,31 @@ def test_map_names_are_strings(path: Path) -> None:
     assert all(isinstance(value, str) for value in maps), maps
 
 
-def restated_defaults(tree: dict[str, Any]) -> list[str]:
-    """The keys of a preset, outside its curriculum, whose value is the field's default."""
-    defaults = flat(Config().model_dump())
-    return sorted(key for key, value in flat({k: v for k, v in tree.items() if k != "curriculum"}).items()
-                  if key in defaults and defaults[key] == value)
+def restated(tree: dict[str, Any], inherited: dict[str, Any]) -> list[str]:
+    """The keys of a preset's own tree, outside its curriculum, whose value it would have anyway: the value
+    of the file it extends (``inherited``, that file's resolved tree), else the field's default."""
+    base = flat(Config().model_dump())
+    base.update(flat({k: v for k, v in inherited.items() if k != "curriculum"}))
+    own = {k: v for k, v in tree.items() if k not in ("curriculum", "extends")}
+    return sorted(key for key, value in flat(own).items() if key in base and base[key] == value)
 
 
 @pytest.mark.parametrize("path", PRESETS, ids=lambda p: p.name)
-def test_no_preset_restates_a_default(path: Path) -> None:
+def test_no_preset_restates_what_it_inherits(path: Path) -> None:
     """Each number lives once: the defaults in mapper_pbt/config/ are the paper's (Table II and "Training
-    Details"), and a preset sets only what differs (a comment may point to the default). A curriculum's stages
-    are left out: a stage names its whole world (map, agents, obstacles, goal range) so it reads alone, and
-    the paper's numbers there are pinned by the tests below."""
-    assert restated_defaults(yaml.safe_load(path.read_text()) or {}) == []
+    Details"), and a preset sets only what differs from them or from the preset it extends (a comment may
+    point to the inherited value). A curriculum is left out: a stage names its whole world, or one of the
+    paper's stages (PAPER_STAGES), so it reads alone, and the paper's numbers there are pinned below."""
+    tree = yaml.safe_load(path.read_text()) or {}
+    inherited = read_preset(path.parent / tree["extends"]) if "extends" in tree else {}
+    assert restated(tree, inherited) == []
 
 
-def test_the_restated_default_check_can_fail() -> None:
-    assert restated_defaults({"a2c": {"lr": 3e-4, "gamma": 0.9}, "population": {"interaction": "self"}}) == [
+def test_the_restated_check_can_fail() -> None:
+    assert restated({"a2c": {"lr": 3e-4, "gamma": 0.9}, "population": {"interaction": "self"}}, {}) == [
         "a2c.lr", "population.interaction"]
+    assert restated({"extends": "stage1.yaml", "run": {"max_wall_time_s": 1800}},
+                    read_preset(JOBS / "stage1.yaml")) == ["run.max_wall_time_s"]
 
 
 def test_smoke_is_small() -> None:
@@ -216,3 +246,14 @@ def test_stage2_of_the_ablations_and_baseline_is_the_papers(name: str, stage1_na
     assert outside <= {"env.observation.trajectory", "env.guidance.enabled", "a2c.lr", "run.algorithm",
                        "population.size", "population.num_rollout_workers", "population.interaction"}, outside
     assert config.a2c.value_coef == stage2.a2c.value_coef == 0.001
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] != ["--pin"]:
+        raise SystemExit("usage: python tests/test_jobs.py --pin   (rewrites tests/data/presets_resolved.json)")
+    trees = {path.stem: load_config(path).model_dump(mode="json") for path in PRESETS}
+    lines = ",\n".join(f"{json.dumps(name)}: {json.dumps(tree, sort_keys=True, separators=(',', ':'))}"
+                       for name, tree in trees.items())
+    RESOLVED.write_text("{\n" + lines + "\n}\n")

@@ -1,6 +1,7 @@
-"""Loading a tree: YAML plus ``a.b=value`` overrides (:func:`load_config`), a stored tree without removed
-fields (:func:`load_stored`), one section from a mapping (:func:`validate`), and the one-line errors that
-name the field, the value and what was expected. Part of :mod:`mapper_pbt.config`."""
+"""Loading a tree: YAML plus ``a.b=value`` overrides (:func:`load_config`), a preset that extends another and
+names the paper's stages (:func:`read_preset`), a stored tree without removed fields (:func:`load_stored`),
+one section from a mapping (:func:`validate`), and the one-line errors that name the field, the value and what
+was expected. Part of :mod:`mapper_pbt.config`."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from pydantic import BaseModel, ValidationError
 
 from ..errors import ConfigError
 from .base import REMOVED_FIELDS, _describe
-from .training import DEFAULT_STAGES
+from .training import DEFAULT_STAGES, PAPER_STAGES
 from .tree import Config
 from .world import EnvConfig, GuidanceConfig, ObservationConfig, RewardConfig, WorldConfig
 
@@ -98,34 +99,98 @@ def validate(model: type[BaseModel], tree: dict[str, Any], source: str = "config
         raise ConfigError(f"{source}: {_describe(error)}") from None
 
 
+def _read_yaml(path: Path) -> dict[str, Any]:
+    """One config file's own mapping, with the one-line errors for a file that is not one."""
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except OSError as error:
+        raise ConfigError(f"config file {str(path)!r}: cannot read ({error.strerror})") from None
+    except UnicodeDecodeError as error:
+        raise ConfigError(f"config file {str(path)!r}: not UTF-8 text (byte {error.start}: "
+                          f"{error.reason}); expected a YAML file") from None
+    try:
+        loaded = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ConfigError(f"config file {str(path)!r}: not valid YAML "
+                          f"({' '.join(str(error).split())})") from None
+    if loaded is None:
+        # An empty file would silently start the full default (paper) run; `{}` says so on purpose.
+        raise ConfigError(f"config file {str(path)!r}: empty (no YAML mapping); expected a mapping of "
+                          "overrides, or '{}' to run the defaults (the full paper curriculum)")
+    if not isinstance(loaded, dict):
+        raise ConfigError(f"config file {str(path)!r}: expected a mapping at the top, got "
+                          f"{type(loaded).__name__}")
+    if (error := removed_field_error(loaded, f"config file {str(path)!r}")) is not None:
+        raise error
+    return loaded
+
+
+def deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``over`` on top of ``base``: mappings merge key by key, anything else (a list, a scalar, null) in
+    ``over`` replaces what ``base`` has. Neither argument is changed."""
+    out = copy.deepcopy(dict(base))
+    for key, value in over.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _extended(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
+    """The file's mapping merged over the one its ``extends`` names (relative to its folder), recursively."""
+    tree = _read_yaml(path)
+    if "extends" not in tree:
+        return tree
+    target = tree.pop("extends")
+    expected = "expected the path of a YAML preset relative to this file's folder, e.g. 'stage1.yaml'"
+    if not isinstance(target, str) or not target.strip():
+        raise ConfigError(f"config file {str(path)!r}: extends = {target!r}: {expected}")
+    parent = path.parent / target
+    if not parent.is_file():
+        raise ConfigError(f"config file {str(path)!r}: extends = {target!r}: no such file ({parent}); {expected}")
+    if parent.resolve() in {step.resolve() for step in chain}:
+        files = " -> ".join(str(step) for step in (*chain, parent))
+        raise ConfigError(f"config file {str(chain[0])!r}: extends makes a cycle ({files}); expected a chain "
+                          "that ends in a file without extends")
+    return deep_merge(_extended(parent, (*chain, parent)), tree)
+
+
+def _named_stages(tree: dict[str, Any], source: str) -> None:
+    """Replace each curriculum entry ``{stage: NAME, ...}`` by PAPER_STAGES[NAME] with the entry's other keys
+    merged over it (``world:`` merges field by field), in place."""
+    stages = tree.get("curriculum")
+    if not isinstance(stages, list):
+        return
+    for index, entry in enumerate(stages):
+        if not isinstance(entry, dict) or "stage" not in entry:
+            continue
+        name = entry["stage"]
+        if not isinstance(name, str) or name not in PAPER_STAGES:
+            raise ConfigError(f"{source}: curriculum.{index}.stage = {name!r}: unknown; expected one of "
+                              f"{sorted(PAPER_STAGES)} (the paper's stages, mapper_pbt.config.PAPER_STAGES)")
+        named = PAPER_STAGES[name].model_dump(exclude_defaults=True)
+        stages[index] = deep_merge(named, {key: value for key, value in entry.items() if key != "stage"})
+
+
+def read_preset(path: str | Path) -> dict[str, Any]:
+    """A preset's tree before validation: its ``extends`` chain merged (:func:`deep_merge`, the file itself
+    on top) and its named stages (``- stage: stage1``) written out, so it holds neither key; a cycle or a
+    missing file is a one-line ConfigError."""
+    path = Path(path)
+    tree = _extended(path, (path,))
+    _named_stages(tree, f"config file {str(path)!r}")
+    return tree
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
-    """Load a Config from a YAML file (or the defaults when ``path`` is None) plus overrides."""
+    """Load a Config from a YAML preset (:func:`read_preset`; the defaults when ``path`` is None) plus
+    overrides."""
     tree: dict[str, Any] = {}
     source = "defaults"
     if path is not None:
         source = str(path)
-        try:
-            text = Path(path).read_bytes().decode("utf-8")
-        except OSError as error:
-            raise ConfigError(f"config file {str(path)!r}: cannot read ({error.strerror})") from None
-        except UnicodeDecodeError as error:
-            raise ConfigError(f"config file {str(path)!r}: not UTF-8 text (byte {error.start}: "
-                              f"{error.reason}); expected a YAML file") from None
-        try:
-            loaded = yaml.safe_load(text)
-        except yaml.YAMLError as error:
-            raise ConfigError(f"config file {str(path)!r}: not valid YAML "
-                              f"({' '.join(str(error).split())})") from None
-        if loaded is None:
-            # An empty file would silently start the full default (paper) run; `{}` says so on purpose.
-            raise ConfigError(f"config file {str(path)!r}: empty (no YAML mapping); expected a mapping of "
-                              "overrides, or '{}' to run the defaults (the full paper curriculum)")
-        if not isinstance(loaded, dict):
-            raise ConfigError(f"config file {str(path)!r}: expected a mapping at the top, got "
-                              f"{type(loaded).__name__}")
-        tree = loaded
-        if (error := removed_field_error(tree, f"config file {str(path)!r}")) is not None:
-            raise error
+        tree = read_preset(path)
     keys = [o.split("=", 1)[0].strip() for o in overrides]
     for item, key in zip(overrides, keys, strict=True):
         if key in REMOVED_FIELDS:

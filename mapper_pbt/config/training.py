@@ -235,11 +235,19 @@ class StageConfig(_Section):
                                             "best mean success reaches this.")
 
 
+#: The paper's two curriculum stages ("Training Details"), their worlds only, written once: a preset's curriculum
+#: entry ``- stage: stage1`` starts from one, its own keys merged over it (:func:`~.loading.read_preset`), and
+#: DEFAULT_STAGES adds when to move on.
+PAPER_STAGES: dict[str, StageConfig] = {
+    # paper: "4 agents and 10 dynamic obstacles in a 20 x 20 map with 7 grid goal-sample range"
+    "stage1": StageConfig(name="stage1", world=dict(map="20_20", num_agents=4, num_dynamic=10, goal_range=7)),
+    # paper: "20 agents and 30 dynamic obstacles in a more complex 32 x 32 map without goal-sample limitation"
+    "stage2": StageConfig(name="stage2", world=dict(map="32_32", num_agents=20, num_dynamic=30, goal_range=None)),
+}
+
 DEFAULT_STAGES = (
-    StageConfig(name="stage1", world=dict(map="20_20", num_agents=4, num_dynamic=10, goal_range=7),
-                generations=200, success_threshold=0.95),
-    StageConfig(name="stage2", world=dict(map="32_32", num_agents=20, num_dynamic=30, goal_range=None),
-                generations=400),
+    PAPER_STAGES["stage1"].model_copy(update=dict(generations=200, success_threshold=0.95), deep=True),
+    PAPER_STAGES["stage2"].model_copy(update=dict(generations=400), deep=True),
 )
 
 
