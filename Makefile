@@ -21,9 +21,9 @@ run: setup
 	$(BIN)/mapper-pbt train jobs/smoke.yaml
 
 lint: setup
-	$(BIN)/ruff check mapper_pbt tests analysis jobs
+	$(BIN)/ruff check mapper_pbt tests analysis jobs docs/experiments
 	$(BIN)/lint-imports
-	$(BIN)/shellcheck -x --severity=warning jobs/experiments/*.sh .ci/run
+	$(BIN)/shellcheck -x --severity=warning docs/experiments/*.sh docs/experiments/*/*.sh .ci/run
 
 # TEST_WORKERS processes share the tests (pytest-xdist), a module to a process (--dist loadscope: a module's
 # fixtures, such as a fault test's control run, are made once); TEST_WORKERS=0 runs them in this process.

@@ -5,7 +5,7 @@
 
 extends: stage2.yaml        # the paper's stage 2, its population (interaction: shared) and the authors' code's
                             # value-loss weight 0.001: from a stage-1 policy, the default 0.5 collapsed stage 2
-                            # (docs/experiments/stage2.md)
+                            # (docs/experiments/stage2/README.md)
 
 env:
   observation:

@@ -9,10 +9,10 @@
 extends: code_stage1.yaml       # the code's world, guidance (carrot), reward table, learner and evolution interval
                                 # (100 episodes); its shared population: every member holds slots in every world,
                                 # the default 4 members of 3 (the tight stage) to 5 agents each, a cheaper stand-in
-                                # for one network per agent (docs/experiments/code_recipe.md)
+                                # for one network per agent (docs/experiments/code_recipe/README.md)
 
 model:
-  mask_blocked_moves: true      # the masked variant of the code's recipe (docs/experiments/code_recipe.md)
+  mask_blocked_moves: true      # the masked variant of the code's recipe (docs/experiments/code_recipe/README.md)
 
 evolution:
   fitness: success_return       # ranks by success, so a member that learns to wait in a corridor instead of

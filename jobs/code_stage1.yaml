@@ -5,7 +5,7 @@
 #   mapper-pbt train jobs/code_stage1.yaml --run-id code1
 #   mapper-pbt train jobs/code_stage1.yaml --set model.mask_blocked_moves=true      # the masked variant
 #   mapper-pbt train jobs/code_stage2.yaml --init-from results/code1                # then stage 2
-# What it was measured to do: docs/experiments/code_recipe.md.
+# What it was measured to do: docs/experiments/code_recipe/README.md.
 
 env:
   world:

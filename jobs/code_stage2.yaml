@@ -3,7 +3,7 @@
 # (population 20, each member one slot of every world), from a stage-1 run of the same recipe:
 #   mapper-pbt train jobs/code_stage2.yaml --init-from results/code1 --run-id code2
 # Fewer members (--set population.size=4: each drives 5 of the 20 agents) is this project's cheaper variant,
-# measured against 20 in docs/experiments/code_recipe.md.
+# measured against 20 in docs/experiments/code_recipe/README.md.
 
 extends: code_stage1.yaml       # the code's world (60 % blind obstacles that keep their goals), guidance (carrot),
                                 # reward table, learner (Monte Carlo returns, raw advantages, value weight 0.001,

@@ -8,16 +8,16 @@
 #   mapper-pbt policy export results/general --name mapper-general
 # The shipped policies/mapper-general is one generation of this stage with --set env.guidance.mode=carrot
 # --set model.mask_blocked_moves=true --set a2c.critic_warmup_updates=100000 --set run.max_generations=1: its
-# policy is mapper's (fine-tuning lowered training success; docs/experiments/general.md).
+# policy is mapper's (fine-tuning lowered training success; docs/experiments/general/README.md).
 #   mapper-pbt eval --suite jobs/eval/generated.yaml --method mapper --method mapper-general --method lra_star
 # One stage, not stage 1 + this one in a file: a2c settings hold for a whole run, and from trained weights
-# the value weight must be the code's 0.001 (docs/experiments/stage2.md), stage 1 from scratch needs 0.5.
+# the value weight must be the code's 0.001 (docs/experiments/stage2/README.md), stage 1 from scratch needs 0.5.
 # Every map seed is drawn per episode with bit 45 set and never bit 46, so no layout here is one of
 # jobs/eval/generated.yaml's (tests/test_map_source.py). Layouts: mapper-pbt maps generate KIND --list-params.
 
 extends: stage2.yaml        # the paper's population, as stage 2, and the authors' code's value-loss weight 0.001,
                             # as every preset that starts from trained weights: the default 0.5 collapsed stage 2
-                            # from stage 1 (docs/experiments/stage2.md); the curriculum below replaces stage 2's
+                            # from stage 1 (docs/experiments/stage2/README.md); the curriculum below replaces stage 2's
 
 curriculum:
   - name: general           # the only stage

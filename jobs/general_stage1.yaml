@@ -4,9 +4,9 @@
 # paper's stage 2 continues from its stage 1:
 #   mapper-pbt train jobs/general_stage1.yaml --run-id g1
 #   mapper-pbt train jobs/general.yaml --init-from results/g1 --run-id general
-# Against fine-tuning the shipped `mapper` on jobs/general.yaml (docs/experiments/general.md), at the same
+# Against fine-tuning the shipped `mapper` on jobs/general.yaml (docs/experiments/general/README.md), at the same
 # agent-step budget. The value weight is the default 0.5, as jobs/stage1.yaml: stage 1 from scratch learns
-# with it (docs/experiments/recipe.md). Map seeds: bit 45 set, never bit 46 (no evaluation layout).
+# with it (docs/experiments/recipe/README.md). Map seeds: bit 45 set, never bit 46 (no evaluation layout).
 
 curriculum:
   - name: general1          # the only stage

@@ -8,7 +8,7 @@ extends: primal_star.yaml   # the baseline: goal-conditioned, PRIMAL*'s stage-1 
 
 a2c:
   value_coef: 0.001         # as jobs/stage2.yaml: from stage-1 weights, 0.5 collapsed MAPPER's stage 2
-                            # (docs/experiments/stage2.md)
+                            # (docs/experiments/stage2/README.md)
 
 run:
   max_wall_time_s: null     # no wall-time limit (the default): stage 1's 30 minutes were for comparing at equal

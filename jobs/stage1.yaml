@@ -14,4 +14,4 @@ run:
 
 population:
   interaction: shared     # the paper's population: every world holds agents of every member, each learning
-                          # from its own; it learns (docs/experiments/recipe.md), so the paper presets use it
+                          # from its own; it learns (docs/experiments/recipe/README.md), so the paper presets use it

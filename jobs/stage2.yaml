@@ -10,9 +10,9 @@ curriculum:
 
 population:
   interaction: shared     # the paper's population: every world holds agents of every member, each learning
-                          # from its own; it learns (docs/experiments/recipe.md), so the paper presets use it
+                          # from its own; it learns (docs/experiments/recipe/README.md), so the paper presets use it
 
 a2c:
   value_coef: 0.001       # the authors' code's value-loss weight. From a stage-1 policy, the default 0.5 let the
                           # value head's new stage-2 errors reshape the shared layers: entropy fell from 0.93 to
-                          # 0.04 in 27 updates and success from 0.47 to 0.01 (docs/experiments/stage2.md)
+                          # 0.04 in 27 updates and success from 0.47 to 0.01 (docs/experiments/stage2/README.md)

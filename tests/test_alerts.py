@@ -25,7 +25,7 @@ def test_rule_fires_only_when_return_rises_and_success_falls():
 
 
 def test_a_slow_drift_fires_the_slow_rule_over_twice_the_window():
-    # The paper's plain A2C collapsing (docs/experiments/alerts.md): success 0.12 -> 0.00 over 40 generations,
+    # The paper's plain A2C collapsing (docs/experiments/alerts/README.md): success 0.12 -> 0.00 over 40 generations,
     # 0.015 a window of 10 (the fast rule wants 0.05), while the return climbs.
     drift = [(-35.0 + 0.5 * g, max(0.0, 0.12 - 0.003 * g) + (0.004 if g % 2 else -0.004)) for g in range(40)]
     fired = [(g, reward_hacking(drift[:g + 1], 10, -1)) for g in range(40)]
@@ -46,8 +46,8 @@ def test_a_slow_drift_fires_the_slow_rule_over_twice_the_window():
 
 
 def test_the_rule_on_this_projects_own_curves_catches_every_collapse_and_no_run_that_learnt():
-    spec = importlib.util.spec_from_file_location("alerts_analysis", Path(__file__).resolve().parents[1] /
-                                                  "analysis" / "alerts.py")
+    spec = importlib.util.spec_from_file_location("alerts_analysis", Path(__file__).resolve().parents[1] / "docs" /
+                                                  "experiments" / "alerts" / "analysis.py")
     analysis = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(analysis)
     table = analysis.replay(analysis.curves())

@@ -1,7 +1,7 @@
-"""The experiment scripts in jobs/experiments/ as they are run (bash, the real CLI, an embedded Ray): the evaluation
-steps of paper_policies.sh start an evaluation, and started again they play only what is missing; its more-<policy>
-step trains a shipped policy one more sitting (bounded by wall time or by agent-steps) and exports it over itself,
-with both sittings' budgets."""
+"""The experiment run scripts in docs/experiments/<name>/ as they are run (bash, the real CLI, an embedded Ray): the
+evaluation steps of paper_policies.sh start an evaluation, and started again they play only what is missing; its
+more-<policy> step trains a shipped policy one more sitting (bounded by wall time or by agent-steps) and exports it
+over itself, with both sittings' budgets."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def paper_policies(out: Path, *steps: str, **env: str) -> subprocess.CompletedProcess:
     variables = dict(os.environ, MAPPER_PBT=f"{sys.executable} -m mapper_pbt.cli", PYTHON=sys.executable, **env)
     variables.pop("RAY_ADDRESS", None)
-    return subprocess.run(["bash", str(ROOT / "jobs" / "experiments" / "paper_policies.sh"), str(out), *steps],
+    return subprocess.run(["bash", str(ROOT / "docs" / "experiments" / "paper_policies" / "run.sh"), str(out), *steps],
                           cwd=ROOT, env=variables, capture_output=True, text=True, timeout=600)
 
 
@@ -75,13 +75,13 @@ def test_paper_policies_more_continues_a_shipped_policy_and_its_manifest_keeps_b
 
 
 def test_code_recipe_trains_an_arm_to_its_budget_and_started_again_skips_it(tmp_path):
-    """jobs/experiments/code_recipe.sh (through common.sh's budget_run, as recipe.sh and fig3.sh): one arm, a
+    """docs/experiments/code_recipe/run.sh (through common.sh's budget_run, as recipe.sh and fig3.sh): one arm, a
     budget the first generation reaches, the arm's overrides in the run's config; a second start skips it."""
     env = dict(os.environ, MAPPER_PBT=f"{sys.executable} -m mapper_pbt.cli", PYTHON=sys.executable,
                ONLY="^code-mask-s0$", EXTRA="--set evolution.interval_episodes=2 --set population.worlds_per_worker=1 "
                "--set env.world.time_limit=16")
     env.pop("RAY_ADDRESS", None)
-    command = ["bash", str(ROOT / "jobs" / "experiments" / "code_recipe.sh"), str(tmp_path), "1"]
+    command = ["bash", str(ROOT / "docs" / "experiments" / "code_recipe" / "run.sh"), str(tmp_path), "1"]
     first = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stdout + first.stderr
     manifest = results.read(tmp_path / "code-mask-s0", "run")

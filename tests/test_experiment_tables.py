@@ -1,5 +1,6 @@
-"""analysis/experiments.py's compact table: runs compacted later join the rows already there (a run directory
-measured on another machine, since removed, keeps its rows), and a run compacted again replaces its own."""
+"""The experiments' compact tables (docs/experiments/<name>/*.py): runs compacted later join the rows already there
+(a run directory measured on another machine, since removed, keeps its rows), a run compacted again replaces its
+own, and the pages' figures are those of the committed rows."""
 
 from __future__ import annotations
 
@@ -11,19 +12,22 @@ import pandas as pd
 import pytest
 from test_analysis import synthetic_run
 
+from mapper_pbt.analysis.experiment import precision
+
 ROOT = Path(__file__).resolve().parents[1]
+EXPERIMENTS = ROOT / "docs" / "experiments"
 
 
-def _analysis(name: str):
-    """analysis/<name>.py, a script beside the notebooks (not a package module), loaded as a module."""
-    spec = importlib.util.spec_from_file_location(name, ROOT / "analysis" / f"{name}.py")
+def _analysis(folder: str, name: str = "analysis"):
+    """docs/experiments/<folder>/<name>.py, an experiment's script (not a package module), loaded as a module."""
+    spec = importlib.util.spec_from_file_location(f"{folder}_{name}", EXPERIMENTS / folder / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
 def _experiments():
-    return _analysis("experiments")
+    return _analysis("recipe")
 
 
 def test_compact_keeps_other_runs_rows_and_replaces_a_runs_own(tmp_path):
@@ -60,13 +64,11 @@ def test_precision_is_what_the_learner_ran_in(asked, native, expected):
                 for n in native]
     manifest = pd.DataFrame([{"config_json": json.dumps({"a2c": {"bf16": asked}}),
                               "budget_json": json.dumps({"sessions": sessions})}])
-    assert _experiments()._precision(manifest) == expected
+    assert precision(manifest) == expected
 
 
 def test_the_drawn_layout_table_keeps_other_runs_rows_and_replaces_a_runs_own(tmp_path):
-    spec = importlib.util.spec_from_file_location("general", ROOT / "analysis" / "general.py")
-    general = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(general)
+    general = _analysis("general")
     table = tmp_path / "general.parquet"
     synthetic_run(tmp_path / "a" / "general-s0", "general-s0", "jobs/stage1.yaml", generations=3)
     synthetic_run(tmp_path / "b" / "general-cm-s0", "general-cm-s0", "jobs/stage1.yaml", generations=2)
@@ -82,9 +84,7 @@ def test_the_drawn_layout_table_keeps_other_runs_rows_and_replaces_a_runs_own(tm
 
 def test_the_drawn_layout_blocks_are_the_means_a_reader_would_compute():
     # An oracle by hand: two families, two generations in a block of two, one generation in the next block.
-    spec = importlib.util.spec_from_file_location("general", ROOT / "analysis" / "general.py")
-    general = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(general)
+    general = _analysis("general")
     rows = [  # generation, family, success, ret, episodes, success_all, agent_steps, entropy
         (0, "32_32", 1.0, -10.0, 1, 0.5, 100, 1.0), (0, "generate:rooms", 0.0, -40.0, 3, 0.5, 100, 1.0),
         (1, "32_32", 0.8, -20.0, 2, 0.7, 250, 0.8), (1, "generate:rooms", 0.6, -30.0, 2, 0.7, 250, 0.8),
@@ -106,9 +106,7 @@ def test_the_drawn_layout_blocks_are_the_means_a_reader_would_compute():
 
 
 def test_the_stage2_table_keeps_other_policies_rows_and_its_blocks_are_plain_means(tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location("stage2", ROOT / "analysis" / "stage2.py")
-    stage2 = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(stage2)
+    stage2 = _analysis("stage2")
     table = tmp_path / "stage2_runs.parquet"
     synthetic_run(tmp_path / "a-s2", "a-s2", "jobs/stage2.yaml", generations=3)
     synthetic_run(tmp_path / "b-s2", "b-s2", "jobs/stage2.yaml", generations=12)
@@ -139,7 +137,7 @@ def test_the_stage2_table_keeps_other_policies_rows_and_its_blocks_are_plain_mea
 
 
 def test_the_code_recipe_page_says_what_its_rows_say():
-    """docs/experiments/code_recipe.md's claims, checked against the committed compact rows (every completed
+    """docs/experiments/code_recipe/README.md's claims, checked against the committed compact rows (every completed
     seed of each arm), so that a new seed that contradicts one fails here until the page is corrected."""
     experiments = _experiments()
     table = experiments.summary_table(pd.read_parquet(experiments.COMPACT).query("status == 'completed'"))
@@ -158,11 +156,11 @@ def test_the_code_recipe_page_says_what_its_rows_say():
 
 
 def test_the_code_recipe_probe_table_is_its_rows():
-    """The probe table of docs/experiments/code_recipe.md: mapper-code's 4 episodes (code_probe.parquet) and the
+    """The probe table of docs/experiments/code_recipe/README.md: mapper-code's 4 episodes (code_probe.parquet) and the
     packed Table I rows of the same episodes."""
     from mapper_pbt import results
 
-    probe = pd.read_parquet(ROOT / "docs" / "experiments" / "code_probe.parquet")
+    probe = pd.read_parquet(EXPERIMENTS / "code_recipe" / "code_probe.parquet")
     packed = results.read(ROOT / "docs" / "results" / "table1", "eval")
     # The probe measured mapper-code mid-way (stage-2 generation 7); the packed mapper-code rows are of the
     # weights shipped since (another digest), so the probe's own rows stand for it here.
@@ -182,12 +180,12 @@ def test_the_code_recipe_probe_table_is_its_rows():
 
 
 def _passages():
-    return _analysis("passages")
+    return _analysis("code_recipe", "passages")
 
 
 def test_the_passage_table_has_each_runs_stages_and_its_summary_is_plain_means(tmp_path):
-    """analysis/passages.py: only passages-s<seed> runs are compacted, each generation carries its stage, and a
-    stage's summary row is the plain mean of its first and last 3 generations, in curriculum order."""
+    """docs/experiments/code_recipe/passages.py: only passages-s<seed> runs are compacted, each generation carries
+    its stage, and a stage's summary row is the plain mean of its first and last 3 generations, in curriculum order."""
     passages = _passages()
     runs = tmp_path / "runs"
     synthetic_run(runs / "passages-s0", "passages-s0", "jobs/code_passages.yaml", generations=7)
@@ -227,8 +225,8 @@ def test_the_layout_summary_is_the_plain_mean_of_each_stages_last_generations():
 
 
 def test_the_shipped_passage_policy_is_the_one_fair_on_every_validation_setting():
-    """analysis/passages.choice ranks by the worst setting first: a policy best on average but jammed on one
-    kind of passage loses; LRA* (a planner, the reference) is never ranked."""
+    """passages.choice (docs/experiments/code_recipe/passages.py) ranks by the worst setting first: a policy best
+    on average but jammed on one kind of passage loses; LRA* (a planner, the reference) is never ranked."""
     passages = _passages()
     rows = []
     success = {"a": {"maze": 0.99, "rooms": 0.60}, "b": {"maze": 0.85, "rooms": 0.80},
@@ -244,8 +242,9 @@ def test_the_shipped_passage_policy_is_the_one_fair_on_every_validation_setting(
 
 
 def test_validation_sittings_add_up_and_a_method_evaluated_again_replaces_its_own_rows(tmp_path):
-    """analysis/passages.compact_validation keeps the rows of methods another eval run measured and replaces a
-    method's (with its acting) in each setting it is evaluated in again, as `report --pack` does."""
+    """passages.compact_validation (docs/experiments/code_recipe/passages.py) keeps the rows of methods another eval
+    run measured and replaces a method's (with its acting) in each setting it is evaluated in again, as
+    `report --pack` does."""
     from mapper_pbt.results.tables import ResultWriter
 
     passages = _passages()
@@ -273,10 +272,10 @@ def test_validation_sittings_add_up_and_a_method_evaluated_again_replaces_its_ow
 
 
 def test_the_passage_section_says_what_its_rows_say():
-    """docs/experiments/code_recipe.md, 'The passage curriculum': every figure it quotes, recomputed from the
+    """docs/experiments/code_recipe/README.md, 'The passage curriculum': every figure it quotes, recomputed from the
     committed compact rows (passages*.parquet) and found in the page as written."""
     passages = _passages()
-    page = (ROOT / "docs" / "experiments" / "code_recipe.md").read_text()
+    page = (EXPERIMENTS / "code_recipe" / "README.md").read_text()
     section = page[page.index("### The passage curriculum"):]
 
     def quoted(value: float, digits: int = 3) -> str:

@@ -168,7 +168,7 @@ def test_stage2_is_the_papers_second_stage() -> None:
     assert (world.map, world.num_agents, world.num_dynamic, world.goal_range) == ("32_32", 20, 30, None)
     assert_paper_training_parameters(config)
     assert config.population.interaction == "shared"
-    # --init-from a stage-1 policy: the authors' code's value weight (0.5 collapsed it, docs/experiments/stage2.md)
+    # --init-from a stage-1 policy: the authors' code's value weight (0.5 collapsed it, docs/experiments/stage2/)
     assert config.a2c.value_coef == 0.001
 
 

@@ -92,7 +92,7 @@ def test_the_oracle_of_dotted_names_tells_a_moved_module_from_a_present_one(tmp_
 def test_docstrings_and_comments_name_only_modules_and_names_that_exist():
     """Every ``mapper_pbt.<dotted name>`` written in a docstring or a comment of the package, the analysis scripts, the
     jobs and the tests imports (a module) or is an attribute of one, so a move cannot leave stale pointers."""
-    files = [path for folder in ("mapper_pbt", "analysis", "jobs", "tests", "infra")
+    files = [path for folder in ("mapper_pbt", "analysis", "docs/experiments", "jobs", "tests", "infra")
              for path in sorted((ROOT / folder).rglob("*.py"))]
     assert len(files) > 50
     stale = [f"{path.relative_to(ROOT)}:{line}: {name}" for path in files for line, text in prose(path)

@@ -348,7 +348,7 @@ def test_resume_continues_a_run_directory_copied_to_another_place(shipped, ray_h
 
 
 def test_the_shipped_mapper_general_is_mappers_first_policy_with_carrot_guidance_and_masked_moves():
-    # What docs/experiments/general.md says it is: the policy weights of mapper's first stage-2 sitting (only
+    # What docs/experiments/general/README.md says it is: the policy weights of mapper's first stage-2 sitting (only
     # the value head was trained on them), acting with the authors' code's carrot guidance and with blocked
     # moves masked. `mapper` has since trained a second sitting from those same weights.
     repo = Path(__file__).resolve().parent.parent / "policies"

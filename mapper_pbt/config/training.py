@@ -40,7 +40,7 @@ class ModelConfig(_Section):
         return self
 
 
-#: This project's loss shaping, measured to learn stage 1 (docs/experiments/recipe.md): A2CConfig's field
+#: This project's loss shaping, measured to learn stage 1 (docs/experiments/recipe/README.md): A2CConfig's field
 #: defaults are these values and the 'stable' recipe is this dict.
 STABLE_RECIPE: dict[str, Any] = dict(reward_scale=0.1, normalize_advantage=True, max_grad_norm=5.0)
 
@@ -100,8 +100,8 @@ class A2CConfig(_Section):
                                          "learner's forward/backward (weights, losses and Adam stay fp32). "
                                          "'auto' (default): where the CPU has native bf16 (AMX or AVX512-BF16) "
                                          "or on a GPU, fp32 elsewhere; stage 1 learns as in fp32 (3 seeds each, "
-                                         "docs/experiments/recipe.md) at 1.46x the end-to-end speed on a Zen 4 "
-                                         "CPU (speed.md). true: the same, and a CPU without native bf16 "
+                                         "docs/experiments/recipe/README.md) at 1.46x the end-to-end speed on a Zen 4 "
+                                         "CPU (docs/experiments/speed/). true: the same, and a CPU without native bf16 "
                                          "(emulated bf16 is slower) gives a warning when the run starts. "
                                          "false: fp32 everywhere.")
     channels_last: bool = Field(True, description="channels_last memory format for the convolutions.")
@@ -109,7 +109,7 @@ class A2CConfig(_Section):
                                 "their goal too (the code before issue 7's speed work). Default False: only the "
                                 "agents that act are evaluated; the world ignores a resting agent's action and "
                                 "the loss its sample, and the action draws are the same, so what is learned is "
-                                "unchanged (docs/experiments/speed.md).")
+                                "unchanged (docs/experiments/speed/README.md).")
 
     @model_validator(mode="before")
     @classmethod

@@ -70,7 +70,7 @@ class WorldConfig(_Section):
     dynamic_patience: int | None = Field(10, ge=1, le=2**31 - 1, description="Steps without moving after which "
                                          "a dynamic obstacle gives up its goal and draws the next one; None = "
                                          "never (the authors' obstacles). Default 10: without it obstacles jam "
-                                         "for good in the hard maps' passages (docs/experiments/recipe.md).")
+                                         "for good in the hard maps' passages (docs/experiments/recipe/README.md).")
 
     @model_validator(mode="before")
     @classmethod

@@ -29,10 +29,10 @@ SHIPPED: dict[str, str] = {
     "mapper-no-guid": "MAPPER w/o guid: jobs/ablation_no_guid.yaml, then jobs/ablation_no_guid_stage2.yaml",
     "primal-star": "PRIMAL*: jobs/primal_star.yaml, then jobs/primal_star_stage2.yaml",
     "mapper-general": "MAPPER for new layouts (beyond the paper): jobs/general.yaml --init-from mapper with "
-                      "carrot guidance and masked blocked moves (docs/experiments/general.md)",
+                      "carrot guidance and masked blocked moves (docs/experiments/general/README.md)",
     "mapper-code": "MAPPER trained as the authors' code trains it, with the blocked-move mask (beyond the paper): "
                    "jobs/code_stage1.yaml, then jobs/code_stage2.yaml --init-from it, both with "
-                   "model.mask_blocked_moves=true (docs/experiments/code_recipe.md)",
+                   "model.mask_blocked_moves=true (docs/experiments/code_recipe/README.md)",
 }
 #: The paper's column of each shipped name (``mapper-pbt report`` labels other policies by their config).
 METHODS = {"mapper": "MAPPER", "mapper-no-traj": "MAPPER w/o traj", "mapper-no-guid": "MAPPER w/o guid",

@@ -279,7 +279,7 @@ def check_compatible(spec: str | Path | PolicyCheckpoint, env_config: EnvConfig)
 def _build_policy(ckpt: PolicyCheckpoint, channels_last: bool = True):
     """The inference network of ``ckpt``. ``channels_last``: the convolutions' memory format training uses too;
     the evaluation controller runs 1.33-1.42x faster with it than in NCHW on this project's 2-core machine
-    (``mapper-pbt bench eval --before nchw``; docs/experiments/speed.md), and the logits agree to about 4e-8."""
+    (``mapper-pbt bench eval --before nchw``; docs/experiments/speed/README.md), and the logits agree to about 4e-8."""
     from .learner import LearnerError, Policy
 
     policy = Policy(ckpt.config.model, ckpt.image_shape, vector_dim=ckpt.vector_dim, channels_last=channels_last)

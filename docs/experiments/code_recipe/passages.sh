@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# The passage curriculum (issue 24, docs/experiments/code_recipe/README.md): jobs/code_passages.yaml --init-from the
+# shipped mapper-code, one run per seed, PASSAGES_S seconds of wall time each (both seeds at once: a core each
+# on the 2-core machine), then the validation suite (jobs/eval/validation.yaml, seeds disjoint from Table I's
+# and the generated suite's) for every seed's run beside mapper-code and LRA*, which chooses the policy shipped.
+#   bash docs/experiments/code_recipe/passages.sh [RUNS_DIR] [STEP ...]      steps: train validate compact (default: all)
+#   python docs/experiments/code_recipe/passages.py --redraw                 the figure and summary from the compact rows
+# An interrupted run resumes (--resume) when started again; a completed one is skipped.
+set -uo pipefail
+cd "$(dirname "$0")/../../.." || exit 2
+OUT=${1:-/work/runs/passages}; shift || true
+STEPS=${*:-"train validate compact"}
+SEEDS=${SEEDS:-"0 1"}
+PASSAGES_S=${PASSAGES_S:-3900}
+EPISODES=${EPISODES:-}  # empty: the validation suite's 20 episodes per setting
+source docs/experiments/common.sh
+mkdir -p "$OUT"
+
+for step in $STEPS; do
+  case $step in
+    train)
+      for seed in $SEEDS; do
+        run=passages-s$seed
+        state=$(run_status "$OUT/$run")
+        if [[ $state == completed ]]; then echo "skip $run (completed)"; continue; fi
+        mode=(--run-id "$run" --init-from mapper-code); [[ -d $OUT/$run ]] && mode=(--resume "$run")
+        echo "$(date -u +%FT%TZ) train $run ($state)"
+        $BIN train jobs/code_passages.yaml --output "$OUT" "${mode[@]}" --quiet --set run.seed="$seed" \
+          --set run.max_wall_time_s="$PASSAGES_S" >> "$OUT/$run.log" 2>&1 &
+      done
+      wait ;;
+    validate)
+      methods=(--method mapper-code --method lra_star)
+      for seed in $SEEDS; do methods+=(--method "passages-s$seed=$OUT/passages-s$seed"); done
+      resume=(); [[ -d $OUT/validation ]] && resume=(--resume)
+      episodes=(); [[ -n $EPISODES ]] && episodes=(--episodes "$EPISODES")
+      $BIN eval --suite jobs/eval/validation.yaml "${methods[@]}" "${episodes[@]}" --workers 2 --output "$OUT" \
+        --run-id validation "${resume[@]}" ;;
+    compact)
+      $PY docs/experiments/code_recipe/passages.py "$OUT" --validation "$OUT/validation" ;;
+    *) echo "passages.sh: unknown step '$step' (expected train, validate or compact)" >&2; exit 2 ;;
+  esac
+done
