@@ -5,18 +5,14 @@
 #   mapper-pbt train jobs/stage2.yaml
 
 curriculum:
-  - name: stage2          # the only stage
-    world:
-      map: "32_32"        # paper: "a more complex 32 x 32 map"
-      num_agents: 20      # paper stage 2
-      num_dynamic: 30     # paper stage 2
-      goal_range: null    # paper: "without goal-sample limitation"
+  - stage: stage2         # the only stage, the paper's (PAPER_STAGES: "a more complex 32 x 32 map without
+                          # goal-sample limitation")
 
 population:
   interaction: shared     # the paper's population: every world holds agents of every member, each learning
-                          # from its own; it learns (docs/experiments/recipe.md), so the paper presets use it
+                          # from its own; it learns (docs/experiments/recipe/README.md), so the paper presets use it
 
 a2c:
   value_coef: 0.001       # the authors' code's value-loss weight. From a stage-1 policy, the default 0.5 let the
                           # value head's new stage-2 errors reshape the shared layers: entropy fell from 0.93 to
-                          # 0.04 in 27 updates and success from 0.47 to 0.01 (docs/experiments/stage2.md)
+                          # 0.04 in 27 updates and success from 0.47 to 0.01 (docs/experiments/stage2/README.md)
