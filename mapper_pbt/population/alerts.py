@@ -16,7 +16,7 @@ import numpy as np
 #: A drop in mean success (absolute) between the two halves of the window that counts as falling.
 SUCCESS_DROP = 0.05
 #: The slow rule, over twice the window: a drop of more than SLOW_DROP (absolute) that is also more than
-#: SLOW_SHARE of the first half's success. Calibrated on the project's own runs (docs/experiments/alerts.md):
+#: SLOW_SHARE of the first half's success. Calibrated on the project's own runs (docs/experiments/alerts/README.md):
 #: it catches the collapses the fast rule missed (the paper's plain A2C, success 0.10 -> 0.00; a from-scratch run
 #: on drawn layouts, 0.14 -> 0.05) and fires in none of the 17 runs that learnt.
 SLOW_DROP = 0.025
