@@ -6,6 +6,7 @@ real tmpfs), a live run's directory taken twice, a SIGKILLed coordinator and dri
 from __future__ import annotations
 
 import os
+import re
 import shlex
 import signal
 import subprocess
@@ -14,8 +15,8 @@ import time
 
 import pytest
 from faults import KillWhenTrained, children, find_process, tmpfs
-from runs import SMOKE, TINY, assert_same_rows, ray_env, run_job, sets, train
-from servers import TcpProxy, exported, moto_s3
+from runs import SMOKE, TINY, assert_same_rows, ray_env, sets, train
+from servers import TcpProxy, exported, moto_s3, ray_cluster
 from test_train_ray import assert_rows_once
 
 from mapper_pbt import results
@@ -23,37 +24,70 @@ from mapper_pbt.learning import checkpoint
 
 pytestmark = pytest.mark.ray
 
-def test_a_member_killed_while_idle_rejoins_with_the_rows_and_selection_of_the_uninterrupted_run(tmp_path):
+# 12-step episodes and 8-step rollouts: generation 0 ends 4 steps into the second episodes, so its checkpoint,
+# from which a resume continues, holds episodes in progress.
+FOUR = [*TINY, "run.max_generations=4", "env.world.time_limit=12"]
+
+
+@pytest.fixture(scope="module")
+def control(tmp_path_factory):
+    """The run of FOUR without faults (embedded Ray), for the faulted runs to equal."""
+    output = tmp_path_factory.mktemp("control")
+    done = train("--output", str(output), "--run-id", "control", *sets(FOUR))
+    assert done.returncode == 0, done.stdout + done.stderr
+    return output / "control"
+
+
+def test_a_member_killed_while_idle_rejoins_with_the_rows_and_selection_of_the_uninterrupted_run(tmp_path, control):
     """Member 1 is SIGKILLed in generation 1 after its run_generation returned, before selection and its
-    checkpoint: the restarted actor reloads its trained state, and every row and selection decision is the
-    uninterrupted run's (no row twice, no generation repeated)."""
+    checkpoint: the restarted actor (a new process) reloads its trained state, and every row and selection
+    decision is the uninterrupted run's, the module's control (no row twice, no generation repeated)."""
     import ray
 
     from mapper_pbt.config import load_config
     from mapper_pbt.population import remote
 
     os.environ.pop("RAY_ADDRESS", None)
-    # 12-step episodes, 8-step rollouts: the trained state it reloads holds episodes in progress.
-    config = load_config(SMOKE, [*TINY, "population.size=3", "run.max_generations=3", "env.world.time_limit=12"])
+    # FOUR, the control's config: 12-step episodes, 8-step rollouts, so the trained state it reloads holds
+    # episodes in progress.
+    config = load_config(SMOKE, FOUR)
+    run_dir = tmp_path / "killed"
     remote.connect(None, num_cpus=2)
     try:
         ray.cloudpickle.register_pickle_by_value(sys.modules[KillWhenTrained.__module__])
-        plain, plain_pids = run_job(tmp_path / "plain", config)
-        killed, killed_pids = run_job(tmp_path / "killed", config, hooks={"after_dispatch": KillWhenTrained(1, 1)})
+        job = remote.launch(config, run_dir, run_dir.name, hooks={"after_dispatch": KillWhenTrained(1, 1)})
+        try:
+            killed = [job.step()]
+            first_pid = ray.get(job.members[1].pid.remote())  # before generation 1, where it is killed
+            while not killed[-1].get("done"):
+                killed.append(job.step())
+            last_pid = ray.get(job.members[1].pid.remote())
+        finally:
+            job.close()
     finally:
         remote.disconnect()
-    assert all(not s["failures"] and not s.get("checkpoint_failures") for s in plain + killed), killed
-    assert killed[2]["reports"][1]["restored_generation"] == 1  # a new process, from its trained state
-    assert killed[2]["reports"][0]["restored_generation"] is None and killed_pids[1] != plain_pids[1]
-    assert_same_rows(tmp_path / "plain", tmp_path / "killed")
-    assert_rows_once(tmp_path / "killed", range(3), members=(0, 1, 2))
-    assert checkpoint.latest_complete(tmp_path / "killed") == 2
+    assert all(not s["failures"] and not s.get("checkpoint_failures") for s in killed), killed
+    assert killed[2]["reports"][1]["restored_generation"] == 1 and last_pid != first_pid  # from its trained state
+    assert killed[2]["reports"][0]["restored_generation"] is None
+    assert_same_rows(control, run_dir)
+    assert_rows_once(run_dir, range(4))
+    assert checkpoint.latest_complete(run_dir) == 3
 
 
-def assert_one_error_line(done, *words):
+FORWARDED = re.compile(r"^(\x1b\[\d+m)?\(\w+ pid=\d+(, ip=[\d.]+)?\)")  # a line Ray relays from a worker
+
+
+def assert_one_error_line(done, *words, forwarded_after=False):
+    """Exit 2 and one ``error:`` line, the last of stderr, naming ``words``. ``forwarded_after``: a driver on a
+    Ray cluster (--address), where Ray relays its workers' lines (``(MemberActor pid=...) ...``) from the head
+    with a lag, so that one printed before the error may arrive after it: the error is then the driver's own
+    last line and only such relayed lines follow it."""
     assert done.returncode == 2, done.stdout + done.stderr
     errors = [line for line in done.stderr.splitlines() if line.startswith("error: ")]
-    assert len(errors) == 1 and errors[0] == done.stderr.strip().splitlines()[-1], done.stderr
+    lines = done.stderr.strip().splitlines()
+    if forwarded_after:
+        lines = [line for line in lines if not FORWARDED.match(line)]
+    assert len(errors) == 1 and errors[0] == lines[-1], done.stderr
     assert "Traceback" not in done.stderr, done.stderr
     for word in words:
         assert word in errors[0], (word, errors[0])
@@ -112,20 +146,6 @@ def alive(pid):
             return "zombie" not in status.read().lower()
     except FileNotFoundError:
         return False
-
-
-# 12-step episodes and 8-step rollouts: generation 0 ends 4 steps into the second episodes, so its checkpoint,
-# from which a resume continues, holds episodes in progress.
-FOUR = [*TINY, "run.max_generations=4", "env.world.time_limit=12"]
-
-
-@pytest.fixture(scope="module")
-def control(tmp_path_factory):
-    """The run of FOUR without faults (embedded Ray), for the faulted runs to equal."""
-    output = tmp_path_factory.mktemp("control")
-    done = train("--output", str(output), "--run-id", "control", *sets(FOUR))
-    assert done.returncode == 0, done.stdout + done.stderr
-    return output / "control"
 
 
 def test_the_driver_killed_and_resumed_ends_with_the_values_of_the_uninterrupted_run(tmp_path, control):
@@ -194,52 +214,77 @@ def test_one_run_per_directory_and_dead_coordinators_and_drivers_say_how_to_resu
     assert_same_rows(control, run_dir)  # a dead coordinator, a dead driver, two resumes: the same values
 
 
+def wait_for_text(path, text, process, timeout_s=300):
+    """Poll the file ``path`` (a driver's stderr) until it holds ``text``; fails if ``process`` ends first."""
+    deadline = time.monotonic() + timeout_s
+    while text not in path.read_text(errors="replace"):
+        assert process.poll() is None, f"{text!r} never printed: {path.read_text(errors='replace')[-3000:]}"
+        assert time.monotonic() < deadline, f"{text!r} not printed within {timeout_s} s"
+        time.sleep(0.2)
+
+
 def test_an_object_store_outage_is_waited_out_and_a_longer_one_stops_the_run_with_the_resume_command(tmp_path,
                                                                                                    control):
-    """Results on S3 (moto) behind a relay: the relay stopped for 8 s during generation 1 (run.storage_retry_s =
-    60): the run waits, says so, and ends with the control's values. Then a run whose store stays away longer
-    than run.storage_retry_s = 3 (until its driver has ended): exit 2, one line with the exact --resume command,
-    which (the store back) ends with the control's values too."""
+    """Results on S3 (moto) behind a relay: the relay stopped during generation 1 until the run has met the
+    outage (its warning printed) and retried for 3 s more (run.storage_retry_s = 60): the run waits, says so,
+    and ends with the control's values. Then a run whose store stays away longer than run.storage_retry_s = 3
+    (until its driver has ended): exit 2, one line with the exact --resume command, which (the store back) ends
+    with the control's values too. The three drivers share one Ray head started for the test (its members and
+    coordinator read the store's variables from the head's environment, as on a cluster), instead of starting
+    and stopping an embedded Ray each."""
     with moto_s3() as server:
         bucket = server.make_bucket("outage")
         proxy = TcpProxy(int(server.endpoint.rsplit(":", 1)[1])).start()
-        env = ray_env(**dict(server.env, AWS_ENDPOINT_URL=proxy.endpoint))
+        store = dict(server.env, AWS_ENDPOINT_URL=proxy.endpoint)
         try:
-            def run(run_id, retry_s, outage_s, *extra):
-                command = [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), "--output", f"{bucket}/out",
-                           "--run-id", run_id, *sets(FOUR), "--set", f"run.storage_retry_s={retry_s}", *extra]
-                with open(tmp_path / f"{run_id}.err", "w+") as err:
-                    driver = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
-                    lines = []
-                    try:
-                        wait_for_line(driver, "gen    0", lines)
-                        proxy.stop()
-                        if outage_s is not None:  # None: away until the driver has ended (it gives up after
-                            time.sleep(outage_s)  # retry_s), instead of a fixed wait longer than that
-                            proxy.start()
-                        lines += driver.stdout.readlines()
-                        driver.wait(timeout=400)
-                    finally:
-                        if driver.poll() is None:
-                            kill_tree(driver.pid)
-                        if proxy._server is None:
-                            proxy.start()
-                    err.seek(0)
-                    return subprocess.CompletedProcess(command, driver.returncode, "".join(lines), err.read())
+            with ray_cluster([], env=ray_env(**store), head_cpus=max(os.cpu_count() or 1, 2)) as head:
+                env = head.env
+                on_head = ["--address", head.address]
 
-            waited = run("waits", 60, 8)
-            assert waited.returncode == 0, waited.stdout[-3000:] + waited.stderr[-3000:]
-            assert "warning: the object store does not answer" in waited.stderr, waited.stderr[-3000:]
-            assert "note: the object store answers again after" in waited.stderr, waited.stderr[-3000:]
-            stopped = run("stops", 3, None)
-            line = assert_one_error_line(stopped, "the object store did not answer for", "run.storage_retry_s = 3",
-                                         "the run stopped (status failed); continue with: mapper-pbt train")
-            command = shlex.split(line.split("continue with: ", 1)[1])
-            assert command[3:5] == ["--resume", "stops"] and command[5:7] == ["--output", f"{bucket}/out"]
-            resumed = subprocess.run([sys.executable, "-m", "mapper_pbt.cli", *command[1:]], env=env,
-                                     capture_output=True, text=True, timeout=400)
-            assert resumed.returncode == 0, resumed.stdout[-3000:] + resumed.stderr[-3000:]
-            with exported(dict(server.env, AWS_ENDPOINT_URL=proxy.endpoint)):
+                def run(run_id, retry_s, hold_s, *extra):
+                    """The run with the store away from its first "gen    0" line: for ``hold_s`` seconds
+                    after the run said it met the outage, or (None) until the driver has ended."""
+                    command = [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), "--output",
+                               f"{bucket}/out", "--run-id", run_id, *sets(FOUR), "--set",
+                               f"run.storage_retry_s={retry_s}", *on_head, *extra]
+                    err_path = tmp_path / f"{run_id}.err"
+                    with open(err_path, "w+") as err:
+                        driver = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
+                        lines = []
+                        try:
+                            wait_for_line(driver, "gen    0", lines)
+                            proxy.stop()
+                            if hold_s is not None:  # None: away until the driver has ended (it gives up after
+                                # retry_s), instead of a fixed wait longer than that
+                                wait_for_text(err_path, "warning: the object store does not answer", driver)
+                                time.sleep(hold_s)  # a few retries (0.25 s doubling) within the outage
+                                proxy.start()
+                            lines += driver.stdout.readlines()
+                            driver.wait(timeout=400)
+                        finally:
+                            if driver.poll() is None:
+                                kill_tree(driver.pid)
+                            if proxy._server is None:
+                                proxy.start()
+                        err.seek(0)
+                        return subprocess.CompletedProcess(command, driver.returncode, "".join(lines), err.read())
+
+                waited = run("waits", 60, 3)
+                assert waited.returncode == 0, waited.stdout[-3000:] + waited.stderr[-3000:]
+                assert "warning: the object store does not answer" in waited.stderr, waited.stderr[-3000:]
+                assert "note: the object store answers again after" in waited.stderr, waited.stderr[-3000:]
+                stopped = run("stops", 3, None)
+                line = assert_one_error_line(stopped, "the object store did not answer for",
+                                             "run.storage_retry_s = 3",
+                                             "the run stopped (status failed); continue with: mapper-pbt train",
+                                             forwarded_after=True)
+                command = shlex.split(line.split("continue with: ", 1)[1])
+                assert command[3:5] == ["--resume", "stops"] and command[5:7] == ["--output", f"{bucket}/out"]
+                assert command[7:9] == on_head, command
+                resumed = subprocess.run([sys.executable, "-m", "mapper_pbt.cli", *command[1:]], env=env,
+                                         capture_output=True, text=True, timeout=400)
+                assert resumed.returncode == 0, resumed.stdout[-3000:] + resumed.stderr[-3000:]
+            with exported(store):
                 assert_same_rows(control, f"{bucket}/out/waits")
                 assert_same_rows(control, f"{bucket}/out/stops")
         finally:
