@@ -59,7 +59,7 @@ def test_a_member_killed_while_idle_rejoins_with_the_rows_and_selection_of_the_u
         try:
             killed = [job.step()]
             first_pid = ray.get(job.members[1].pid.remote())  # before generation 1, where it is killed
-            while not killed[-1].get("done"):
+            while not killed[-1].done:
                 killed.append(job.step())
             last_pid = ray.get(job.members[1].pid.remote())
         finally:
