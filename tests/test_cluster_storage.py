@@ -18,6 +18,7 @@ from servers import end_group, exported, moto_s3, ray_cluster
 
 from mapper_pbt.results import storage
 from mapper_pbt.results import tables as results
+from mapper_pbt.results.compare import compare_runs
 
 pytestmark = [pytest.mark.ray, pytest.mark.subprocess]
 
@@ -48,9 +49,20 @@ def cluster(s3):
         yield running
 
 
-def train_command(output, *extra):
-    return [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), "--output", output, "--run-id", "spread",
+def train_command(output, *extra, run_id="spread"):
+    return [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), "--output", output, "--run-id", run_id,
             *sets(TINY), *extra]
+
+
+@pytest.fixture(scope="module")
+def control(cluster, s3, tmp_path_factory):
+    """The run that meets no fault, on the module's cluster: what every faulted run here must end with."""
+    bucket = s3.make_bucket("control")
+    done = subprocess.run(train_command(bucket, run_id="control"), cwd=tmp_path_factory.mktemp("control"),
+                          env=dict(cluster.env, RAY_ADDRESS=cluster.address), capture_output=True, text=True,
+                          timeout=400)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return f"{bucket}/control"
 
 
 def assert_rows_once(run_uri, generations):
@@ -68,7 +80,7 @@ def assert_rows_once(run_uri, generations):
     return episodes
 
 
-def test_members_spread_over_nodes_write_to_s3_survive_a_killed_driver_and_resume(cluster, s3, tmp_path,
+def test_members_spread_over_nodes_write_to_s3_survive_a_killed_driver_and_resume(cluster, s3, control, tmp_path,
                                                                                  tmp_path_factory):
     bucket = s3.make_bucket("runs")
     output = f"{bucket}/cluster"
@@ -99,6 +111,8 @@ def test_members_spread_over_nodes_write_to_s3_survive_a_killed_driver_and_resum
 
     episodes = assert_rows_once(run_uri, (0, 1, 2))
     assert set(episodes.stage) == {"smoke"}
+    report = compare_runs(control, run_uri)  # every value of the run that was never killed
+    assert report.same, report.describe()
     assert results.read(run_uri, "run").status.tolist() == ["completed"]
     # Pandas straight on the store (through the same pyarrow filesystem) sees the same rows.
     location = storage.location(run_uri)
@@ -142,6 +156,41 @@ def test_a_population_the_cluster_cannot_hold_waits_then_fails_saying_what_is_mi
     assert "CPU 5 needed, 2 in the cluster" in error, error
     # No generation ran without the members that could not start.
     assert results.completed_generations(f"{bucket}/big") == set()
+
+
+def test_the_head_node_lost_a_new_cluster_resumes_the_run_from_the_store_with_the_values_of_the_control(
+        cluster, s3, control, tmp_path):
+    """The head machine lost (its node and the driver on it SIGKILLed; the worker nodes then lose their head):
+    what survives is the run directory on the object store, every complete generation of it. Another cluster
+    (the module's) resumes it with the same command plus --resume, and the run ends with every value of the
+    run that met no fault."""
+    bucket = s3.make_bucket("headloss")
+    with ray_cluster([2], env=dict(os.environ, **s3.env)) as doomed:
+        driver = subprocess.Popen(train_command(bucket, run_id="lost"), cwd=tmp_path,
+                                  env=dict(doomed.env, RAY_ADDRESS=doomed.address), stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        lines = []
+        try:
+            for line in driver.stdout:
+                lines.append(line)
+                if line.startswith("gen    1 |"):
+                    break
+            assert lines and lines[-1].startswith("gen    1 |"), "".join(lines)[-4000:]
+            doomed.kill_node(0)  # the head: its GCS, raylet and the coordinator actor
+            driver.send_signal(signal.SIGKILL)  # the driver ran on the head machine
+            driver.wait(timeout=30)
+        finally:
+            end_group(driver, grace_s=2)
+    run_uri = f"{bucket}/lost"
+    assert results.completed_generations(run_uri) >= {0}
+    resumed = subprocess.run(train_command(bucket, "--resume", "lost", run_id="lost"), cwd=tmp_path,
+                             env=dict(cluster.env, RAY_ADDRESS=cluster.address), capture_output=True, text=True,
+                             timeout=400)
+    assert resumed.returncode == 0, resumed.stdout[-3000:] + resumed.stderr[-3000:]
+    assert_rows_once(run_uri, (0, 1, 2))
+    report = compare_runs(control, run_uri)
+    assert report.same, report.describe()
+    assert results.read(run_uri, "run").status.tolist() == ["completed"]
 
 
 def test_a_worker_node_killed_mid_run_the_run_completes_with_every_row_once(cluster, s3, tmp_path):

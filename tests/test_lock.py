@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -46,10 +47,15 @@ def test_a_live_holder_refuses_and_a_dead_ones_lease_is_taken_over(tmp_path):
 
 
 def test_another_hosts_lease_counts_until_it_goes_stale(tmp_path):
-    record = {"pid": 1, "host": "some-other-node", "token": "x", "acquired": time.time(), "renewed": time.time()}
+    record = {"pid": 1, "host": "some-other-node", "token": "x", "acquired": time.time(),
+              "renewed": time.time() - 100}
     (tmp_path / LOCK_NAME).write_text(json.dumps(record))
-    with pytest.raises(LockError, match="some-other-node"):
-        RunLock(tmp_path).acquire()
+    with pytest.raises(LockError, match="some-other-node") as refused:
+        RunLock(tmp_path, stale_after_s=300).acquire()
+    # A host that is gone (a lost head node) cannot be stopped: the line says when its lease lapses.
+    lapse = re.search(r"if that host is gone, its lease lapses (\d+) s from now \(renewed (\d+) s ago; taken over "
+                      r"after 300 s without renewal\)$", str(refused.value))
+    assert lapse and 195 <= int(lapse.group(1)) <= 200 and 100 <= int(lapse.group(2)) <= 105, str(refused.value)
     record["renewed"] = time.time() - 3600
     (tmp_path / LOCK_NAME).write_text(json.dumps(record))
     lock = RunLock(tmp_path, stale_after_s=300)

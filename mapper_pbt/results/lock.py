@@ -121,9 +121,17 @@ class RunLock:
         self._renewer.start()
 
     def _refuse(self, record: dict[str, Any]) -> LockError:
+        other_host = record.get("host") != socket.gethostname()
+        renewed = record.get("renewed")
+        # A holder on another host may be gone with its machine (a lost head node): say when its lease lapses.
+        lapse = ""
+        if other_host and isinstance(renewed, int | float):
+            left = max(0.0, self.stale_after_s - (time.time() - renewed))
+            lapse = (f"; if that host is gone, its lease lapses {left:.0f} s from now (renewed "
+                     f"{time.time() - renewed:.0f} s ago; taken over after {self.stale_after_s:g} s without renewal)")
         return LockError(f"run directory {str(self.run_dir)!r} is in use by {self._describe(record)} "
                          f"(lease {str(self.path)!r}); expected one run at a time: wait for it to end or "
-                         "stop it first")
+                         f"stop it first{lapse}")
 
     def _acquire_object_store(self) -> str | None:
         # Upload, settle, read back (module doc): the weaker rule of a store without exclusive create.
