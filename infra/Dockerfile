@@ -43,4 +43,4 @@ print('ray', ray.__version__, 'torch', torch.__version__, 'mapper-pbt', mapper_p
 # node with another CPU model than the build machine compiles once more at its first use.
 RUN python -m mapper_pbt.cli check jobs/smoke.yaml > /dev/null \
  && python -c "from mapper_pbt.config import load_config; from mapper_pbt.population.train import warm_kernels; \
-from mapper_pbt.evaluation.suite import _warm_kernels; warm_kernels(load_config('jobs/smoke.yaml')); _warm_kernels()"
+from mapper_pbt.evaluation import suite; warm_kernels(load_config('jobs/smoke.yaml')); suite.warm_kernels()"

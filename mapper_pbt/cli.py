@@ -247,23 +247,18 @@ def main(argv: list[str] | None = None) -> int:
         return 141
 
 
-#: Each command's module (imported when the command runs, so ``--help`` and a light command stay fast) and
-#: function; ``bench`` picks its function by subcommand.
-_COMMANDS = {"train": ("population.train", "main_train"), "check": ("world.preflight", "main_check"),
-             "eval": ("evaluation.suite", "main_eval"), "render": ("evaluation.replay", "main_render"),
-             "policy": ("learning.policies", "main_policy"), "report": ("report", "main_report"),
-             "maps": ("world.maps_command", "main_maps"), "bench": ("bench", None)}
+#: The commands whose module (``mapper_pbt.commands.<verb>``, imported when the command runs, so ``--help`` and a
+#: light command stay fast) has the command's ``main(args)``; ``bench``'s module is ``commands.bench.<subcommand>``.
+_COMMANDS = ("train", "check", "eval", "render", "policy", "report", "maps", "bench")
 
 
 def _dispatch(args: argparse.Namespace) -> int:
     """Run the subcommand ``args`` names; its exit status."""
     if args.command not in _COMMANDS:
         return 1
-    module_name, function = _COMMANDS[args.command]
-    module = importlib.import_module(f".{module_name}", __package__)
-    if function is None:  # bench env | train | eval
-        function = f"main_{args.bench}"
-    return getattr(module, function)(args)
+    module_name = f"bench.{args.bench}" if args.command == "bench" else args.command
+    module = importlib.import_module(f".commands.{module_name}", __package__)
+    return module.main(args)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
-"""``mapper-pbt report RUN_DIR [--output DIR]``: execute the analysis notebooks on a run, save their figures and
-write a markdown summary. The data shaping the notebooks share is
-:mod:`mapper_pbt.analysis.frames`.
+"""The report of ``mapper-pbt report RUN_DIR [--output DIR]`` (:mod:`mapper_pbt.commands.report`): execute the
+analysis notebooks on a run, save their figures and write a markdown summary. The data shaping the notebooks
+share is :mod:`mapper_pbt.analysis.frames`.
 
     runs     = find_runs(RUN_DIR)         RUN_DIR itself when it holds results tables, else its subdirectories
                                           that do (a results/ directory of several runs: one comparison)
@@ -30,7 +30,6 @@ import math
 import os
 import re
 import shutil
-import sys
 import tempfile
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -512,22 +511,3 @@ def make_report(run_dir: str | os.PathLike[str], out: str | os.PathLike[str] | N
     say(f"wrote {summary}")
     return summary, jobs
 
-
-def main_report(args: Any) -> int:
-    """The ``report`` command; 0 when every notebook ran, 1 when one failed (its error is in summary.md)."""
-    if getattr(args, "pack", None):
-        notes: list[str] = []
-        for target in pack_eval(args.run_dir, args.pack, notes):
-            print(f"packed {target}")
-        for line in notes:
-            print(f"note: {line}", file=sys.stderr)
-        return 0
-    replays = getattr(args, "wait_maps", 1)
-    if replays < 0:
-        raise ReportError(f"--wait-maps {replays}: expected >= 0 (0: no wait maps, nothing replayed)")
-    _, jobs = make_report(args.run_dir, getattr(args, "output", None), markdown=getattr(args, "markdown", None),
-                          wait_maps=replays)
-    failed = [j for j in jobs if j.status != "ok"]
-    for job in failed:
-        print(f"error: notebook {job.name} failed: {job.error}", file=sys.stderr)
-    return 1 if failed else 0

@@ -342,7 +342,7 @@ def test_an_evaluation_setting_can_draw_from_a_pool(tmp_path):
 
 
 def test_bench_pair_times_a_drawn_setting_beside_a_fixed_one():
-    from mapper_pbt.bench import bench_pair, format_pair
+    from mapper_pbt.commands.bench.env import bench_pair, format_pair
 
     common = dict(num_agents=2, num_dynamic=2, time_limit=5)
     result = bench_pair(dict(map="generate:rooms?height=9..11&width=9&room=3", map_draw="per_episode", **common),

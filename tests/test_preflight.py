@@ -77,9 +77,9 @@ def test_a_failed_connect_leaves_no_half_made_run(tmp_path, capsys):
     run_dir = tmp_path / "again"
     assert not run_dir.exists() or list(run_dir.iterdir()) == []  # no manifest 'running', no lease
     # The same run id starts afresh: it passes the checks a taken run directory would fail.
-    from mapper_pbt.population.train import _check_new_run_dir
+    from mapper_pbt.population.train import check_new_run_dir
 
-    _check_new_run_dir(run_dir, "again", resume=False, command="")
+    check_new_run_dir(run_dir, "again", resume=False, command="")
 
 
 @pytest.mark.ray

@@ -15,7 +15,7 @@ from mapper_pbt.population.coordinator import Coordinator
 from mapper_pbt.population.local import LocalHandle
 from mapper_pbt.population.member import Member, member_seed
 from mapper_pbt.population.rollout import RolloutWorker
-from mapper_pbt.population.train import _prepare_run_dir
+from mapper_pbt.population.train import prepare_run_dir
 from mapper_pbt.results.compare import compare_runs, compare_tables
 
 # 20-step episodes and 8-step rollouts: a generation (K = 2 episodes of each of 2 worlds) ends 4 steps into
@@ -54,7 +54,7 @@ def test_a_resumed_run_has_the_values_of_the_uninterrupted_run(tmp_path):
     run(config, tmp_path / "plain")
     # Generation 2 ends mid-episode (t = 64 of 20-step episodes) and replaced a member in this seed.
     run(config, tmp_path / "resumed", stop_after=2)
-    _prepare_run_dir(tmp_path / "resumed", "run", True, config, say=lambda _: None)
+    prepare_run_dir(tmp_path / "resumed", "run", True, config, say=lambda _: None)
     run(config, tmp_path / "resumed")
     report = compare_runs(tmp_path / "plain", tmp_path / "resumed")
     assert report.same, report.describe()

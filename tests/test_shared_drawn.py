@@ -149,7 +149,7 @@ def test_a_drawn_shared_run_is_seeded(tmp_path):
 
 
 def test_bench_population_measures_each_size_with_linear_weight_traffic(tmp_path):
-    from mapper_pbt.population.popbench import bench_config, line, measure
+    from mapper_pbt.commands.bench.population import bench_config, line, measure
 
     results_by_size = {}
     for size in (4, 6):

@@ -3,8 +3,8 @@
 
 import pytest
 
+from mapper_pbt.commands.bench.train import end_to_end
 from mapper_pbt.config import load_config
-from mapper_pbt.population.trainbench import end_to_end
 
 SMALL = ['curriculum=[{name: s, world: {map: "20_20", num_agents: 4, num_dynamic: 2, goal_range: 5}}]',
          "population.worlds_per_worker=2", "a2c.n_steps=4"]

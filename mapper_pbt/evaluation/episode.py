@@ -1,4 +1,5 @@
-"""Run one episode with a chosen controller and render it: ``mapper-pbt render``.
+"""Play one episode with a chosen controller and write it as a page, GIF or SVG (what ``mapper-pbt render``
+plays, :mod:`mapper_pbt.commands.render`; eval and the notebooks play theirs with :func:`play` too).
 
 A controller is a callable ``act(world) -> actions [B*N]`` over a BatchedWorld. ``'random'`` is built in;
 ``'lra_star'``, shipped policies (``mapper``, ... see :mod:`mapper_pbt.learning.policies`) and trained-policy
@@ -16,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import EnvConfig, load_config
+from ..config import EnvConfig
 from ..errors import ConfigError, MapperError
 from ..world.batched import BatchedWorld
 from ..world.trajectory import Trajectory, TrajectoryRecorder
@@ -34,7 +35,7 @@ def random_controller(seed: int = 0) -> Controller:
     return act
 
 
-def _is_policy(spec: str) -> bool:
+def is_policy(spec: str) -> bool:
     from ..learning.policies import is_name
 
     return Path(spec).exists() or is_name(spec)
@@ -50,7 +51,7 @@ def load_controller(spec: str, env_config: EnvConfig, seed: int = 0, greedy: boo
         from .lra_star import LRAStarController
 
         return LRAStarController(env_config)
-    if _is_policy(spec):
+    if is_policy(spec):
         from ..learning.policy_io import policy_controller
 
         return policy_controller(spec, env_config, seed=seed, greedy=greedy, act=act)
@@ -153,53 +154,3 @@ def summary(metrics: EpisodeMetrics | None) -> str:
             f"({metrics.collisions_static} static, {metrics.collisions_agent} agent, {metrics.collisions_dynamic} "
             f"dynamic), steps {metrics.steps}")
 
-
-def main_render(args: Any) -> int:
-    """``mapper-pbt render`` of a new episode (``--from-eval``: :func:`mapper_pbt.evaluation.replay.main_render`)."""
-    for name in ("setting", "episode", "method", "suite"):
-        if getattr(args, name, None) is not None:
-            raise ConfigError(f"--{name}: only with --from-eval RUN_DIR; expected --from-eval, or --policy, --map, "
-                              "--seed for a new episode")
-    policy = args.policy or "random"
-    out = check_output(args.output or "episode.gif")
-    config = load_config(args.config, args.overrides)
-    env = config.stage_env(0)
-    from ..learning import acting
-
-    act = acting.parse(getattr(args, "act", None) or ())
-    learned = policy not in ("random", "lra_star") and _is_policy(policy)
-    if act and not learned:
-        raise ConfigError(f"--act: only for a learned policy; --policy {policy!r} is a planner or random")
-    if args.config is None and learned:
-        from ..learning.policy_io import load_checkpoint, training_env
-
-        # a policy plays in the world layout it was trained in, acting as trained unless --act says otherwise
-        env = training_env(load_checkpoint(policy, act))
-    world_update: dict[str, Any] = {}
-    if args.map:  # one map: it replaces a pool the config (or the policy's training) draws from
-        world_update.update(map=args.map, map_pool=None, map_draw="per_world")
-    if args.agents is not None:
-        world_update["num_agents"] = args.agents
-    if args.dynamic is not None:
-        world_update["num_dynamic"] = args.dynamic
-    if world_update:
-        from ..config import WorldConfig, validate
-
-        world = validate(WorldConfig, {**env.world.model_dump(), **world_update}, "render options")
-        env = env.model_copy(update={"world": world})
-    greedy = getattr(args, "greedy", False)
-    controller = load_controller(policy, env, seed=args.seed, greedy=greedy, act=act)
-    played = play(env, controller, seed=args.seed, max_steps=args.steps, trajectory=True)
-    trajectory = played.trajectory
-    learned = policy not in ("random", "lra_star")
-    off = ""
-    if learned:
-        off = acting.label(getattr(getattr(controller, "checkpoint", None), "acting_override", ()) or ())
-    title = f"{policy} on {env.world.map}, seed {args.seed}" + (f" [acting off-training: {off}]" if off else "")
-    facts = {"policy": policy, "acting": ("greedy" if greedy else "sampled") if learned else "planner",
-             **({"acting override": off} if off else {}),
-             "map": env.world.map, "agents": env.world.num_agents, "dynamic obstacles": env.world.num_dynamic,
-             "seed": args.seed, "result": summary(played.metrics)}
-    write_episode(trajectory, out, title, facts, fps=args.fps, cell_px=args.cell_px)
-    print(f"wrote {out} ({trajectory.steps + 1} frames; {summary(played.metrics)})")
-    return 0

@@ -57,12 +57,13 @@ def describe(row: dict[str, Any]) -> str:
     return f"method {method}, setting {row['setting']!r}, episode {int(row['episode'])}"
 
 
-def _null(value: Any) -> bool:
+def is_null(value: Any) -> bool:
+    """None, NaN or pandas' NA: a value a row does not hold."""
     return value is None or (isinstance(value, float) and math.isnan(value)) or value is pd.NA
 
 
 def _values(rows: pd.DataFrame, column: str) -> list[str]:
-    return sorted({str(v) for v in rows[column].astype(object) if not _null(v)})
+    return sorted({str(v) for v in rows[column].astype(object) if not is_null(v)})
 
 
 def find_row(rows: pd.DataFrame, setting: str, episode: int, method: str | None = None,
@@ -109,7 +110,7 @@ def find_row(rows: pd.DataFrame, setting: str, episode: int, method: str | None 
     if len(found) > 1:
         raise ConfigError(f"--from-eval: {len(found)} rows of {describe(found.iloc[0].to_dict())} (runs "
                           f"{_values(found, 'run_id')}); expected one")
-    row = {k: (None if _null(v) else v) for k, v in found.iloc[0].to_dict().items()}
+    row = {k: (None if is_null(v) else v) for k, v in found.iloc[0].to_dict().items()}
     if row["status"] != "ok":
         raise ConfigError(f"--from-eval: {describe(row)} failed when it was played ({row.get('error')}); expected "
                           "a row with status ok")
@@ -167,7 +168,7 @@ def eval_chunk(row: dict[str, Any], suite_path: Path, policy: str | None = None)
                                    "episodes_per_chunk": episode + 1})
     spec = _method_spec(row, policy)
     override = row.get("acting_override")  # the row acted otherwise than trained: replay it that way
-    act = () if _null(override) else acting.parse(str(override).split(", "), "the row's acting_override")
+    act = () if is_null(override) else acting.parse(str(override).split(", "), "the row's acting_override")
     (chunk,) = plan(one, [Method(str(row["method"]), spec)], str(row.get("run_id") or "replay"),
                     greedy=row.get("acting") == "greedy", act=act).chunks
     seed = dict(chunk.episodes)[episode]
@@ -186,8 +187,8 @@ def eval_chunk(row: dict[str, Any], suite_path: Path, policy: str | None = None)
 
 
 def _same(a: Any, b: Any) -> bool:
-    if _null(a) or _null(b):
-        return _null(a) and _null(b)
+    if is_null(a) or is_null(b):
+        return is_null(a) and is_null(b)
     if isinstance(a, bool) or isinstance(b, bool):
         return bool(a) == bool(b)
     return float(a) == float(b)
@@ -236,34 +237,3 @@ def replay_command(run_dir: str, row: dict[str, Any], output: str | None = None)
     words += ["--output", output or f"{row['setting']}-{row['method']}-{int(row['episode'])}.html"]
     return shlex.join(words)
 
-
-def main_render(args: Any) -> int:
-    """``mapper-pbt render``: with ``--from-eval``, an eval row replayed into a page, GIF or SVG; without it, a
-    new episode (:func:`mapper_pbt.evaluation.episode.main_render`)."""
-    from .episode import check_output, summary, write_episode
-    from .episode import main_render as render_new
-
-    if not getattr(args, "from_eval", None):
-        return render_new(args)
-
-    if getattr(args, "act", None):
-        raise ConfigError(f"--act {args.act[0]!r}: not with --from-eval (the row's acting_override says how its "
-                          "episode was played); expected --act only for a new episode")
-    if args.episode is None or args.setting is None:
-        missing = "--setting" if args.setting is None else "--episode"
-        raise ConfigError(f"{missing}: missing; expected --from-eval RUN_DIR --setting NAME --episode N")
-    out = check_output(args.output or "episode.html")
-    policy = args.policy if args.policy not in (None, "random") else None
-    replayed = replay_row(args.from_eval, args.setting, args.episode, method=args.method,
-                          greedy=True if args.greedy else None, suite=args.suite, policy=policy)
-    row, played = replayed.row, replayed.played
-    title = f"{row['method']} on {row['setting']}, episode {int(row['episode'])} (suite {row['suite']})"
-    facts = {"method": row["method"], "acting": row.get("acting") or "planner",
-             **({} if _null(row.get("acting_override")) else {"acting override": row["acting_override"]}),
-             "suite": row["suite"],
-             "setting": row["setting"], "map": row["map"], "episode": int(row["episode"]), "seed": int(row["seed"]),
-             "success": f"{row['success_rate']:.3f}", "collision rate": f"{row['collision_rate']:.3f}",
-             "steps": int(row["steps"]), "replayed from": f"{args.from_eval} (metrics equal to the row)"}
-    write_episode(played.trajectory, out, title, facts, fps=args.fps, cell_px=args.cell_px)
-    print(f"wrote {out}: {replayed.label}, replayed with its recorded metrics ({summary(played.metrics)})")
-    return 0

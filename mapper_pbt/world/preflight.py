@@ -1,5 +1,6 @@
-"""Checks of a run's configuration before anything starts: ``mapper-pbt check CFG [--set ...]``, and the
-first thing ``train`` and ``eval`` do (before the run directory, the lease or Ray).
+"""Checks of a run's configuration before anything starts: what ``mapper-pbt check CFG [--set ...]``
+(:mod:`mapper_pbt.commands.check`) runs, and the first thing ``train`` and ``eval`` do (before the run
+directory, the lease or Ray).
 
     config = load_config(CFG, overrides)   every field, every cross-field rule (a3c: one member), override
                                            shadowing (config/loading.py)
@@ -105,13 +106,3 @@ def describe(config: Config) -> str:
                "run": config.run.model_dump()}
     return yaml.safe_dump(summary, sort_keys=False, width=110)
 
-
-def main_check(args: Any) -> int:
-    """``mapper-pbt check CFG [--set ...]``: exit 0 and print each stage's configuration, or one error line."""
-    from ..config import load_config
-
-    config = load_config(args.config, args.overrides)
-    check_config(config)
-    print(describe(config), end="")
-    print(f"ok: {args.config}: {len(config.curriculum)} stage(s) checked (config, maps, task placement)")
-    return 0

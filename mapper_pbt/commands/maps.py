@@ -1,6 +1,6 @@
-"""The ``mapper-pbt maps`` command: ``maps list`` (the bundled maps) and ``maps generate KIND`` (a generated map
-as a MovingAI ``.map`` file, or its parameters with ``--list-params``). It sits above :mod:`mapper_pbt.world.maps`
-and :mod:`mapper_pbt.world.generators`, which import neither it nor each other's commands.
+"""``mapper-pbt maps``: ``maps list`` (the bundled maps) and ``maps generate KIND`` (a generated map as a
+MovingAI ``.map`` file, or its parameters with ``--list-params``). It sits above :mod:`mapper_pbt.world.maps`
+and :mod:`mapper_pbt.world.generators`, which do not import it.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from typing import Any
 from ..errors import MapError
 from ..map_specs import KINDS, PARAMETERS, parse_value
 from ..results.files import atomic_write
-from .generators import generate, write_movingai
-from .maps import bundled_names, load_map
+from ..world.generators import generate, write_movingai
+from ..world.maps import bundled_names, load_map
 
 
 def _parse_param(text: str) -> tuple[str, Any]:
@@ -25,7 +25,8 @@ def _parse_param(text: str) -> tuple[str, Any]:
         raise MapError(f"--param {text!r}: value {value!r} is not a number or a LOW,HIGH (LOW..HIGH) pair") from None
 
 
-def main_maps(args: Any) -> int:
+def main(args: Any) -> int:
+    """``mapper-pbt maps [list]`` and ``mapper-pbt maps generate KIND ...``."""
     command = getattr(args, "maps_command", None) or "list"
     if command == "list":
         for name in bundled_names():

@@ -29,12 +29,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..config import Config, load_config
-from ..learning.learner import A2CLearner, Policy, RolloutBatch
-from ..results import tables as results
-from .member import Member
-from .rollout import opponent_count
-from .slots import draws_members, routes
+from ...config import Config, load_config
+from ...learning.learner import A2CLearner, Policy, RolloutBatch
+from ...population.member import Member, member_seed
+from ...population.rollout import opponent_count
+from ...population.slots import draws_members, routes
+from ...results import tables as results
 
 
 def _synthetic_batch(config: Config, horizon: int, batch: int, rng: np.random.Generator) -> RolloutBatch:
@@ -98,8 +98,6 @@ def end_to_end_shared(config: Config, seconds: float, seed: int = 0) -> dict[str
     """``interaction: shared``: the whole population in this one process, driven in rounds as the
     coordinator drives it (every member samples its worlds, then every member learns from its pieces);
     agent-steps/s are the population's, so the figure compares with one member of ``self``."""
-    from .member import member_seed
-
     size = config.population.size
     n_steps = None if config.a2c.returns == "monte_carlo" else config.a2c.n_steps
     with tempfile.TemporaryDirectory(prefix="mapper-bench-") as run_dir:
@@ -192,7 +190,7 @@ def bench_train(config: Config, seconds: float = 20.0, seed: int = 0) -> dict[st
             "torch_threads": config.run.torch_threads, **bound, **e2e, "ratio": ratio}
 
 
-def main_train(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> int:
     """``mapper-pbt bench train [--config] [--set] [--seconds] [--json]``."""
     config = load_config(args.config, args.overrides)
     result = bench_train(config, args.seconds)

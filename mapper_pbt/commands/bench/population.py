@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Config, load_config
-from .coordinator import Coordinator
-from .local import LocalHandle
-from .member import Member, member_seed
-from .slots import draws_members
+from ...config import Config, load_config
+from ...population.coordinator import Coordinator
+from ...population.local import LocalHandle
+from ...population.member import Member, member_seed
+from ...population.slots import draws_members
 
 #: Small worlds: a generation of a few seconds per member on one core.
 SMALL_WORLDS = ["population.interaction=shared", "population.worlds_per_worker=2", "a2c.n_steps=16",
@@ -83,7 +83,7 @@ def _run(config: Config, run_dir: Path, local: bool) -> tuple[list[dict[str, Any
         return summaries, resident, 1.0  # one Python process: the GIL lets it use about one core
     import ray
 
-    from . import remote
+    from ...population import remote
 
     job = remote.launch(config, run_dir, run_dir.name)
     try:
@@ -161,7 +161,7 @@ def main(args: argparse.Namespace) -> int:
           f"(1 min) at the start; {args.generations} generations per size, the first a warm-up", flush=True)
     connected = False
     if not args.local:
-        from . import remote
+        from ...population import remote
 
         connected = remote.connect(args.address, num_cpus=os.cpu_count())
     results = []
@@ -169,7 +169,7 @@ def main(args: argparse.Namespace) -> int:
         for size in sizes:
             cores = float(os.cpu_count() or 1)
             if not args.local:
-                from . import remote
+                from ...population import remote
 
                 cores = remote.cluster_cpus()
             config = bench_config(args.config, args.overrides, size, args.generations, cores)
@@ -181,7 +181,7 @@ def main(args: argparse.Namespace) -> int:
             print(line(result), flush=True)
     finally:
         if connected:
-            from . import remote
+            from ...population import remote
 
             remote.disconnect()
     if args.json:
