@@ -86,6 +86,9 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--config", default=None, help="config YAML (default: the stage-1 defaults)")
     t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     t.add_argument("--seconds", type=float, default=20.0)
+    t.add_argument("--init-from", metavar="POLICY_OR_RUN",
+                   help="start the end-to-end member(s) from these weights, as train --init-from: a shipped policy "
+                        "(mapper, ...), a run directory or a member checkpoint (default: a fresh network)")
     t.add_argument("--json", action="store_true")
     o = bsub.add_parser("population", help="what a generation of the paper's scheme (shared) costs as the "
                         "population grows: time per phase, bytes moved, memory per member, agent-steps/s per core")

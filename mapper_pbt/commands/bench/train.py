@@ -13,8 +13,15 @@ carries over):
    the ratio can exceed 1. ``cpu_us_per_agent_step``: this process's CPU time (all its threads) over the
    same agent-steps, the figure that carries over between a busy and an idle machine better than wall time.
 
+``--init-from POLICY_OR_RUN`` starts the end-to-end member (every member, for ``shared``) from trained weights
+instead of a fresh network, as ``train --init-from`` does (a shipped policy, a run directory's best member of its
+latest complete generation, or a member checkpoint, checked against the config's network): agents then reach
+their goals as in a run's later generations, and the resting ones are stepped but not trained on. The bound
+does not depend on the weights (synthetic data).
+
 The last line (with ``--json``) is one JSON object with ``learner_bound_samples_per_s``,
-``end_to_end_agent_steps_per_s`` and ``ratio`` (end to end / bound), plus the phase split.
+``end_to_end_agent_steps_per_s`` and ``ratio`` (end to end / bound), plus the phase split (and, with
+``--init-from``, ``init_from``: where the weights came from, as a run's manifest records it).
 """
 
 from __future__ import annotations
@@ -24,16 +31,19 @@ import json
 import tempfile
 import threading
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import torch
 
 from ...config import Config, load_config
+from ...learning import checkpoint
 from ...learning.learner import A2CLearner, Policy, RolloutBatch
 from ...population.member import Member, member_seed
 from ...population.rollout import opponent_count
 from ...population.slots import draws_members, routes
+from ...population.train import initial_weights
 from ...results import tables as results
 
 
@@ -62,6 +72,13 @@ def _timed(function: Any, seconds: float, warmup: int = 3) -> tuple[int, float]:
         elapsed = time.perf_counter() - start
         if elapsed >= seconds:
             return calls, elapsed
+
+
+def _install_initial_weights(run_dir: str, weights: Mapping[str, np.ndarray] | None) -> None:
+    """``--init-from``: the weights every member of ``run_dir`` without a checkpoint starts from (as train's)."""
+    if weights is not None:
+        tensors = {name: torch.from_numpy(np.array(value)) for name, value in weights.items()}
+        checkpoint.save_state(checkpoint.initial_weights_path(run_dir), tensors)
 
 
 def network_bound(config: Config, seconds: float, seed: int = 0) -> dict[str, Any]:
@@ -94,13 +111,16 @@ def network_bound(config: Config, seconds: float, seed: int = 0) -> dict[str, An
             "bf16": bool(policy.bf16), "channels_last": bool(config.a2c.channels_last)}
 
 
-def end_to_end_shared(config: Config, seconds: float, seed: int = 0) -> dict[str, Any]:
+def end_to_end_shared(config: Config, seconds: float, seed: int = 0,
+                      init: Mapping[str, np.ndarray] | None = None) -> dict[str, Any]:
     """``interaction: shared``: the whole population in this one process, driven in rounds as the
     coordinator drives it (every member samples its worlds, then every member learns from its pieces);
-    agent-steps/s are the population's, so the figure compares with one member of ``self``."""
+    agent-steps/s are the population's, so the figure compares with one member of ``self``. ``init``: the
+    weights every member starts from (``--init-from``)."""
     size = config.population.size
     n_steps = None if config.a2c.returns == "monte_carlo" else config.a2c.n_steps
     with tempfile.TemporaryDirectory(prefix="mapper-bench-") as run_dir:
+        _install_initial_weights(run_dir, init)
         members = [Member(i, config, run_dir, "bench", member_seed(seed, i)) for i in range(size)]
         for member in members:
             member.shared_begin(0, 0)
@@ -139,14 +159,17 @@ def end_to_end_shared(config: Config, seconds: float, seed: int = 0) -> dict[str
             "mean_success": float(np.mean([s.mean_success for s in summaries]))}
 
 
-def end_to_end(config: Config, seconds: float, seed: int = 0) -> dict[str, Any]:
-    """Agent-steps/s of one in-process member training on the real worlds (module doc, 2)."""
+def end_to_end(config: Config, seconds: float, seed: int = 0,
+               init: Mapping[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """Agent-steps/s of one in-process member training on the real worlds (module doc, 2), from the weights
+    ``init`` when given (``--init-from``), else a fresh network."""
     if config.effective_interaction == "shared":
-        return end_to_end_shared(config, seconds, seed)
+        return end_to_end_shared(config, seconds, seed, init)
     config = config.model_copy(update={
         "evolution": config.evolution.model_copy(update={"interval_episodes": 10**9}),
         "population": config.population.model_copy(update={"num_rollout_workers": 0})})
     with tempfile.TemporaryDirectory(prefix="mapper-bench-") as run_dir:
+        _install_initial_weights(run_dir, init)
         member = Member(0, config, run_dir, "bench", seed)
         # Warm-up: kernels from the on-disk cache, torch's first passes, the first world resets.
         warmup = threading.Timer(min(2.0, seconds / 4), member.request_stop)
@@ -178,10 +201,12 @@ def end_to_end(config: Config, seconds: float, seed: int = 0) -> dict[str, Any]:
             "mean_success": summary.mean_success}
 
 
-def bench_train(config: Config, seconds: float = 20.0, seed: int = 0) -> dict[str, Any]:
+def bench_train(config: Config, seconds: float = 20.0, seed: int = 0,
+                init: Mapping[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """The network bound (40 % of ``seconds``) and the end-to-end loop (60 %), from ``init`` when given."""
     torch.set_num_threads(config.run.torch_threads)
     bound = network_bound(config, seconds * 0.4, seed)
-    e2e = end_to_end(config, seconds * 0.6, seed)
+    e2e = end_to_end(config, seconds * 0.6, seed, init)
     ratio = e2e["end_to_end_agent_steps_per_s"] / bound["learner_bound_samples_per_s"]
     stage = config.stage_env(0).world
     maps = ", ".join(stage.map_pool) if stage.map_pool else stage.map  # a pool: its entries
@@ -191,12 +216,20 @@ def bench_train(config: Config, seconds: float = 20.0, seed: int = 0) -> dict[st
 
 
 def main(args: argparse.Namespace) -> int:
-    """``mapper-pbt bench train [--config] [--set] [--seconds] [--json]``."""
+    """``mapper-pbt bench train [--config] [--set] [--seconds] [--init-from POLICY_OR_RUN] [--json]``."""
     config = load_config(args.config, args.overrides)
-    result = bench_train(config, args.seconds)
+    init_from = getattr(args, "init_from", None)
+    weights, record = initial_weights(init_from, config) if init_from else (None, None)
+    result = bench_train(config, args.seconds, init=weights)
+    if record is not None:
+        result["init_from"] = record
     print(f"train bench: {result['map']}, {result['agents']} agents, {result['dynamic']} dynamic, "
           f"{result['worlds']} worlds -> batch {result['batch_size']} x {result['n_steps']} steps, "
           f"{result['torch_threads']} torch thread(s), bf16 {result['bf16']}")
+    if record is not None:
+        source = record["name"] or record["path"]
+        print(f"initial weights: {record['kind']} {source} (generation {record['generation']}, member "
+              f"{record['member_id']}); mean success end to end {result['mean_success']:.2f}")
     print(f"network bound: inference {result['inference_samples_per_s']:9.0f} samples/s, training "
           f"{result['training_samples_per_s']:9.0f} samples/s -> bound "
           f"{result['learner_bound_samples_per_s']:9.0f} samples/s")
