@@ -4,7 +4,8 @@ One subpackage per layer (docs/ARCHITECTURE.md, "Layers"; import-linter enforces
 (the grid world, its planners, observations, the PettingZoo env) imports neither torch nor ray; ``learning``
 (the network, checkpoints, trained policies) imports torch; ``population`` (members, selection, training)
 holds the only module importing ray, ``population.remote``; ``evaluation``, ``analysis`` and ``results``
-(every table, ``results.read``) complete it, with ``config``, ``seeds`` and the ``cli`` at the top level.
+(every table, ``results.read``) complete it, with ``config`` and ``seeds`` at the top level. Above every layer,
+``commands`` holds one module per verb of the ``cli`` (every benchmark in ``commands.bench``).
 
 The public entry point for trained policies is :func:`load_policy` (from :mod:`mapper_pbt.learning.policies`,
 imported on first use so that ``import mapper_pbt`` stays free of torch)::
