@@ -86,6 +86,9 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--config", default=None, help="config YAML (default: the stage-1 defaults)")
     t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     t.add_argument("--seconds", type=float, default=20.0)
+    t.add_argument("--init-from", metavar="POLICY_OR_RUN",
+                   help="start the end-to-end member(s) from these weights, as train --init-from: a shipped policy "
+                        "(mapper, ...), a run directory or a member checkpoint (default: a fresh network)")
     t.add_argument("--json", action="store_true")
     o = bsub.add_parser("population", help="what a generation of the paper's scheme (shared) costs as the "
                         "population grows: time per phase, bytes moved, memory per member, agent-steps/s per core")
@@ -247,23 +250,18 @@ def main(argv: list[str] | None = None) -> int:
         return 141
 
 
-#: Each command's module (imported when the command runs, so ``--help`` and a light command stay fast) and
-#: function; ``bench`` picks its function by subcommand.
-_COMMANDS = {"train": ("population.train", "main_train"), "check": ("world.preflight", "main_check"),
-             "eval": ("evaluation.suite", "main_eval"), "render": ("evaluation.replay", "main_render"),
-             "policy": ("learning.policies", "main_policy"), "report": ("report", "main_report"),
-             "maps": ("world.maps_command", "main_maps"), "bench": ("bench", None)}
+#: The commands whose module (``mapper_pbt.commands.<verb>``, imported when the command runs, so ``--help`` and a
+#: light command stay fast) has the command's ``main(args)``; ``bench``'s module is ``commands.bench.<subcommand>``.
+_COMMANDS = ("train", "check", "eval", "render", "policy", "report", "maps", "bench")
 
 
 def _dispatch(args: argparse.Namespace) -> int:
     """Run the subcommand ``args`` names; its exit status."""
     if args.command not in _COMMANDS:
         return 1
-    module_name, function = _COMMANDS[args.command]
-    module = importlib.import_module(f".{module_name}", __package__)
-    if function is None:  # bench env | train | eval
-        function = f"main_{args.bench}"
-    return getattr(module, function)(args)
+    module_name = f"bench.{args.bench}" if args.command == "bench" else args.command
+    module = importlib.import_module(f".commands.{module_name}", __package__)
+    return module.main(args)
 
 
 if __name__ == "__main__":
