@@ -1,7 +1,7 @@
 # Smoke run: the whole train command end to end (members, rollouts, updates, selection, results) on a
 # 2-core laptop in well under 2 minutes. Not a training run: nothing is expected to learn.
 #   mapper-pbt train jobs/smoke.yaml
-# Every other value is the default (the paper's setting, see mapper_pbt/config.py).
+# Every other value is the default (the paper's setting, see mapper_pbt/config/).
 
 env:
   world:
