@@ -143,15 +143,31 @@ def test_the_code_recipe_page_says_what_its_rows_say():
     table = experiments.summary_table(pd.read_parquet(experiments.COMPACT).query("status == 'completed'"))
     arms = {v: g for v, g in table.groupby("variant")}
     code, mask, paper = arms["code"], arms["code-mask"], arms["shared-evo"]
-    assert (code.final_success >= 0.9).all()  # "the code's recipe learns stage 1"
+    page = (EXPERIMENTS / "code_recipe" / "README.md").read_text()
+    prose = " ".join(page.split())
+
+    def span(values, digits=3, scale=1.0):
+        return f"{min(values) / scale:.{digits}f}-{max(values) / scale:.{digits}f}"
+
+    assert len(code) == len(mask) == len(paper) == 3  # "3 seeds of each code arm and of the paper's recipe"
+    assert (code.final_success >= 0.9).all()  # "the code's recipe learns stage 1 in every seed"
+    assert "(final success " + ", ".join(f"{v:.3f}" for v in sorted(code.final_success)) + ")" in prose
     both = code.merge(mask, on="seed", suffixes=("_code", "_mask"))
-    assert len(both) >= 1
-    # "with the mask it learns in about half the agent-steps of the same recipe without it"
     ratio = both["agent_steps_to_0.9_mask"] / both["agent_steps_to_0.9_code"]
-    assert ratio.between(0.35, 0.65).all(), ratio.tolist()
-    assert (mask.final_collisions_static == 0).all()  # "with no static collision at all"
+    assert (f"reaches 0.9 in {span(mask['agent_steps_to_0.9'], 2, 1e6)} M agent-steps, against "
+            f"{span(code['agent_steps_to_0.9'], 2, 1e6)} M without it** ({100 * ratio.min():.0f} to "
+            f"{100 * ratio.max():.0f} % of the same seed's)") in prose
+    assert f"ends higher ({span(mask.final_success)} against {span(code.final_success)})" in prose
+    assert mask.final_success.min() > code.final_success.max()
+    assert (mask.final_collisions_static == 0).all()  # "no static collision at all"
+    assert f"without it {span(code.final_collisions_static, 1)} per episode" in prose
     # "it reaches 0.9 earlier than every seed of the paper's recipe" (a seed that never did counts as later)
-    assert mask["agent_steps_to_0.9"].max() < paper["agent_steps_to_0.9"].dropna().min()
+    reached = paper["agent_steps_to_0.9"].dropna().sort_values()
+    assert mask["agent_steps_to_0.9"].max() < reached.min()
+    assert f"paper's recipe ({reached.iloc[0] / 1e6:.2f} M and {reached.iloc[1] / 1e6:.2f} M; its" in prose
+    never = paper[paper["agent_steps_to_0.9"].isna()]
+    assert len(never) == 1
+    assert f"seed {int(never.seed.iloc[0])} never did, ending at {never.final_success.iloc[0]:.3f}" in prose
     assert (code.alerts == 0).all() and (mask.alerts == 0).all()  # "no reward-hacking alert fired"
 
 
