@@ -169,6 +169,28 @@ def test_the_code_recipe_page_says_what_its_rows_say():
     assert len(never) == 1
     assert f"seed {int(never.seed.iloc[0])} never did, ending at {never.final_success.iloc[0]:.3f}" in prose
     assert (code.alerts == 0).all() and (mask.alerts == 0).all()  # "no reward-hacking alert fired"
+    success, explored = arms["code-mask-success"].iloc[0], arms["code-mask-explore"].iloc[0]
+    assert (f"0.9 at {success['agent_steps_to_0.9'] / 1e6:.2f} M agent-steps, final success "
+            f"{success.final_success:.3f}, no alert") in prose and success.alerts == 0
+    assert mask.final_success.min() <= success.final_success <= mask.final_success.max()
+    assert (f"0.9 at {explored['agent_steps_to_0.9'] / 1e6:.2f} M agent-steps, final success "
+            f"{explored.final_success:.3f}, and the slow reward-hacking rule fired {int(explored.alerts)} "
+            "times") in prose
+    # The explore arm's alerts and last generation's hyperparameters (explore.py's compact rows).
+    alerts = pd.read_parquet(EXPERIMENTS / "code_recipe" / "explore_alerts.parquet").query(
+        "run == 'code-mask-explore-s0'")
+    assert len(alerts) == explored.alerts
+    assert (f"(generations {alerts.generation.min()}-{alerts.generation.max()}, success down "
+            f"{-alerts.success_change.max():.3f}-{-alerts.success_change.min():.3f} over the window)") in prose
+    hp = pd.read_parquet(EXPERIMENTS / "code_recipe" / "explore_hyperparameters.parquet").query(
+        "run == 'code-mask-explore-s0'")
+    last, first = hp[hp.generation == hp.generation.max()], hp[hp.generation == 0]
+    assert (first.hp_collision_agent == -0.25).all() and (first.hp_collision_dynamic == -0.25).all()
+    agent, dynamic = last.hp_collision_agent, last.hp_collision_dynamic
+    assert (f"penalties for agent collisions were {agent.min():.1f} to {agent.max():.1f} and for dynamic obstacles "
+            f"{dynamic.min():.1f} to {dynamic.max():.1f} (the code's -0.25)") in prose
+    assert (f"entropy weights {last.hp_entropy_coef.min():.4f}-{last.hp_entropy_coef.max():.1f} and learning rates "
+            f"{last.hp_lr.min():.1e} to {last.hp_lr.max():.1e}") in prose
 
 
 def test_the_code_recipe_probe_table_is_its_rows():
