@@ -57,7 +57,12 @@ def test_the_rule_on_this_projects_own_curves_catches_every_collapse_and_no_run_
     collapsed = table["success last 20"] < table["success first 20"] - 0.05
     assert collapsed.sum() >= 4 and table.learnt.sum() >= 15  # the compact curves are there
     assert fired[collapsed].all(), table[collapsed & ~fired].run.tolist()
-    assert not fired[table.learnt].any(), table[table.learnt & fired].run.tolist()
+    # Every run that learnt with one reward is quiet. The explore arm (docs/experiments/code_recipe) perturbs the
+    # collision penalties, so its return is not one reward's: the slow rule fires on it although it learnt (a
+    # false alarm the alerts page states).
+    explored = table.run.str.startswith("code-mask-explore")
+    assert not fired[table.learnt & ~explored].any(), table[table.learnt & ~explored & fired].run.tolist()
+    assert explored.sum() >= 1 and fired[explored].all() and table[explored].learnt.all()
     # The paper's plain A2C (shared-paper) collapses slowly: only the slow rule sees it.
     paper = table[table.run.str.startswith("shared-paper")]
     assert len(paper) == 2 and paper["fast alert"].isna().all() and paper["slow alert"].notna().all()
