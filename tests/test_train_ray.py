@@ -122,7 +122,7 @@ def test_a_killed_member_restarts_from_its_checkpoint_and_loses_no_row(tmp_path,
     assert new_pid != pid
     assert second.reports[1].restored_generation == 0, second
     assert not second.failures and not third.failures
-    assert third["done"]
+    assert third.done
     assert_rows_once(run_dir, (0, 1, 2), k=40)
     run_job(tmp_path / "plain", config)  # the same run without the kill: the same values
     assert_same_rows(tmp_path / "plain", run_dir)
@@ -237,7 +237,7 @@ def test_a_killed_shared_member_rolls_the_generation_back_and_loses_no_row(tmp_p
     assert new_pid != pid
     assert second.shared_attempts == 2  # the kill ended attempt 1; everyone rolled back, then ran it again
     assert not second.failures and not third.failures, (second.failures, third.failures)
-    assert third["done"]
+    assert third.done
     assert_rows_once(run_dir, (0, 1, 2), k=40)
     run_job(tmp_path / "plain", config)  # the rollback replays the generation exactly
     assert_same_rows(tmp_path / "plain", run_dir)
