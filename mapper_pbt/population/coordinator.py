@@ -108,7 +108,6 @@ class Coordinator:
         self.last_alert: dict[int, int] = {}
         self.history: list[GenerationSummary] = []
         self._stop = threading.Event()
-        self._explored: dict[int, tuple[dict[str, float], tuple]] = {}  # this generation's explore steps
         self._restore()
         # After _restore: the driver draws with the opponent RNG the checkpoint gave back.
         self.calls = MemberCalls(self.members, self.runtime, self.timeout_s, self.run_dir)
@@ -212,11 +211,9 @@ class Coordinator:
             return self._without_reports(summary, start)
         self.empty_generations = 0
 
+        explored = self._select_and_copy(summary, returns)
         t0 = time.perf_counter()
-        selection_s = self._select_and_copy(summary, returns)
-        copy_s = time.perf_counter() - t0 - selection_s
-        t0 = time.perf_counter()
-        self._record(summary, returns)
+        self._record(summary, returns, explored)
         rows_s = time.perf_counter() - t0
 
         # Checkpoint: the members that reported, after selection, then the coordinator (below).
@@ -249,7 +246,8 @@ class Coordinator:
                 compact_s = time.perf_counter() - t1
         # Where the generation's time went (bench population): training (the members' generation, or the
         # shared rounds), selection, weight copies, the selection rows, checkpoints, compaction.
-        summary.phases_s = {"train": train_s, "selection": selection_s, "copy": copy_s, "rows": rows_s,
+        summary.phases_s = {"train": train_s, "selection": summary.selection_s, "copy": summary.copy_s,
+                            "rows": rows_s,
                             "checkpoint": checkpoint_s, "compact": compact_s}
         summary.done, summary.done_reason = self.done, self.done_reason
         summary.next_stage_index, summary.elapsed_s = self.stage_index, self.elapsed_s
@@ -270,10 +268,11 @@ class Coordinator:
         self.history.append(summary)
         return summary
 
-    def _select_and_copy(self, summary: GenerationSummary, returns: Mapping[int, float]) -> float:
+    def _select_and_copy(self, summary: GenerationSummary,
+                         returns: Mapping[int, float]) -> dict[int, tuple[dict[str, float], tuple]]:
         """Selection, the pure rule on the returns of the members that reported; then one ``get_state`` of
-        the winner, its future handed to every replaced member (with its explored hyperparameters). Returns
-        the selection's seconds (the copy's are the rest)."""
+        the winner, its future handed to every replaced member (with its explored hyperparameters). Sets
+        the summary's selection, replacements and their seconds; returns the explore steps (member -> what)."""
         t0 = time.perf_counter()
         reports = summary.reports
         eta = self.config.evolution.eta if self.config.evolves else 0.0
@@ -299,10 +298,10 @@ class Coordinator:
         summary.selection, summary.replaced, summary.best_member_id = selection, replacements, selection.best_member_id
         summary.selection_s = selection_s
         summary.copy_s = time.perf_counter() - t0 - selection_s
-        self._explored = explored
-        return selection_s
+        return explored
 
-    def _record(self, summary: GenerationSummary, returns: Mapping[int, float]) -> None:
+    def _record(self, summary: GenerationSummary, returns: Mapping[int, float],
+                explored: Mapping[int, tuple[dict[str, float], tuple]]) -> None:
         """The reward-hacking alerts and the generation's ``selection`` rows (last: completed_generations
         relies on them), flushed."""
         generation, reports = summary.generation, summary.reports
@@ -319,8 +318,8 @@ class Coordinator:
                        stage=summary.stage, eta=eta)
             trained_with = reports[row["member_id"]].hyperparameters or {}
             row.update({f"hp_{name}": float(value) for name, value in trained_with.items()})
-            if row["member_id"] in self._explored:
-                row["explore"] = "; ".join(op.describe() for op in self._explored[row["member_id"]][1])
+            if row["member_id"] in explored:
+                row["explore"] = "; ".join(op.describe() for op in explored[row["member_id"]][1])
             rows.append(row)
         self.writer.append("selection", rows)
         self.writer.flush()
