@@ -243,8 +243,25 @@ def test_the_passage_table_has_each_runs_stages_and_its_summary_is_plain_means(t
     assert tight.agent_steps_end == frame.agent_steps[3]
     layouts = pd.read_parquet(tmp_path / "passages_layouts.parquet")  # written beside it, by layout
     assert layouts.groupby("generation").episodes.sum().tolist() == frame.episodes.tolist()
-    assert passages.layout("generate:rooms?height=20..40&door=1&seed=7") == "rooms"
+    assert passages.layout("generate:rooms?height=20..40&door=1&seed=7") == "rooms door=1"
+    assert passages.layout("generate:maze?height=21..41&corridor=2&loops=0.3&seed=7") == "maze corridor=2"
     assert passages.layout("32_32") == "32_32"
+
+
+def test_the_second_curriculums_runs_are_compacted_beside_the_first(tmp_path):
+    """passages-doors-s<seed> (jobs/code_doors.yaml through passages.sh with NAME=passages-doors) land in the same
+    compact rows as passages-s<seed>, told apart by run, and their stages sort after the first curriculum's."""
+    passages = _passages()
+    runs = tmp_path / "runs"
+    synthetic_run(runs / "passages-s0", "passages-s0", "jobs/code_passages.yaml", generations=2)
+    synthetic_run(runs / "passages-doors-s1", "passages-doors-s1", "jobs/code_doors.yaml", generations=3)
+    frame = passages.compact(runs, tmp_path / "passages.parquet")
+    assert frame.groupby("run").generation.count().to_dict() == {"passages-doors-s1": 3, "passages-s0": 2}
+    assert frame.set_index("run").seed.groupby("run").first().to_dict() == {"passages-doors-s1": 1, "passages-s0": 0}
+    frame["stage"] = ["open", "doors", "wide-doors", "wide-doors", "one-cell-doors"]
+    frame["own_success"] = 0.5
+    table = passages.summary(frame)
+    assert table[table.run == "passages-doors-s1"].stage.tolist() == ["wide-doors", "one-cell-doors"]
 
 
 def test_the_layout_summary_is_the_plain_mean_of_each_stages_last_generations():

@@ -30,7 +30,8 @@ OUT = Path(__file__).resolve().parent  # this experiment's folder: its compact r
 COMPACT = OUT / "passages.parquet"
 VALIDATION = OUT / "passages_validation.parquet"
 LAYOUTS = OUT / "passages_layouts.parquet"
-STAGES = ("open", "doors", "tight")  # jobs/code_passages.yaml, open to tight
+STAGES = ("open", "doors", "tight",  # jobs/code_passages.yaml, open to tight
+          "wide-doors", "one-cell-doors")  # jobs/code_doors.yaml (runs passages-doors-s<seed>)
 EDGE = 3  # generations averaged at a stage's start and end
 
 
@@ -44,9 +45,17 @@ def run_rows(run_dir: Path) -> pd.DataFrame:
     return rows
 
 
+WIDTHS = ("door", "aisle", "corridor")  # a generator's parameters that set how wide its passages are
+
+
 def layout(map_identity: str) -> str:
-    """The kind of layout an episode's map is: a generator's kind, or the bundled map's name."""
-    return map_identity.split("?", 1)[0].removeprefix("generate:")
+    """The kind of layout an episode's map is: a generator's kind and the width of its passages (``rooms door=1``;
+    a pool may hold one kind at two widths), or the bundled map's name. The first curriculum's committed rows were
+    compacted before the width was part of the label: there each stage's pool held one width of each kind."""
+    kind, _, query = map_identity.partition("?")
+    kind = kind.removeprefix("generate:")
+    widths = [part for part in query.split("&") if part.split("=", 1)[0] in WIDTHS]
+    return " ".join([kind, *widths])
 
 
 def layout_rows(run_dir: Path) -> pd.DataFrame:
@@ -171,37 +180,40 @@ def redraw(frame: pd.DataFrame) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    layouts = pd.read_parquet(LAYOUTS) if LAYOUTS.exists() else pd.DataFrame(columns=["run", "seed"])
+    curricula = sorted({RUN_NAME.fullmatch(run)["variant"] for run in frame.run})  # passages, passages-doors
+    fig, axes = plt.subplots(1, 1 + len(curricula), figsize=(6 * (1 + len(curricula)), 4.2), squeeze=False)
+    axes = axes[0]
     colours = {}
     ax = axes[0]
-    for seed, g in frame.groupby("seed"):
+    for run, g in frame.groupby("run"):
         g = g.sort_values("generation")
-        (line,) = ax.plot(g.generation, g.own_success, marker=".", lw=1, label=f"seed {seed}")
-        colours[seed] = line.get_color()
-        for stage, s in g.groupby("stage", sort=False):  # where this seed's run moved on to the next stage
+        (line,) = ax.plot(g.generation, g.own_success, marker=".", lw=1, label=run)
+        colours[run] = line.get_color()
+        for stage, s in g.groupby("stage", sort=False):  # where this run moved on to the next stage
             if s.generation.min() > g.generation.min():
                 ax.axvline(s.generation.min() - 0.5, color=line.get_color(), ls="--", lw=0.8)
                 ax.text(s.generation.min() - 0.4, ax.get_ylim()[0], stage, color=line.get_color(), fontsize=7,
                         va="bottom")
     ax.set_ylabel("training success (own agents), every episode")
-    ax.set_title("by generation; dashed: the run moves on to the next stage", fontsize=9)
-    ax = axes[1]
-    if LAYOUTS.exists():
-        layouts = pd.read_parquet(LAYOUTS)
-        names = sorted(layouts.layout.unique())
+    ax.set_title("every run by generation; dashed: the run moves on to the next stage", fontsize=9)
+    for ax, curriculum in zip(axes[1:], curricula, strict=True):
+        mine = layouts[layouts.run.map(lambda r: RUN_NAME.fullmatch(r)["variant"]) == curriculum]
+        names = sorted(mine.layout.unique())
         styles = dict(zip(names, itertools.cycle(("-", "--", ":", "-.")), strict=False))
-        for (seed, name), g in layouts.groupby(["seed", "layout"]):
+        for (run, name), g in mine.groupby(["run", "layout"]):
             g = g.sort_values("generation")
-            ax.plot(g.generation, g.own_success, ls=styles[name], marker=".", lw=1,
-                    color=colours.get(seed), label=f"seed {seed}: {name}")
-        ax.legend(fontsize=7, ncol=2)
-    ax.set_ylabel("training success by layout")
-    ax.set_title("the same episodes by layout (rooms: one-cell doors in the doors stage)", fontsize=9)
+            ax.plot(g.generation, g.own_success, ls=styles[name], marker=".", lw=1, color=colours.get(run),
+                    label=f"{run}: {name}")
+        ax.legend(fontsize=6, ncol=2)
+        ax.set_ylabel("training success by layout")
+        ax.set_title(f"{curriculum}: the same episodes by layout", fontsize=9)
     for ax in axes:
         ax.set_xlabel("generation (K = 100 episodes per member)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle("passage curriculum (jobs/code_passages.yaml) from mapper-code: every seed")
+    fig.suptitle("passage curricula from mapper-code, every seed\n(passages: jobs/code_passages.yaml; "
+                 "passages-doors: jobs/code_doors.yaml)", fontsize=10)
     fig.tight_layout()
     fig.savefig(OUT / "passages.png", dpi=110)
     text = "# Passage curriculum: every run, by stage\n\n" + markdown(summary(frame))

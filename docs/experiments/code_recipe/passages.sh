@@ -5,12 +5,18 @@
 # and the generated suite's) for every seed's run beside mapper-code and LRA*, which chooses the policy shipped.
 #   bash docs/experiments/code_recipe/passages.sh [RUNS_DIR] [STEP ...]      steps: train validate compact (default: all)
 #   python docs/experiments/code_recipe/passages.py --redraw                 the figure and summary from the compact rows
+#   PRESET=jobs/code_doors.yaml NAME=passages-doors bash docs/experiments/code_recipe/passages.sh ...
+#                                      the second curriculum (runs passages-doors-s<seed>), the same steps
 # An interrupted run resumes (--resume) when started again; a completed one is skipped.
 set -uo pipefail
 cd "$(dirname "$0")/../../.." || exit 2
 OUT=${1:-/work/runs/passages}; shift || true
 STEPS=${*:-"train validate compact"}
 SEEDS=${SEEDS:-"0 1"}
+PRESET=${PRESET:-jobs/code_passages.yaml}
+NAME=${NAME:-passages}  # runs NAME-s<seed>; the validate step evaluates every NAMES run beside mapper-code
+NAMES=${NAMES:-$NAME}
+BESIDE=${BESIDE-"mapper-code lra_star"}  # the methods validated beside the runs (BESIDE= when their rows are packed)
 PASSAGES_S=${PASSAGES_S:-3900}
 EPISODES=${EPISODES:-}  # empty: the validation suite's 20 episodes per setting
 source docs/experiments/common.sh
@@ -20,18 +26,21 @@ for step in $STEPS; do
   case $step in
     train)
       for seed in $SEEDS; do
-        run=passages-s$seed
+        run=$NAME-s$seed
         state=$(run_status "$OUT/$run")
         if [[ $state == completed ]]; then echo "skip $run (completed)"; continue; fi
         mode=(--run-id "$run" --init-from mapper-code); [[ -d $OUT/$run ]] && mode=(--resume "$run")
         echo "$(date -u +%FT%TZ) train $run ($state)"
-        $BIN train jobs/code_passages.yaml --output "$OUT" "${mode[@]}" --quiet --set run.seed="$seed" \
+        $BIN train "$PRESET" --output "$OUT" "${mode[@]}" --quiet --set run.seed="$seed" \
           --set run.max_wall_time_s="$PASSAGES_S" >> "$OUT/$run.log" 2>&1 &
       done
       wait ;;
     validate)
-      methods=(--method mapper-code --method lra_star)
-      for seed in $SEEDS; do methods+=(--method "passages-s$seed=$OUT/passages-s$seed"); done
+      methods=()
+      for method in $BESIDE; do methods+=(--method "$method"); done
+      for name in $NAMES; do
+        for seed in $SEEDS; do methods+=(--method "$name-s$seed=$OUT/$name-s$seed"); done
+      done
       resume=(); [[ -d $OUT/validation ]] && resume=(--resume)
       episodes=(); [[ -n $EPISODES ]] && episodes=(--episodes "$EPISODES")
       $BIN eval --suite jobs/eval/validation.yaml "${methods[@]}" "${episodes[@]}" --workers 2 --output "$OUT" \
