@@ -81,6 +81,22 @@ def test_shared_rows_with_at_most_one_member_per_slot_are_the_pinned_rows(tmp_pa
         assert report.rows == len(pinned) > 0
 
 
+def test_success_fitness_under_shared_ranks_each_member_by_its_own_agents(tmp_path):
+    """Under ``shared`` every member plays in every world, so the world's success is the same for all of them;
+    ``evolution.fitness: success`` must rank them by their own agents' success (the mean ``own_success_rate``
+    of the K episodes counted), or it ties every member and selection falls back to the return (as it once
+    did: a success-fitness run then equalled the return-fitness run of its seed, row for row)."""
+    rows = run_case(tmp_path, ["population.size=4", "evolution.fitness=success", "run.max_generations=2",
+                               "env.world.time_limit=24"])
+    episodes, selection = rows["episodes"], rows["selection"]
+    k = 3  # BASE's evolution.interval_episodes
+    for (generation, member), g in episodes.sort_values("episode").groupby(["generation", "member_id"]):
+        chosen = selection[(selection.generation == generation) & (selection.member_id == member)]
+        assert chosen.fitness.iloc[0] == pytest.approx(g.own_success_rate.head(k).mean()), (generation, member)
+    by_generation = selection.groupby("generation").fitness.nunique()
+    assert (by_generation > 1).any(), selection[["generation", "member_id", "fitness"]]
+
+
 if __name__ == "__main__":
     import sys
     import tempfile

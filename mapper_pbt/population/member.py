@@ -400,7 +400,7 @@ class Member:
                 for row in episodes:
                     rows.append(self._episode_row(row, generation, stage, now()))
                     if len(counted) < interval:
-                        counted.append((row["return"], row["success_rate"]))
+                        counted.append((row["return"], row["own_success_rate"]))
             if rows:
                 self.writer.append("episodes", rows)
             self.writer.append("updates", [self._update_row(stats, generation, stage, now())])
@@ -532,7 +532,7 @@ class Member:
             for row in piece[1]:
                 rows.append(self._episode_row(row, generation, state["stage"], wall))
                 if len(state["counted"]) < interval:
-                    state["counted"].append((row["return"], row["success_rate"]))
+                    state["counted"].append((row["return"], row["own_success_rate"]))
         if rows:
             self.writer.append("episodes", rows)
         update_row = self._update_row(stats, generation, state["stage"], wall)

@@ -24,7 +24,9 @@ from typing import Any
 @dataclass(frozen=True)
 class MemberReport:
     """One member's generation. ``accumulated_return`` is R_i (the sum of the returns of the first K episodes
-    it completed), ``mean_return`` and ``mean_success`` are over those K; ``episodes`` counts every episode it
+    it completed), ``mean_return`` and ``mean_success`` are over those K, both of the member's own agents (under
+    ``shared`` every member plays in every world, so the world's success would be the same for all of them and
+    could not rank them: ``evolution.fitness: success`` once did that); ``episodes`` counts every episode it
     completed (it may exceed K), ``env_steps`` its agent-steps, ``stopped`` a generation cut short by a stop
     request, ``restored_generation`` the checkpoint its process loaded when it started (None: a fresh one)."""
 
