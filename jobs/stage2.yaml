@@ -14,5 +14,5 @@ population:
 
 a2c:
   value_coef: 0.001       # the authors' code's value-loss weight. From a stage-1 policy, the default 0.5 let the
-                          # value head's new stage-2 errors reshape the shared layers: entropy fell from 0.93 to
+                          # value head's new stage-2 errors reshape the shared layers: entropy fell from 0.94 to
                           # 0.04 in 27 updates and success from 0.47 to 0.01 (docs/experiments/stage2/README.md)
