@@ -165,6 +165,7 @@ def test_the_world_and_acting_figures_of_the_deviations_are_their_rows():
                 in prose)
     warehouse = gen.loc["warehouse41x57_a30_d20"]
     assert f"41x57 {warehouse['mapper-general']:.3f} against {warehouse['mapper']:.3f}" in prose
-    probe = pd.read_parquet(EXPERIMENTS / "general" / "acting_probe.parquet").query("kind == 'warehouse' and not masked")
+    probe = pd.read_parquet(EXPERIMENTS / "general" / "acting_probe.parquet")
+    probe = probe.query("kind == 'warehouse' and not masked")
     probe = probe.groupby("guidance").success.mean()
     assert f"{probe['waypoints5']:.3f} -> {probe['carrot3']:.3f} (warehouse, carrot 3 cells ahead, no mask" in prose
