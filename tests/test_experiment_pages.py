@@ -303,3 +303,41 @@ def test_the_fig3_claims_are_the_recipe_rows():
     assert (f"At the end MAPPER fp32's mean ({means['MAPPER (fp32, Skylake)']:.3f}) is below every ablation seed "
             f"(w/o traj {traj.final_success.min():.3f}-{traj.final_success.max():.3f}, w/o guid "
             f"{guid.final_success.min():.3f}-{guid.final_success.max():.3f})") in page
+
+
+# --- the README's figures of the shipped mapper and mapper-general ----------------------------------------------
+
+def test_the_readme_figures_of_mapper_are_the_packed_rows():
+    from test_deviations import packed_success
+
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    t1, gen, fig4 = packed_success("table1"), packed_success("generated"), packed_success("goal_range")
+    rows = pd.read_parquet(ROOT / "docs" / "results" / "table1" / "eval")
+    greedy = rows[rows.acting == "greedy"].pivot_table(index="setting", columns="method", values="success_rate")
+    hard = ["60x65hard_a70_d100", "60x65hard_a130_d140"]
+    easy = [s for s in t1.index if s not in hard]
+    mapper = t1["mapper"] + 1e-9
+    assert (f"sampled: {mapper[easy].min():.2f}-{mapper[easy].max():.2f} on six of the eight settings, "
+            f"{mapper[hard[0]]:.2f} and {mapper[hard[1]]:.2f} on the hard 60x65 map, where LRA* reaches "
+            f"{t1.loc[hard[0], 'lra_star']:.2f} and {t1.loc[hard[1], 'lra_star']:.2f}") in readme
+    g = greedy["mapper"] + 1e-9
+    assert f"greedy, {g[easy].min():.2f}-{g[easy].max():.2f} and {g[hard[0]]:.2f} / {g[hard[1]]:.2f}" in readme
+    others = greedy[["mapper-no-traj", "mapper-no-guid", "primal-star"]].max(axis=1)
+    assert (greedy["mapper"] > others).all()  # "still above both ablations and PRIMAL* greedy on every row"
+    sweep = fig4["mapper"].sort_index() + 1e-9
+    assert (f"goal-range sweep {sweep.iloc[0]:.2f} at range 5 -> {sweep.iloc[1:].min():.2f}-"
+            f"{sweep.iloc[1:].max():.2f} [pick]") in readme
+
+    warehouse = gen.loc["warehouse41x57_a30_d20"] + 1e-9
+    assert (f"obstacles {warehouse['mapper-general']:.3f} [pick] against LRA*'s {warehouse['lra_star']:.3f} and "
+            f"`mapper`'s {warehouse['mapper']:.3f} [pick]") in readme
+    eval_rows = pd.read_parquet(ROOT / "docs" / "results" / "generated" / "eval")
+    eval_rows = eval_rows[eval_rows.setting == "warehouse41x57_a30_d20"]
+    static = (eval_rows.collisions_static / eval_rows.num_agents).groupby(eval_rows.method).mean()
+    assert static["mapper-general"] == 0 and f"(`mapper`: {static['mapper']:.1f} per agent per episode)" in readme
+    general = t1["mapper-general"] + 1e-9
+    assert (general >= t1["mapper"] - 1e-9).all()
+    assert (f"0.73-1.00 against {mapper.min():.2f}-{mapper.max():.2f}; {general[hard[0]]:.2f} / "
+            f"{general[hard[1]]:.2f} against {mapper[hard[0]]:.2f} / {mapper[hard[1]]:.2f} on the hard 60x65 map"
+            ) in readme
+    assert f"{general.min():.2f}-{general.max():.2f}" == "0.73-1.00"
