@@ -341,3 +341,39 @@ def test_the_readme_figures_of_mapper_are_the_packed_rows():
             f"{general[hard[1]]:.2f} against {mapper[hard[0]]:.2f} / {mapper[hard[1]]:.2f} on the hard 60x65 map"
             ) in readme
     assert f"{general.min():.2f}-{general.max():.2f}" == "0.73-1.00"
+
+
+def test_every_packed_learned_row_is_of_the_shipped_weights():
+    """The packed rows of a learned method carry the digest of the weights shipped under its name today (issue 25:
+    the `generated` rows of `mapper` were once of older weights, with no digest)."""
+    import torch
+
+    from mapper_pbt.learning.policy_io import weights_digest
+
+    shipped = {}
+    for suite in ("table1", "generated", "goal_range"):
+        rows = pd.read_parquet(ROOT / "docs" / "results" / suite / "eval")
+        for method, digests in rows[rows.method != "lra_star"].groupby("method").weights_digest:
+            if method not in shipped:
+                weights = torch.load(ROOT / "policies" / method / "weights.pt", weights_only=True)
+                shipped[method] = weights_digest(weights)
+            assert set(digests) == {shipped[method]}, (suite, method)
+
+
+PICKED = re.compile(r"^(MAPPER|mapper)(-general)?( |$)")
+
+
+def test_every_results_table_column_of_mapper_is_marked_as_resting_on_the_seed_pick():
+    """docs/results/README.md: a table's column or row of `mapper` or `mapper-general` (whose weights are `mapper`'s
+    first sitting) says [pick] (docs/deviations.md, Procedure); the paper's own MAPPER column does not."""
+    text = (ROOT / "docs" / "results" / "README.md").read_text()
+    unmarked = []
+    for line in text.splitlines():
+        if not line.startswith("|"):
+            continue
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        header = cells[0] in ("setting", "goal range")
+        for cell in (cells[1:] if header else cells[:1]):
+            if PICKED.match(cell) and "w/o" not in cell and "[pick]" not in cell:
+                unmarked.append(cell)
+    assert unmarked == []

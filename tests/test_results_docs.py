@@ -68,6 +68,7 @@ def test_the_mapper_code_section_says_what_the_packed_rows_say():
         assert sorted(settings) == sorted(set(rows.setting)), suite  # every setting of the suite, once
         for cells in table[1:]:
             for name, text in zip(table[0][1:], cells[1:], strict=False):
+                name = name.replace(" [pick]", "")  # the mark of a number resting on mapper's stage-1 seed pick
                 if name == "mapper-code - LRA*":
                     expected = means[suite, cells[0], "mapper-code"] - means[suite, cells[0], "LRA*"]
                     assert abs(float(text) - expected) <= 0.001 + 1e-9, (suite, cells[0], name)
