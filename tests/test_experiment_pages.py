@@ -377,3 +377,24 @@ def test_every_results_table_column_of_mapper_is_marked_as_resting_on_the_seed_p
             if PICKED.match(cell) and "w/o" not in cell and "[pick]" not in cell:
                 unmarked.append(cell)
     assert unmarked == []
+
+
+def test_the_policies_page_stage2_figures_are_the_rows():
+    """policies/README.md, the ablations' and PRIMAL*'s table: generations, agent-steps, minutes and the training
+    success of the first and last 10 generations of each stage 2, from stage2_runs.parquet."""
+    frame = pd.read_parquet(EXPERIMENTS / "stage2" / "stage2_runs.parquet")
+    text = (ROOT / "policies" / "README.md").read_text()
+    cells = {}
+    for line in text.splitlines():
+        parts = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("| `") and len(parts) == 4:
+            cells[parts[0].strip("`")] = parts[2]
+    for policy, run, steps in (("mapper-no-traj", "mapper-no-traj-s2", "3.48 M agent-steps"),
+                               ("mapper-no-guid", "mapper-no-guid-s2", "3.40 M"),
+                               ("primal-star", "primal-star-s2", "1.53 M")):
+        rows = frame[frame.run == run].sort_values("generation")
+        assert f"{len(rows)} generations, {rows.agent_steps.max() / 1e6:.2f} M" in cells[policy] or \
+            f"{len(rows)} generations, {steps}" in cells[policy]
+        assert steps.startswith(f"{rows.agent_steps.max() / 1e6:.2f} M")
+        assert f"{rows.wall_time_s.max() / 60:.0f} min" in cells[policy]
+        assert f"{rows.success.head(10).mean():.2f} -> {rows.success.tail(10).mean():.2f}" in cells[policy], policy
