@@ -398,3 +398,27 @@ def test_the_policies_page_stage2_figures_are_the_rows():
         assert steps.startswith(f"{rows.agent_steps.max() / 1e6:.2f} M")
         assert f"{rows.wall_time_s.max() / 60:.0f} min" in cells[policy]
         assert f"{rows.success.head(10).mean():.2f} -> {rows.success.tail(10).mean():.2f}" in cells[policy], policy
+
+
+def test_the_first_fine_tunes_per_generation_table_is_its_rows():
+    """docs/experiments/general/README.md, 2026-12-15: success per complete generation and map family, and entropy,
+    of general-s0 (lr 3e-4) and general-lr1e-4-s0, as general.parquet has them."""
+    _, table = _general()
+    text = (EXPERIMENTS / "general" / "README.md").read_text()
+    start = text.index("| run | gen | all | 32_32 | warehouse | random | rooms | entropy |")
+    lines = text[start:].split("\n\n", 1)[0].splitlines()[2:]
+    quoted, run = [], None
+    for line in lines:
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        run = {"lr 3e-4": "general-s0", "lr 1e-4": "general-lr1e-4-s0"}.get(cells[0], run)
+        quoted.append((run, int(cells[1]), cells[2:]))
+    expected = []
+    for run in ("general-s0", "general-lr1e-4-s0"):
+        own = table[table.run == run]
+        success = own.pivot_table(index="generation", columns="family", values="success")
+        overall = own.drop_duplicates("generation").set_index("generation")
+        for g in sorted(overall.index):
+            values = [overall.success_all[g], success.loc[g, "32_32"], success.loc[g, "generate:warehouse"],
+                      success.loc[g, "generate:random"], success.loc[g, "generate:rooms"]]
+            expected.append((run, g, [f"{v + 1e-9:.3f}" for v in values] + [f"{overall.entropy[g]:.2f}"]))
+    assert quoted == expected
