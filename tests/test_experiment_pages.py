@@ -420,5 +420,10 @@ def test_the_first_fine_tunes_per_generation_table_is_its_rows():
         for g in sorted(overall.index):
             values = [overall.success_all[g], success.loc[g, "32_32"], success.loc[g, "generate:warehouse"],
                       success.loc[g, "generate:random"], success.loc[g, "generate:rooms"]]
-            expected.append((run, g, [f"{v + 1e-9:.3f}" for v in values] + [f"{overall.entropy[g]:.2f}"]))
-    assert quoted == expected
+            expected.append((run, g, values + [overall.entropy[g]]))
+    assert [(r, g) for r, g, _ in quoted] == [(r, g) for r, g, _ in expected]
+    for (run, g, cells), (_, _, values) in zip(quoted, expected, strict=True):
+        # to the quoted decimals (a mean on the half, 0.7125, reads either way)
+        for cell, value in zip(cells, values, strict=True):
+            digits = len(cell.split(".")[1])
+            assert abs(float(cell) - value) <= 0.5 * 10 ** -digits + 1e-9, (run, g, cell, value)
