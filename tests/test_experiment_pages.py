@@ -155,6 +155,8 @@ def test_the_ablations_stage2_table_is_its_rows():
 
 
 def test_the_equal_budget_commands_close_the_gap_in_agent_steps():
+    """The MORE_STEPS of each more-<policy> sitting is mapper's stage-2 agent-steps less the policy's, and the
+    rates the page gives for them are the rows' (agent-steps per minute of the 15-minute sittings)."""
     from mapper_pbt.learning import policies
 
     frame = pd.read_parquet(EXPERIMENTS / "stage2" / "stage2_runs.parquet")
@@ -166,9 +168,18 @@ def test_the_equal_budget_commands_close_the_gap_in_agent_steps():
     assert f"`mapper`'s stage 2 is now {total:,} agent-steps over its two sittings" in page
     assert (f"against {steps['mapper-no-traj-s2']:,} for w/o traj and {steps['mapper-no-guid-s2']:,} for "
             "w/o guid") in page
-    for run, more in (("mapper-no-traj-s2", "more-no-traj"), ("mapper-no-guid-s2", "more-no-guid")):
+    for run, more in (("mapper-no-traj-s2", "more-no-traj"), ("mapper-no-guid-s2", "more-no-guid"),
+                      ("primal-star-s2", "more-primal-star")):
         assert f"MORE_STEPS={total - steps[run]} bash docs/experiments/paper_policies/run.sh /work/runs/paper {more}" \
             in page
+    minutes = frame.groupby("run").wall_time_s.max() / 60
+    rate = {run: steps[run] / minutes[run] for run in ("mapper-no-traj-s2", "mapper-no-guid-s2")}
+    assert (f"(about {(total - steps['mapper-no-traj-s2']) / rate['mapper-no-traj-s2']:.0f} and "
+            f"{(total - steps['mapper-no-guid-s2']) / rate['mapper-no-guid-s2']:.0f} minutes at the ablations' "
+            f"{rate['mapper-no-traj-s2'] / 1e3:.0f} k and {rate['mapper-no-guid-s2'] / 1e3:.0f} k agent-steps") in page
+    primal = steps["primal-star-s2"] / minutes["primal-star-s2"]
+    assert f"at its {primal / 1e3:.0f} k agent-steps per minute" in page
+    assert f"(about {(total - steps['primal-star-s2']) / primal / 60:.1f} hours" in page
 
 
 # --- drawn layouts -----------------------------------------------------------------------------------------------
