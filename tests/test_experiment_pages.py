@@ -438,3 +438,19 @@ def test_the_first_fine_tunes_per_generation_table_is_its_rows():
         for cell, value in zip(cells, values, strict=True):
             digits = len(cell.split(".")[1])
             assert abs(float(cell) - value) <= 0.5 * 10 ** -digits + 1e-9, (run, g, cell, value)
+
+
+def test_the_stage2_figures_k_is_the_rows_episodes_per_generation():
+    """stage2_runs.png's axis names K (episodes per member per generation; issue 25 found a K = 10 there once): each
+    run's rows hold K episodes per member per generation, plus those finishing in the same rollout as the K-th."""
+    source = (EXPERIMENTS / "stage2" / "analysis.py").read_text()
+    label = re.search(r'set_xlabel\("stage-2 generation \(K = (\d+) episodes per member; mapper-code, the code\'s '
+                      r'recipe: K = (\d+)\)"\)', source)
+    assert label, "the axis label names K for the paper's presets and for mapper-code"
+    paper_k, code_k = int(label[1]), int(label[2])
+    frame = pd.read_parquet(EXPERIMENTS / "stage2" / "stage2_runs.parquet")
+    members = {"primal-star": 1}  # A3C: one network; every other stage 2 ran 4 members
+    for (policy, run), rows in frame.groupby(["policy", "run"]):
+        k = code_k if policy == "mapper-code" else paper_k
+        per_member = rows.episodes / members.get(policy.split(" ")[0], 4)
+        assert (per_member >= k).all() and (per_member < 1.25 * k).all(), (run, per_member.min(), per_member.max())
