@@ -454,3 +454,24 @@ def test_the_stage2_figures_k_is_the_rows_episodes_per_generation():
         k = code_k if policy == "mapper-code" else paper_k
         per_member = rows.episodes / members.get(policy.split(" ")[0], 4)
         assert (per_member >= k).all() and (per_member < 1.25 * k).all(), (run, per_member.min(), per_member.max())
+
+
+def test_the_drawn_layout_answer_is_its_rows():
+    """docs/experiments/general/README.md, 'The answer so far': each figure, from general.parquet and the recipe
+    experiment's stage-1 rows."""
+    general, table = _general()
+    page = _page("general")
+    by25 = general.blocks(table, "g1-cm-s0", size=25)
+    cm, cmc = general.blocks(table, "general-cm-s0"), general.blocks(table, "general-cmc-s0")
+    recipe = _script("recipe")
+    stage1 = recipe.summary_table(pd.read_parquet(recipe.COMPACT).query("status == 'completed'"))
+    paper = stage1[stage1.variant.isin(["shared-evo", "shared-evo-bf16"])].final_success
+    assert len(paper) == 6
+    cm_steps = table[table.run == "general-cm-s0"].agent_steps.max()
+    cmc_steps = table[table.run == "general-cmc-s0"].agent_steps.max()
+    assert (f"drawn layouts from scratch collapsed ({by25['all'].iloc[0]:.2f} -> {by25['all'].iloc[-1]:.2f}), while "
+            f"the paper's 20_20 ended at {paper.min():.2f}-{paper.max():.2f} in all six seeds") in page
+    assert (f"it got worse ({cm['all'].iloc[0]:.2f} -> {cm['all'].iloc[-1]:.2f} in {cm_steps / 1e6:.1f} M "
+            f"agent-steps)") in page
+    assert (f"it held ({cmc['all'].iloc[0]:.2f} -> {cmc['all'].iloc[1:].min():.2f}-{cmc['all'].max():.2f} in "
+            f"{cmc_steps / 1e6:.2f} M)") in page
