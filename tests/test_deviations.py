@@ -143,6 +143,7 @@ def test_the_stage2_figures_of_the_deviations_are_the_stage2_rows():
     assert (f"`mapper` {first + second:,} agent-steps over two sittings ({first:,} + {second:,})") in prose
     assert (f"w/o traj {steps['mapper-no-traj-s2']:,}, w/o guid {steps['mapper-no-guid-s2']:,}, PRIMAL* "
             f"{steps['primal-star-s2']:,}") in prose
+    assert set(runs.precision) == {"fp32"}  # "Every stage 2 in stage2_runs.parquet trained in fp32"
     primal = runs[runs.run == "primal-star-s2"].sort_values("generation")
     assert (f"training success {primal.success.iloc[0]:.3f} -> {primal.success.iloc[-1]:.3f} over {len(primal)} "
             "generations") in prose
