@@ -55,14 +55,22 @@ def test_the_rule_on_this_projects_own_curves_catches_every_collapse_and_no_run_
     table = analysis.replay(analysis.curves())
     fired = table["fast alert"].notna() | table["slow alert"].notna()
     collapsed = table["success last 20"] < table["success first 20"] - 0.05
-    assert collapsed.sum() >= 4 and table.learnt.sum() >= 15  # the compact curves are there
-    assert fired[collapsed].all(), table[collapsed & ~fired].run.tolist()
+    # One collapse is a crash, not reward hacking, and not this rule's to see: the explore arm's seed 1 (a
+    # learning rate explored to 3.6 times the preset's and copied to every member), whose success and return
+    # fell together in one generation (0.42 -> 0.02, +4.7 -> -8.1), so the rule, which wants the return rising
+    # while success falls, stays quiet on the population's curve.
+    crashed = table.run == "code-mask-explore-s1"
+    curve = analysis.curves().query("run == 'code-mask-explore-s1'").set_index("generation")
+    assert curve.ret[66] < curve.ret[65] - 10 and curve.success[66] < curve.success[65] - 0.3
+    assert collapsed[crashed].all() and not fired[crashed].any()
+    assert collapsed.sum() >= 5 and table.learnt.sum() >= 15  # the compact curves are there
+    assert fired[collapsed & ~crashed].all(), table[collapsed & ~crashed & ~fired].run.tolist()
     # Every run that learnt with one reward is quiet. The explore arm (docs/experiments/code_recipe) perturbs the
-    # collision penalties, so its return is not one reward's: the slow rule fires on it although it learnt (a
-    # false alarm the alerts page states).
+    # collision penalties, so its return is not one reward's: the slow rule fires on its seed 0 although it
+    # learnt (a false alarm the alerts page states).
     explored = table.run.str.startswith("code-mask-explore")
     assert not fired[table.learnt & ~explored].any(), table[table.learnt & ~explored & fired].run.tolist()
-    assert explored.sum() >= 1 and fired[explored].all() and table[explored].learnt.all()
+    assert fired[explored & table.learnt].tolist() == [True]
     # The paper's plain A2C (shared-paper) collapses slowly: only the slow rule sees it.
     paper = table[table.run.str.startswith("shared-paper")]
     assert len(paper) == 2 and paper["fast alert"].isna().all() and paper["slow alert"].notna().all()

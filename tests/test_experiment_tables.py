@@ -169,19 +169,47 @@ def test_the_code_recipe_page_says_what_its_rows_say():
     assert len(never) == 1
     assert f"seed {int(never.seed.iloc[0])} never did, ending at {never.final_success.iloc[0]:.3f}" in prose
     assert (code.alerts == 0).all() and (mask.alerts == 0).all()  # "no reward-hacking alert fired"
-    success, explored = arms["code-mask-success"].iloc[0], arms["code-mask-explore"].iloc[0]
-    assert (f"0.9 at {success['agent_steps_to_0.9'] / 1e6:.2f} M agent-steps, final success "
-            f"{success.final_success:.3f}, no alert") in prose and success.alerts == 0
-    assert mask.final_success.min() <= success.final_success <= mask.final_success.max()
-    assert (f"0.9 at {explored['agent_steps_to_0.9'] / 1e6:.2f} M agent-steps, final success "
-            f"{explored.final_success:.3f}, and the slow reward-hacking rule fired {int(explored.alerts)} "
-            "times") in prose
+    success, explored = arms["code-mask-success"].set_index("seed"), arms["code-mask-explore"].set_index("seed")
+    assert sorted(success.index) == sorted(explored.index) == [0, 1]  # "seeds 0 and 1"
+    s0, mask1 = success.loc[0], mask.set_index("seed").loc[1]
+    assert (f"0.9 at {s0['agent_steps_to_0.9'] / 1e6:.2f} M agent-steps, final success "
+            f"{s0.final_success:.3f}, no alert") in prose and s0.alerts == 0
+    # "Its seed 1 equals the masked recipe's seed 1 row for row" (success fitness tied under shared)
+    rows = pd.read_parquet(experiments.COMPACT)
+    tied, plain = (rows[rows.run == run].drop(columns=["run", "variant", "wall_time_s"]).reset_index(drop=True)
+                   for run in ("code-mask-success-s1", "code-mask-s1"))
+    pd.testing.assert_frame_equal(tied, plain)
+    assert (f"(0.9 at {mask1['agent_steps_to_0.9'] / 1e6:.2f} M agent-steps, final success "
+            f"{mask1.final_success:.3f}, both on this machine)") in prose
+    e0, e1 = explored.loc[0], explored.loc[1]
+    assert (f"seed 0 reached 0.9 at {e0['agent_steps_to_0.9'] / 1e6:.2f} M agent-steps, final success "
+            f"{e0.final_success:.3f}, and the slow reward-hacking rule fired {int(e0.alerts)} times") in prose
+    curve = rows[rows.run == "code-mask-explore-s1"].set_index("generation")
+    peak = curve.loc[60:65]
+    assert (f"rose to {peak.own_success.min():.2f}-{peak.own_success.max():.2f} over generations 60-65 "
+            f"({peak.agent_steps.min() / 1e6:.2f}-{peak.agent_steps.max() / 1e6:.2f} M agent-steps), then fell to "
+            f"{curve.own_success[66]:.3f} at generation 66 and 0.000 from 67 to the end, final success "
+            f"{e1.final_success:.3f}") in prose
+    assert curve.loc[:65].own_success.max() == peak.own_success.max() and (curve.loc[67:].own_success == 0).all()
+    explored = e0  # the hyperparameter claims below are seed 0's
     # The explore arm's alerts and last generation's hyperparameters (explore.py's compact rows).
     alerts = pd.read_parquet(EXPERIMENTS / "code_recipe" / "explore_alerts.parquet").query(
         "run == 'code-mask-explore-s0'")
     assert len(alerts) == explored.alerts
     assert (f"(generations {alerts.generation.min()}-{alerts.generation.max()}, success down "
             f"{-alerts.success_change.max():.3f}-{-alerts.success_change.min():.3f} over the window)") in prose
+    collapse = pd.read_parquet(EXPERIMENTS / "code_recipe" / "explore_alerts.parquet").query(
+        "run == 'code-mask-explore-s1'")
+    assert len(collapse) == e1.alerts == 1
+    one = collapse.iloc[0]
+    assert (f"fired once, at generation {one.generation} (success down {-one.success_change:.3f} over "
+            f"{one.window} generations while the return rose {one.return_change:.3f})") in prose
+    every = pd.read_parquet(EXPERIMENTS / "code_recipe" / "explore_hyperparameters.parquet")
+    s1 = every[every.run == "code-mask-explore-s1"].set_index(["generation", "member_id"])
+    assert f"learning rate to {s1.loc[(63, 1), 'hp_lr']:.1e} (3.6 times" in prose
+    assert round(s1.loc[(63, 1), "hp_lr"] / 3e-4, 1) == 3.6
+    assert (s1.xs(65, level="generation").source_member_id == 1).all()  # "the other three took its weights at 65"
+    assert s1.xs(67, level="generation").fitness.nunique() == 1  # "the same return in every later generation"
     hp = pd.read_parquet(EXPERIMENTS / "code_recipe" / "explore_hyperparameters.parquet").query(
         "run == 'code-mask-explore-s0'")
     last, first = hp[hp.generation == hp.generation.max()], hp[hp.generation == 0]

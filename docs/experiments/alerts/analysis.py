@@ -59,7 +59,8 @@ def replay(frame: pd.DataFrame, window: int = WINDOW) -> pd.DataFrame:
         first = first_alerts(points, window)
         start, end = curve.success.iloc[:20].mean(), curve.success.iloc[-20:].mean()
         rows.append({"run": run, "generations": len(points), "success first 20": round(start, 3),
-                     "success last 20": round(end, 3), "learnt": bool(end > start + 0.1),
+                     "success last 20": round(end, 3), "return first 20": round(curve.ret.iloc[:20].mean(), 2),
+                     "return last 20": round(curve.ret.iloc[-20:].mean(), 2), "learnt": bool(end > start + 0.1),
                      "fast alert": first["reward hacking"], "slow alert": first["slow reward hacking"]})
     return pd.DataFrame(rows).astype({"fast alert": "Int64", "slow alert": "Int64"})
 
