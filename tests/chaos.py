@@ -17,7 +17,14 @@ fault waits for, the delay after that generation starts, the target and the dura
 - ``coordinator_kill``: the coordinator actor SIGKILLed (the driver stops with the ``--resume`` command);
 - ``driver_kill``: the driver SIGKILLed;
 - ``store_outage``: the relay in front of the object store stopped for 5 to ``--max-outage`` s, then back;
-- ``node_freeze``: a worker node's process group SIGSTOPped for 5-15 s (longer than a round), then SIGCONT.
+- ``node_freeze``: a worker node's process group SIGSTOPped for 5-15 s (longer than a round), then SIGCONT;
+- ``disk_full`` (with ``--output local`` only, where it takes ``store_outage``'s place): the run's local disk (a
+  tmpfs the harness mounts) filled by a ballast file until a write fails, the driver left to stop with its
+  one-line error, then the ballast deleted; the harness resumes the run as after any ending fault.
+
+``--output local`` writes both runs to that tmpfs instead of the object store (the nodes of a loopback cluster
+share the machine's disk, as a one-machine user's would); ``--kinds a,b`` draws the schedule from those kinds
+only.
 
 Whenever the driver ends without completing the run, the harness resumes it (``train ... --resume``). At the
 end it compares the ``episodes``, ``updates``, ``selection`` and ``alerts`` tables with the control's
@@ -50,13 +57,15 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from faults import children, title  # noqa: E402
+from faults import children, title, tmpfs  # noqa: E402
 from servers import TcpProxy, end_group, exported, moto_s3, ray_cluster  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "jobs" / "smoke.yaml"
 KINDS = ("member_busy", "member_idle", "node_kill", "coordinator_kill", "driver_kill", "store_outage",
          "node_freeze")
+LOCAL_KINDS = tuple("disk_full" if kind == "store_outage" else kind for kind in KINDS)  # --output local
+ENDING = ("driver_kill", "coordinator_kill", "disk_full")  # faults after which the driver stops (resumed)
 WORKER_CPUS = 2.0
 GEN_LINE = re.compile(r"^gen +(\d+) \|")
 
@@ -87,12 +96,13 @@ class Fault:
         return f"fault {self.index:2d} gen {self.generation:3d} {self.kind:16s} {state}: {self.detail}"
 
 
-def schedule(seed: int, count: int, generations: int, max_outage_s: float) -> list[Fault]:
-    """``count`` faults, every kind at least once when ``count`` >= 7, at generations 1 .. generations - 3 (the
-    last generations left for a fault whose target was not seen to wait for)."""
+def schedule(seed: int, count: int, generations: int, max_outage_s: float,
+             kinds_of: tuple[str, ...] = KINDS) -> list[Fault]:
+    """``count`` faults of ``kinds_of``, every kind at least once when ``count`` >= their number, at generations
+    1 .. generations - 3 (the last generations left for a fault whose target was not seen to wait for)."""
     rng = random.Random(seed)
-    kinds = list(KINDS[:count]) if count < len(KINDS) else list(KINDS)
-    kinds += [rng.choice(KINDS) for _ in range(count - len(kinds))]
+    kinds = list(kinds_of[:count]) if count < len(kinds_of) else list(kinds_of)
+    kinds += [rng.choice(kinds_of) for _ in range(count - len(kinds))]
     rng.shuffle(kinds)
     drawn = []
     for kind in kinds:
@@ -147,12 +157,16 @@ class Driver:
         self.process = subprocess.Popen(command, cwd=log.parent, env=env, stdout=subprocess.PIPE,
                                         stderr=self.err, text=True, start_new_session=True)
         self.output: list[str] = []
+        self.out_log = log.with_name(log.name.replace(".stderr.", ".stdout."))  # every driver's lines, appended
         threading.Thread(target=self._read, daemon=True).start()
 
     def _read(self) -> None:
-        for line in self.process.stdout:
-            self.output.append(line)
-            self.lines.put(line)
+        with open(self.out_log, "a") as out:
+            for line in self.process.stdout:
+                out.write(f"{time.strftime('%H:%M:%S')} {line}")
+                out.flush()
+                self.output.append(line)
+                self.lines.put(line)
         self.lines.put(None)
 
     def wait(self) -> int:
@@ -163,8 +177,9 @@ class Driver:
 
 
 class Storm:
-    def __init__(self, args, cluster, proxy: TcpProxy, seen: Seen, work: Path) -> None:
+    def __init__(self, args, cluster, proxy: TcpProxy, seen: Seen, work: Path, disk: Path | None = None) -> None:
         self.args, self.cluster, self.proxy, self.seen, self.work = args, cluster, proxy, seen, work
+        self.disk = disk  # the tmpfs of --output local
         self.driver: Driver | None = None
         self.frozen: list[int] = []  # the processes of a node SIGSTOPped now
         self.restarting: threading.Thread | None = None  # a killed node being started again
@@ -241,6 +256,8 @@ class Storm:
             time.sleep(fault.duration_s)
             self.proxy.start()
             fault.injected, fault.detail = True, f"object store unreachable for {fault.duration_s:.1f} s"
+        elif kind == "disk_full":
+            self.fill_disk(fault)
         elif kind in ("node_kill", "node_freeze"):
             self.settle()
             workers = self.workers()
@@ -285,6 +302,35 @@ class Storm:
             fault.detail = (f"node {index} raylet (pid {raylets}) SIGKILL, a node started again "
                             f"{fault.duration_s:.1f} s later")
 
+    def fill_disk(self, fault: Fault) -> None:
+        """Fill the run's tmpfs and keep it full (another process's writes: space the run frees by pruning its
+        old files is taken again at once) until the driver stops on the full disk, at most 120 s; then free it
+        all: the harness resumes the run."""
+        ballast: list[Path] = []
+        started = time.monotonic()
+        while self.driver.process.poll() is None and time.monotonic() - started < 120:
+            free = os.statvfs(self.disk)
+            if free.f_bavail:
+                path = self.disk / f"ballast-{len(ballast)}"
+                ballast.append(path)
+                with open(path, "wb") as out:
+                    with contextlib.suppress(OSError):  # at once: a write loop took seconds
+                        os.posix_fallocate(out.fileno(), 0, max(4096, (free.f_bavail - 1) * free.f_frsize))
+                    os.lseek(out.fileno(), 0, os.SEEK_END)
+                    with contextlib.suppress(OSError):  # ENOSPC: the last pages one by one
+                        while True:
+                            os.write(out.fileno(), b"\0" * 4096)
+            time.sleep(0.02)
+        code = self.driver.process.poll()
+        how = (f"the driver exited {code} after {time.monotonic() - started:.1f} s" if code is not None
+               else "the driver still ran 120 s later")
+        written = sum(path.stat().st_size for path in ballast)
+        for path in ballast:
+            path.unlink()
+        # exit 0: the run had written its last rows before the disk was full, so nothing failed (too late)
+        fault.injected = code != 0
+        fault.detail = f"local disk kept full ({written >> 20} MiB ballast), {how}, space freed"
+
     # -- the run ------------------------------------------------------------------------------------
     def train(self, output: str, run_id: str, faults: list[Fault], env: dict[str, str]) -> tuple[int, list[str]]:
         """The run, resumed whenever its driver ends without completing it; returns (drivers started,
@@ -318,7 +364,7 @@ class Storm:
                             pending = sorted([*pending, fault], key=lambda f: f.generation)
                             continue
                         print(fault.line(), flush=True)
-                        if fault.kind in ("driver_kill", "coordinator_kill") and fault.injected:
+                        if fault.kind in ENDING and fault.injected:
                             ending = True
                             break
             code = self.driver.wait()
@@ -327,8 +373,7 @@ class Storm:
                 self.settle()
                 return drivers, notes
             notes.append(f"driver {drivers} exited {code}")
-            if code != 0 and not any(f.injected and f.kind in ("driver_kill", "coordinator_kill")
-                                     for f in faults):
+            if code != 0 and not any(f.injected and f.kind in ENDING for f in faults):
                 tail = log.read_text(errors="replace")[-1500:]
                 notes.append(f"unexpected exit: {tail.strip().splitlines()[-1] if tail.strip() else ''}")
 
@@ -347,37 +392,41 @@ def run(args) -> int:
 
     work = Path(args.work or "/tmp") / f"chaos-{args.seed}-{os.getpid()}"
     work.mkdir(parents=True, exist_ok=True)
-    faults = schedule(args.seed, args.faults, args.generations, args.max_outage)
+    kinds = tuple(args.kinds.split(",")) if args.kinds else LOCAL_KINDS if args.output == "local" else KINDS
+    faults = schedule(args.seed, args.faults, args.generations, args.max_outage, kinds)
     seen = Seen()
     started = time.monotonic()
     report, completed, drivers = None, False, 0
-    with moto_s3() as server:
+    with contextlib.ExitStack() as stack:
+        disk = stack.enter_context(tmpfs(args.disk)) if args.output == "local" else None
+        server = stack.enter_context(moto_s3())
         for pid in children(os.getpid()):  # moto (and nothing else yet) under this process
             seen.add_tree(pid)
         proxy = TcpProxy(int(server.endpoint.rsplit(":", 1)[1])).start()
         store = dict(server.env, AWS_ENDPOINT_URL=proxy.endpoint)
         bucket = server.make_bucket("chaos")
+        runs = f"{bucket}/runs" if disk is None else str(disk / "runs")
         try:
             env = dict(os.environ, **store, RAY_health_check_failure_threshold="10")
             with ray_cluster([WORKER_CPUS, WORKER_CPUS], env=env) as cluster:
                 for node in cluster.nodes:
                     seen.add_tree(node.pid)
-                storm = Storm(args, cluster, proxy, seen, work)
+                storm = Storm(args, cluster, proxy, seen, work, disk)
                 driver_env = dict(cluster.env, RAY_ADDRESS=cluster.address)
                 try:
                     control_s = time.monotonic()
-                    storm.train(f"{bucket}/runs", "control", [], driver_env)
+                    storm.train(runs, "control", [], driver_env)
                     control_s = time.monotonic() - control_s
                     print(f"control run: {args.generations} generations in {control_s:.0f} s", flush=True)
                     try:
-                        drivers, notes = storm.train(f"{bucket}/runs", "chaos", faults, driver_env)
+                        drivers, notes = storm.train(runs, "chaos", faults, driver_env)
                         completed = True
                     except AssertionError as error:  # the run could not be completed
                         notes, completed = [str(error)], False
                     for note in notes:
                         print(f"note: {note}", flush=True)
                     with exported(store):
-                        report = compare_runs(f"{bucket}/runs/control", f"{bucket}/runs/chaos", COMPARED_TABLES)
+                        report = compare_runs(f"{runs}/control", f"{runs}/chaos", COMPARED_TABLES)
                 finally:
                     if storm.restarting is not None:
                         storm.restarting.join()
@@ -414,12 +463,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--generations", type=int, default=24, help="run.max_generations of both runs")
     parser.add_argument("--max-outage", type=float, default=60.0, help="the longest object-store outage (s)")
     parser.add_argument("--work", default=None, help="where the drivers' logs go (default /tmp)")
+    parser.add_argument("--output", choices=("s3", "local"), default="s3",
+                        help="where both runs write: the object store (default) or a local tmpfs (disk_full)")
+    parser.add_argument("--disk", default="384m", help="the size of --output local's tmpfs (default 384m)")
+    parser.add_argument("--kinds", default=None, help="draw the faults from these kinds only (comma-separated; "
+                        "default every kind of the output's)")
     args = parser.parse_args(argv)
     for name in ("faults", "generations"):
         if getattr(args, name) < 1:
             parser.error(f"--{name} = {getattr(args, name)}: expected an integer >= 1")
     if args.generations < 4:
         parser.error(f"--generations = {args.generations}: expected >= 4 (faults fire in generations 1 .. n-3)")
+    known = LOCAL_KINDS if args.output == "local" else KINDS
+    unknown = [k for k in (args.kinds or "").split(",") if k and k not in known]
+    if unknown or (args.kinds is not None and not args.kinds.strip(",")):
+        parser.error(f"--kinds = {args.kinds!r}: expected a comma-separated subset of {', '.join(known)} "
+                     f"(with --output {args.output})")
     if not 5.0 <= args.max_outage <= 600.0:
         parser.error(f"--max-outage = {args.max_outage:g}: expected 5 to 600 seconds")
     return run(args)
