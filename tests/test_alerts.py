@@ -1,8 +1,6 @@
 """The reward-hacking alert: a pure rule, and the coordinator's progress line and `alerts` rows."""
 
-import importlib.util
-from pathlib import Path
-
+from pages import script
 from runs import scripted_report
 
 from mapper_pbt import results
@@ -48,10 +46,7 @@ def test_a_slow_drift_fires_the_slow_rule_over_twice_the_window():
 
 
 def test_the_rule_on_this_projects_own_curves_catches_every_collapse_and_no_run_that_learnt():
-    spec = importlib.util.spec_from_file_location("alerts_analysis", Path(__file__).resolve().parents[1] / "docs" /
-                                                  "experiments" / "alerts" / "analysis.py")
-    analysis = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(analysis)
+    analysis = script("alerts")
     table = analysis.replay(analysis.curves())
     fired = table["fast alert"].notna() | table["slow alert"].notna()
     collapsed = table["success last 20"] < table["success first 20"] - 0.05

@@ -59,19 +59,14 @@ def test_every_default_that_departs_from_the_paper_is_listed():
 
 # --- The measured effects quoted in docs/deviations.md, recomputed from the committed rows (issue 25) ---------
 
-import importlib.util  # noqa: E402
 import json  # noqa: E402
 
 import pandas as pd  # noqa: E402
-
-EXPERIMENTS = ROOT / "docs" / "experiments"
+from pages import EXPERIMENTS, script  # noqa: E402
 
 
 def _script(folder: str, name: str = "analysis"):
-    spec = importlib.util.spec_from_file_location(f"dev_{folder}_{name}", EXPERIMENTS / folder / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return script(folder, name, prefix="dev_")
 
 
 def _prose() -> str:

@@ -5,22 +5,15 @@ until the page is corrected."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
-from pathlib import Path
 
 import pandas as pd
-
-ROOT = Path(__file__).resolve().parents[1]
-EXPERIMENTS = ROOT / "docs" / "experiments"
+from pages import EXPERIMENTS, ROOT, script
 
 
 def _script(folder: str, name: str = "analysis"):
-    spec = importlib.util.spec_from_file_location(f"pages_{folder}_{name}", EXPERIMENTS / folder / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return script(folder, name, prefix="pages_")
 
 
 def _page(folder: str) -> str:

@@ -4,26 +4,19 @@ own, and the pages' figures are those of the committed rows."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pandas as pd
 import pytest
+from pages import EXPERIMENTS, ROOT, script
 from test_analysis import synthetic_run
 
 from mapper_pbt.analysis.experiment import precision
 
-ROOT = Path(__file__).resolve().parents[1]
-EXPERIMENTS = ROOT / "docs" / "experiments"
-
 
 def _analysis(folder: str, name: str = "analysis"):
     """docs/experiments/<folder>/<name>.py, an experiment's script (not a package module), loaded as a module."""
-    spec = importlib.util.spec_from_file_location(f"{folder}_{name}", EXPERIMENTS / folder / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return script(folder, name)
 
 
 def _experiments():
