@@ -48,6 +48,20 @@ class Config(_Section):
             if pop.num_rollout_workers != 0:
                 raise ValueError(f"population.num_rollout_workers = {pop.num_rollout_workers}: interaction "
                                  "'shared' steps each member's worlds in the member's own process; expected 0")
+        if pop.members_per_actor > 1:
+            hosts = f"population.members_per_actor = {pop.members_per_actor}"
+            if pop.members_per_actor > pop.size:
+                raise ValueError(f"{hosts}: more members per actor than population.size = {pop.size}; expected "
+                                 f"1..{pop.size}")
+            if pop.num_rollout_workers != 0:
+                raise ValueError(f"{hosts}: the members of one actor step their worlds in its process, but "
+                                 f"population.num_rollout_workers = {pop.num_rollout_workers}; expected "
+                                 "num_rollout_workers 0 with members_per_actor > 1")
+            gpus = pop.member_gpus * pop.members_per_actor
+            if gpus > 1 and abs(gpus - round(gpus)) > 1e-9:
+                raise ValueError(f"{hosts}: an actor reserves members_per_actor x population.member_gpus = "
+                                 f"{gpus:g} GPUs, and Ray gives more than one GPU only in whole GPUs; expected a "
+                                 "product <= 1 or a whole number")
         explore = self.evolution.explore
         if explore.enabled:
             if not self.evolves:

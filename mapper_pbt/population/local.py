@@ -9,8 +9,9 @@ import concurrent.futures
 from collections.abc import Iterable
 from typing import Any
 
-#: Member methods that run beside a running generation (Ray: the actor's "control" concurrency group).
-CONTROL_METHODS = frozenset({"request_stop"})
+#: Member methods that run beside a running generation (Ray: the actor's "control" concurrency group);
+#: ``call_control``: a member host's (population/host.py) way to them.
+CONTROL_METHODS = frozenset({"request_stop", "call_control"})
 
 
 def _resolve(value: Any) -> Any:

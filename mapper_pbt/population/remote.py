@@ -11,6 +11,9 @@
         members:     population.size actors in their bundles, num_cpus = population.member_cpus, restarted up to
                      population.max_restarts times; a restarted member reloads its last complete checkpoint
                      in its constructor and the interrupted call is retried on it
+                     (population.members_per_actor = k > 1: ceil(size / k) host actors instead, each holding k
+                     members in one process, population/host.py; a bundle per host of k members' resources,
+                     restarted and retried alike; the coordinator gets a HostedMember handle per member)
         rollouts:    population.num_rollout_workers actors per member (owned by the member, so they die
                      with it, in its bundle), num_cpus = population.worker_cpus
         coordinator: num_cpus = 0, pinned to the head node (resource node:__internal_head__)
@@ -45,6 +48,7 @@ from ..config import Config, EnvConfig
 from ..errors import MapperError
 from ..seeds import rollout_worker_seed
 from .coordinator import Coordinator
+from .host import MemberHost, host_members, hosted_handles
 from .member import Member, member_seed
 from .rollout import RolloutError, RolloutWorker
 from .seam import GenerationSummary
@@ -74,6 +78,17 @@ def member_bundle(config: Config) -> dict[str, float]:
     if pop.member_gpus > 0:
         bundle["GPU"] = pop.member_gpus
     return bundle
+
+
+def host_bundles(config: Config) -> list[dict[str, float]]:
+    """The placement group's bundles: one per member, or one per host of ``population.members_per_actor``
+    members (the members' resources added up)."""
+    one = member_bundle(config)
+    pop = config.population
+    if pop.members_per_actor == 1:
+        return [one] * pop.size
+    return [{name: amount * len(ids) for name, amount in one.items()}
+            for ids in host_members(pop.size, pop.members_per_actor)]
 
 
 def check_cluster(config: Config) -> None:
@@ -327,7 +342,20 @@ class CoordinatorActor(Coordinator):
         return ray.get_runtime_context().get_node_id()
 
 
+class HostActor(MemberHost):
+    """:class:`~mapper_pbt.population.host.MemberHost` as a Ray actor: ``population.members_per_actor``
+    members in one process (no rollout-worker actors: refused at load with members_per_actor > 1)."""
+
+    @ray.method(concurrency_group="control")
+    def call_control(self, member_id: int, method: str, *args: Any) -> Any:
+        return super().call_control(member_id, method, *args)
+
+    def node_id(self) -> str:
+        return ray.get_runtime_context().get_node_id()
+
+
 _MemberRemote = ray.remote(concurrency_groups=_CONTROL)(MemberActor)
+_HostRemote = ray.remote(concurrency_groups=_CONTROL)(HostActor)
 _CoordinatorRemote = ray.remote(concurrency_groups=_CONTROL)(CoordinatorActor)
 
 
@@ -343,18 +371,35 @@ def start_member(config: Config, run_dir: str | Path, run_id: str, member_id: in
         member_id, config, str(run_dir), run_id, member_seed(config.run.seed, member_id))
 
 
+def start_host(config: Config, run_dir: str | Path, run_id: str, host_index: int, member_ids: list[int],
+               group: Any = None) -> Any:
+    """One host actor of ``member_ids`` (population/host.py) in bundle ``host_index``, reserving their
+    CPUs and GPUs together; restarted and its calls retried as a member actor's."""
+    pop = config.population
+    options: dict[str, Any] = {}
+    if group is not None:
+        options["scheduling_strategy"] = PlacementGroupSchedulingStrategy(group, placement_group_bundle_index=host_index)
+    if pop.member_gpus > 0:
+        options["num_gpus"] = pop.member_gpus * len(member_ids)
+    return _HostRemote.options(num_cpus=pop.member_cpus * len(member_ids), max_restarts=pop.max_restarts,
+                               max_task_retries=pop.max_restarts, **options).remote(
+        list(member_ids), config, str(run_dir), run_id)
+
+
 def _missing(config: Config) -> str:
     """What the cluster lacks for the population, from its total and available resources now."""
-    bundle, size = member_bundle(config), config.population.size
+    bundles = host_bundles(config)
+    bundle = {name: max(b[name] for b in bundles) for name in bundles[0]}  # the largest actor's
+    per = "member" if config.population.members_per_actor == 1 else "actor"
     total, free = ray.cluster_resources(), ray.available_resources()
     parts = []
-    for name, amount in bundle.items():
-        needed = amount * size
+    for name in bundle:
+        needed = sum(b[name] for b in bundles)
         have = float(total.get(name, 0.0))
         parts.append(f"{name} {needed:g} needed, {have:g} in the cluster ({float(free.get(name, 0.0)):g} free)")
     largest = {name: max((float(n.get("Resources", {}).get(name, 0.0)) for n in ray.nodes() if n.get("Alive")),
                          default=0.0) for name in bundle}
-    small = [f"{name} {amount:g} per member but the largest node has {largest[name]:g}"
+    small = [f"{name} {amount:g} per {per} but the largest node has {largest[name]:g}"
              for name, amount in bundle.items() if amount > largest[name] + 1e-9]
     return "; ".join(parts + small)
 
@@ -365,7 +410,7 @@ def reserve(config: Config, timeout_s: float | None, poll_s: float = 15.0,
     cannot, ``say`` a line of what is missing every ``poll_s``; ClusterError after ``timeout_s``."""
     say = say or (lambda text: print(text, file=sys.stderr, flush=True))
     size = config.population.size
-    group = placement_group([member_bundle(config)] * size, strategy="SPREAD", name="")
+    group = placement_group(host_bundles(config), strategy="SPREAD", name="")
     start = time.monotonic()
     while True:
         left = None if timeout_s is None else timeout_s - (time.monotonic() - start)
@@ -382,17 +427,20 @@ def reserve(config: Config, timeout_s: float | None, poll_s: float = 15.0,
             raise ClusterError(f"population.size = {size}: the cluster could not hold the population within "
                                f"population.placement_timeout_s = {timeout_s:g} s ({missing}); expected a "
                                "cluster that grows to it, a smaller population, or a longer timeout")
-        say(f"waiting for the cluster to hold population {size} x {member_bundle(config)} ({waited:.0f} s): "
+        say(f"waiting for the cluster to hold population {size} x {member_bundle(config)} "
+            f"({config.population.members_per_actor} per actor) ({waited:.0f} s): "
             f"{_missing(config)}")
 
 
 class RayJob:
     """The actors of one training run, as :func:`launch` made them (and their placement group)."""
 
-    def __init__(self, coordinator: Any, members: dict[int, Any], group: Any = None) -> None:
+    def __init__(self, coordinator: Any, members: dict[int, Any], group: Any = None,
+                 hosts: list[Any] | None = None) -> None:
         self.coordinator = coordinator
-        self.members = members
+        self.members = members  # {member id: handle}: a member actor, or a HostedMember on one of `hosts`
         self.group = group
+        self.hosts = list(hosts or [])  # population.members_per_actor > 1: the host actors
 
     def step(self, should_stop: Callable[[], bool] = lambda: False, poll_s: float = 0.5) -> GenerationSummary:
         """Run one generation on the coordinator; a True ``should_stop()`` is forwarded as a stop request."""
@@ -436,7 +484,8 @@ class RayJob:
         """Flush the coordinator and the members (their rows), then end the actors."""
         refs = [self.coordinator.close.remote()] + [m.close.remote() for m in self.members.values()]
         ray.wait(refs, num_returns=len(refs), timeout=timeout_s)
-        for handle in [self.coordinator, *self.members.values()]:
+        actors = [self.coordinator, *(self.hosts or self.members.values())]
+        for handle in actors:
             try:
                 ray.kill(handle)
             except Exception:  # already gone
@@ -453,12 +502,19 @@ def launch(config: Config, run_dir: str | Path, run_id: str,
     """Reserve the population's placement group (waiting for the cluster to hold it, see the module doc),
     then start the members in it and the coordinator on the head node."""
     group = reserve(config, config.population.placement_timeout_s, say=say)
+    pop = config.population
+    hosts: list[Any] = []
     try:
-        members = {i: start_member(config, run_dir, run_id, i, group) for i in range(config.population.size)}
+        if pop.members_per_actor == 1:
+            members = {i: start_member(config, run_dir, run_id, i, group) for i in range(pop.size)}
+        else:
+            layout = host_members(pop.size, pop.members_per_actor)
+            hosts = [start_host(config, run_dir, run_id, index, ids, group) for index, ids in enumerate(layout)]
+            members = hosted_handles(zip(layout, hosts, strict=True))
         coordinator = _CoordinatorRemote.options(num_cpus=0, resources={HEAD_RESOURCE: 0.001},
                                                  max_restarts=0).remote(
             config, str(run_dir), run_id, config.run.seed, members, hooks)
     except BaseException:
         remove_placement_group(group)
         raise
-    return RayJob(coordinator, members, group)
+    return RayJob(coordinator, members, group, hosts)
