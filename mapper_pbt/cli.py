@@ -97,6 +97,9 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
                    "(default 3)")
     o.add_argument("--config", default=None, help="config YAML under the bench's small worlds (default: none)")
     o.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    o.add_argument("--members-per-actor", default=None, metavar="K[,K...]",
+                   help="population.members_per_actor: K members hosted in one actor process; several values "
+                        "(1,4) run every size with each, one after the other (default: the config's, 1)")
     o.add_argument("--address", default=None, help="a Ray cluster (GCS host:port); default: an embedded Ray")
     o.add_argument("--local", action="store_true", help="every member in this one process (LocalHandles, no "
                    "Ray): the algorithm's cost without a process per member")

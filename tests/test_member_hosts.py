@@ -214,3 +214,28 @@ def test_a_killed_host_of_two_members_recovers_both_with_the_values_of_a_control
     assert summaries[-1].done and len(summaries) == 3
     run_job(tmp_path / "plain", config)  # the same run without the kill: the same values
     assert_same_rows(tmp_path / "plain", run_dir)
+
+
+# ---------------------------------------------------------------------------------------------- the bench
+
+def test_resident_memory_is_shared_out_over_the_members_of_a_process():
+    from mapper_pbt.commands.bench.population import per_member
+
+    assert per_member([7, 7, 9, 9], [800, 800, 600, 600]) == [400, 400, 300, 300]
+    assert per_member([1, 2], [5, 6]) == [5, 6]
+
+
+def test_bench_population_runs_each_size_with_each_members_per_actor(capsys):
+    from mapper_pbt.cli import main
+
+    tiny = ["evolution.interval_episodes=2", "env.world.time_limit=12", "a2c.n_steps=8"]
+    assert main(["bench", "population", "--sizes", "4", "--generations", "1", "--local", "--members-per-actor", "1,2",
+                 *[item for value in tiny for item in ("--set", value)], "--json"]) == 0
+    out = capsys.readouterr().out
+    import json
+
+    report = json.loads(out.strip().splitlines()[-1])
+    assert [r["members_per_actor"] for r in report["results"]] == [1, 2]
+    assert "N   4 (all, local) |" in out and "N   4 (all, local, 2/actor) |" in out
+    one, two = report["results"]
+    assert one["agent_steps"] == two["agent_steps"] and one["weight_installs"] == two["weight_installs"]

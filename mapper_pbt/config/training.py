@@ -191,8 +191,9 @@ class PopulationConfig(_Section):
 
     size: int = Field(4, ge=1, le=4096, description="Population size N (4 on a laptop, 64 on a cluster).")
     member_cpus: float = Field(1.0, gt=0.0, description="CPUs reserved per member actor.")
-    members_per_actor: int = Field(1, ge=1, le=4096, description="Members hosted in one Ray actor process (population/host.py): "
-                                   "1 (default), one process per member; k > 1 puts k members in one process "
+    members_per_actor: int = Field(1, ge=1, le=4096, description="Members hosted in one Ray actor process "
+                                   "(population/host.py): 1 (default), one process per member; k > 1 puts k "
+                                   "members in one process "
                                    "(one Python, torch and Ray worker for k members: about k times less resident "
                                    "memory per member), each member as before (its own learner, worlds, rows and "
                                    "checkpoints), their calls run one at a time in the process; the actor reserves "

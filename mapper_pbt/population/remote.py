@@ -378,7 +378,8 @@ def start_host(config: Config, run_dir: str | Path, run_id: str, host_index: int
     pop = config.population
     options: dict[str, Any] = {}
     if group is not None:
-        options["scheduling_strategy"] = PlacementGroupSchedulingStrategy(group, placement_group_bundle_index=host_index)
+        options["scheduling_strategy"] = PlacementGroupSchedulingStrategy(group,
+                                                                          placement_group_bundle_index=host_index)
     if pop.member_gpus > 0:
         options["num_gpus"] = pop.member_gpus * len(member_ids)
     return _HostRemote.options(num_cpus=pop.member_cpus * len(member_ids), max_restarts=pop.max_restarts,

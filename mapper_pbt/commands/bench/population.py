@@ -7,15 +7,18 @@ generations, the first one a warm-up left out of the figures::
     for N in sizes:
         config = the bench's small worlds + --config/--set, population.size = N, run.max_generations = G
         members: Ray actors (the embedded Ray, or the cluster at --address), or --local: LocalHandles in this
-                 process (no process per member: the algorithm's own cost, without Ray)
+                 process (no process per member: the algorithm's own cost, without Ray);
+                 --members-per-actor k (population.members_per_actor): k members per actor process
+                 (population/host.py), ceil(N / k) processes
         coordinator.step() G times; per generation after the first:
             wall time, split into rollout, learn and the members' row writes (the shared rounds, divided as
             the members' own sample / update / write times divide), selection, weight copies, selection
             rows, checkpoints, compaction (coordinator summary ``phases_s``)
             bytes through the object store: the weights the hosts installed and the pieces the learners took
             from other hosts (``traffic``); weight installs
-            resident memory per member (each member's /proc/self/statm: per process on Ray; the one process
-            with --local), agent-steps/s and agent-steps/s per core
+            resident memory per member (each process's /proc/self/statm shared out over the members it
+            holds: per member actor, per host of k members, or the one process with --local), agent-steps/s
+            and agent-steps/s per core
 
 Agent-steps/s per core divides by the cores the run could use: min(N x member_cpus, the machine's or
 cluster's CPUs). A loaded machine lowers every figure alike; the lines say the machine and its load.
@@ -36,8 +39,7 @@ import numpy as np
 
 from ...config import Config, load_config
 from ...population.coordinator import Coordinator
-from ...population.local import LocalHandle
-from ...population.member import Member, member_seed
+from ...population.host import local_population
 from ...population.slots import draws_members
 
 #: Small worlds: a generation of a few seconds per member on one core.
@@ -47,12 +49,21 @@ SMALL_WORLDS = ["population.interaction=shared", "population.worlds_per_worker=2
 
 
 def bench_config(config_path: str | None, overrides: list[str], size: int, generations: int,
-                 cores: float) -> Config:
+                 cores: float, members_per_actor: int | None = None) -> Config:
+    hosting = [] if members_per_actor is None else [f"population.members_per_actor={min(members_per_actor, size)}"]
     base = load_config(config_path, [*SMALL_WORLDS, *overrides])
     # The machine's cores shared out: N actors on a small machine each reserve a share (a scheduling token).
     member_cpus = min(base.population.member_cpus, max(0.01, cores / size))
     return load_config(config_path, [*SMALL_WORLDS, *overrides, f"population.size={size}",
-                                     f"run.max_generations={generations}", f"population.member_cpus={member_cpus:g}"])
+                                     f"run.max_generations={generations}", f"population.member_cpus={member_cpus:g}",
+                                     *hosting])
+
+
+def per_member(pids: list[int], resident: list[int]) -> list[int]:
+    """Each member's share of its process's resident bytes (``pids[i]``, ``resident[i]``: member i's process
+    and that process's RSS): a process of k members counts RSS / k for each."""
+    count = {pid: pids.count(pid) for pid in pids}
+    return [int(r) // count[pid] for pid, r in zip(pids, resident, strict=True)]
 
 
 def _machine() -> dict[str, Any]:
@@ -70,14 +81,13 @@ def _run(config: Config, run_dir: Path, local: bool) -> tuple[list[dict[str, Any
     """Every generation's summary, each member's resident bytes at the end, and the cores available."""
     size = config.population.size
     if local:
-        members = {i: Member(i, config, run_dir, "bench", member_seed(config.run.seed, i)) for i in range(size)}
-        handles = {i: LocalHandle(m, f"member-{i}") for i, m in members.items()}
+        handles, threads = local_population(config, run_dir, "bench")
         coordinator = Coordinator(config, run_dir, "bench", config.run.seed, members=handles)
         try:
             summaries = [coordinator.step() for _ in range(config.run.max_generations)]
-            resident = [members[0].resident_bytes() // size] * size  # one process: its share per member
+            resident = [handles[0].resident_bytes.remote().result() // size] * size  # one process: its share
         finally:
-            for handle in handles.values():
+            for handle in threads:
                 handle.shutdown()
             coordinator.close()
         return summaries, resident, 1.0  # one Python process: the GIL lets it use about one core
@@ -90,10 +100,12 @@ def _run(config: Config, run_dir: Path, local: bool) -> tuple[list[dict[str, Any
         summaries = []
         while not summaries or not summaries[-1].done:
             summaries.append(job.step())
-        resident = ray.get([handle.resident_bytes.remote() for handle in job.members.values()])
+        handles = list(job.members.values())
+        resident = per_member(ray.get([handle.pid.remote() for handle in handles]),
+                              ray.get([handle.resident_bytes.remote() for handle in handles]))
     finally:
         job.close()
-    return summaries, [int(r) for r in resident], min(size * config.population.member_cpus, remote.cluster_cpus())
+    return summaries, resident, min(size * config.population.member_cpus, remote.cluster_cpus())
 
 
 def measure(config: Config, local: bool) -> dict[str, Any]:
@@ -130,7 +142,8 @@ def measure(config: Config, local: bool) -> dict[str, Any]:
     return {
         "size": size, "agents_per_world": agents, "draws_members": draws_members(size, agents),
         "worlds_per_member": config.population.worlds_per_worker, "generations": len(timed),
-        "mode": "local" if local else "ray", "cores": cores, **mean,
+        "mode": "local" if local else "ray", "members_per_actor": config.population.members_per_actor,
+        "cores": cores, **mean,
         "bytes_per_generation": mean["weight_bytes"] + mean["piece_bytes"],
         "agent_steps_per_s": mean["agent_steps"] / wall,
         "agent_steps_per_s_per_core": mean["agent_steps"] / wall / cores,
@@ -143,7 +156,8 @@ def measure(config: Config, local: bool) -> dict[str, Any]:
 def line(result: dict[str, Any]) -> str:
     r = result
     scheme = "drawn" if r["draws_members"] else "all"
-    return (f"N {r['size']:3d} ({scheme}, {r['mode']}) | gen {r['wall_s']:6.2f} s: "
+    hosted = f", {r['members_per_actor']}/actor" if r.get("members_per_actor", 1) > 1 else ""
+    return (f"N {r['size']:3d} ({scheme}, {r['mode']}{hosted}) | gen {r['wall_s']:6.2f} s: "
             f"rollout {r['rollout_s']:5.2f} learn {r['learn_s']:5.2f} selection {r['selection_s']:.3f} copies "
             f"{r['copy_s']:.3f} checkpoint {r['checkpoint_s']:.3f} writing {r['writing_s']:.3f} "
             f"({100 * r['overhead_share']:.1f}% outside rollout+learn) | "
@@ -154,8 +168,11 @@ def line(result: dict[str, Any]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    """``mapper-pbt bench population --sizes 4,8,16,32 [--generations G] [--local] [--address A] [--json]``."""
+    """``mapper-pbt bench population --sizes 4,8,16,32 [--generations G] [--members-per-actor K,...] [--local]
+    [--address A] [--json]``: every size with every K of ``--members-per-actor`` (default: the config's)."""
     sizes = [int(v) for v in str(args.sizes).split(",") if v.strip()]
+    chosen = getattr(args, "members_per_actor", None)
+    hostings = [None] if not chosen else [int(v) for v in str(chosen).split(",") if v.strip()]
     machine = _machine()
     print(f"population bench: {machine['cpu_model']}, {machine['cpus']} CPUs, load {machine['load_1min']:.1f} "
           f"(1 min) at the start; {args.generations} generations per size, the first a warm-up", flush=True)
@@ -167,18 +184,19 @@ def main(args: argparse.Namespace) -> int:
     results = []
     try:
         for size in sizes:
-            cores = float(os.cpu_count() or 1)
-            if not args.local:
-                from ...population import remote
+            for hosting in hostings:
+                cores = float(os.cpu_count() or 1)
+                if not args.local:
+                    from ...population import remote
 
-                cores = remote.cluster_cpus()
-            config = bench_config(args.config, args.overrides, size, args.generations, cores)
-            start = time.perf_counter()
-            result = measure(config, args.local)
-            result["bench_s"] = time.perf_counter() - start
-            result["load_1min"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-            results.append(result)
-            print(line(result), flush=True)
+                    cores = remote.cluster_cpus()
+                config = bench_config(args.config, args.overrides, size, args.generations, cores, hosting)
+                start = time.perf_counter()
+                result = measure(config, args.local)
+                result["bench_s"] = time.perf_counter() - start
+                result["load_1min"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+                results.append(result)
+                print(line(result), flush=True)
     finally:
         if connected:
             from ...population import remote
