@@ -230,7 +230,8 @@ def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_di
         except Exception as error:  # a member that cannot start is reported by its generation, not here
             say(f"placement: not known ({type(error).__name__})")
         pop = config.population
-        say(f"run {run_id}: {config.run.algorithm}, population {pop.size}, {pop.worlds_per_worker} worlds "
+        hosting = f" ({pop.members_per_actor} per actor)" if pop.members_per_actor > 1 else ""
+        say(f"run {run_id}: {config.run.algorithm}, population {pop.size}{hosting}, {pop.worlds_per_worker} worlds "
             f"per worker, {pop.num_rollout_workers or 'in-process'} rollout workers, K = "
             f"{config.evolution.interval_episodes}, stages {[s.name for s in config.curriculum]}; results in "
             f"{run_dir}" + (" (resumed)" if resume else ""))

@@ -193,11 +193,11 @@ class PopulationConfig(_Section):
     member_cpus: float = Field(1.0, gt=0.0, description="CPUs reserved per member actor.")
     members_per_actor: int = Field(1, ge=1, le=4096, description="Members hosted in one Ray actor process "
                                    "(population/host.py): 1 (default), one process per member; k > 1 puts k "
-                                   "members in one process "
-                                   "(one Python, torch and Ray worker for k members: about k times less resident "
-                                   "memory per member), each member as before (its own learner, worlds, rows and "
-                                   "checkpoints), their calls run one at a time in the process; the actor reserves "
-                                   "k x the member's CPUs and GPUs.")
+                                   "members in one process (one Python, torch and Ray worker for k members: "
+                                   "several times less resident memory per member), each member as before (its "
+                                   "own learner, worlds, rows and checkpoints); their calls run one at a time in "
+                                   "the process (member_timeout_s counts from the dispatch: it must cover k "
+                                   "members' generations); the actor reserves k x the member's CPUs and GPUs.")
     num_rollout_workers: int = Field(0, ge=0, le=256, description="Rollout-worker actors per member; 0 = "
                                      "in-process rollouts (right on a small machine).")
     worlds_per_worker: int = Field(4, ge=1, le=1024, description="Worlds each rollout worker steps together.")
