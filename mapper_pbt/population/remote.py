@@ -428,8 +428,9 @@ def reserve(config: Config, timeout_s: float | None, poll_s: float = 15.0,
             raise ClusterError(f"population.size = {size}: the cluster could not hold the population within "
                                f"population.placement_timeout_s = {timeout_s:g} s ({missing}); expected a "
                                "cluster that grows to it, a smaller population, or a longer timeout")
-        say(f"waiting for the cluster to hold population {size} x {member_bundle(config)} "
-            f"({config.population.members_per_actor} per actor) ({waited:.0f} s): "
+        per_actor = config.population.members_per_actor
+        hosting = f" ({per_actor} per actor)" if per_actor > 1 else ""
+        say(f"waiting for the cluster to hold population {size} x {member_bundle(config)}{hosting} ({waited:.0f} s): "
             f"{_missing(config)}")
 
 
