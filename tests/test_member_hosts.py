@@ -239,3 +239,13 @@ def test_bench_population_runs_each_size_with_each_members_per_actor(capsys):
     assert "N   4 (all, local) |" in out and "N   4 (all, local, 2/actor) |" in out
     one, two = report["results"]
     assert one["agent_steps"] == two["agent_steps"] and one["weight_installs"] == two["weight_installs"]
+
+
+def test_the_placement_group_has_a_bundle_per_host_of_its_members_resources():
+    from mapper_pbt.population.remote import host_bundles
+
+    one = load_config(None, ["population.size=5", "population.member_cpus=0.5"])
+    assert host_bundles(one) == [{"CPU": 0.5}] * 5  # one per member, as before
+    hosted = load_config(None, ["population.size=5", "population.member_cpus=0.5", "population.members_per_actor=2",
+                                "population.member_gpus=0.25"])
+    assert host_bundles(hosted) == [{"CPU": 1.0, "GPU": 0.5}, {"CPU": 1.0, "GPU": 0.5}, {"CPU": 0.5, "GPU": 0.25}]
