@@ -1,6 +1,6 @@
 """The reward-hacking alert: a pure rule, and the coordinator's progress line and `alerts` rows."""
 
-from pages import script
+from pages import EXPERIMENTS, script
 from runs import scripted_report
 
 from mapper_pbt import results
@@ -60,12 +60,14 @@ def test_the_rule_on_this_projects_own_curves_catches_every_collapse_and_no_run_
     assert collapsed[crashed].all() and not fired[crashed].any()
     assert collapsed.sum() >= 5 and table.learnt.sum() >= 15  # the compact curves are there
     assert fired[collapsed & ~crashed].all(), table[collapsed & ~crashed & ~fired].run.tolist()
-    # Every run that learnt with one reward is quiet. The explore arm (docs/experiments/code_recipe) perturbs the
-    # collision penalties, so its return is not one reward's: the slow rule fires on its seed 0 although it
-    # learnt (a false alarm the alerts page states).
+    # Every run that learnt is quiet but one: the explore arm's seed 0 (docs/experiments/code_recipe), on which
+    # the slow rule fires on drops just above its floor while it still learnt (the alerts page states it).
     explored = table.run.str.startswith("code-mask-explore")
     assert not fired[table.learnt & ~explored].any(), table[table.learnt & ~explored & fired].run.tolist()
     assert fired[explored & table.learnt].tolist() == [True]
+    seed0 = table.set_index("run").loc["code-mask-explore-s0"]
+    page = " ".join((EXPERIMENTS / "code_recipe" / "README.md").read_text().split())
+    assert f"(success {seed0['success last 20']:.2f} over its last 20 generations)" in page
     # The paper's plain A2C (shared-paper) collapses slowly: only the slow rule sees it.
     paper = table[table.run.str.startswith("shared-paper")]
     assert len(paper) == 2 and paper["fast alert"].isna().all() and paper["slow alert"].notna().all()
