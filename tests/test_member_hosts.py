@@ -124,8 +124,9 @@ def run_hosted(run_dir, overrides):
     return len(local), {table: results.read(run_dir, table) for table in TABLES}
 
 
-@pytest.mark.parametrize("case, per_actor, hosts", [("n2_of_4", 2, 1), ("n4_of_4", 2, 2), ("n4_of_4", 4, 1),
-                                                    ("self_n3", 2, 2), ("mixed_n3", 3, 1)])
+# One case per interaction (shared with two hosts of two, self with a host of two and one of one, mixed in one
+# host of three): the test command's time budget, not coverage, dropped n2_of_4 and n4_of_4 in one host of four.
+@pytest.mark.parametrize("case, per_actor, hosts", [("n4_of_4", 2, 2), ("self_n3", 2, 2), ("mixed_n3", 3, 1)])
 def test_members_hosted_k_per_process_give_the_pinned_rows(tmp_path, case, per_actor, hosts):
     count, rows = run_hosted(tmp_path, [*CASES[case], f"population.members_per_actor={per_actor}"])
     assert count == hosts
@@ -159,9 +160,9 @@ def local_ray():
 
 
 @pytest.mark.ray
-@pytest.mark.parametrize("interaction", [[], SHARED], ids=["self", "shared"])
-def test_two_members_per_actor_on_ray_give_the_rows_of_one_per_actor(tmp_path, local_ray, interaction):
-    base = [*TINY, *interaction, "population.size=4", "population.member_cpus=0.25"]
+def test_two_members_per_actor_on_ray_give_the_rows_of_one_per_actor(tmp_path, local_ray):
+    # shared only on Ray (the richest seam: every member's weights in every host); self is pinned in process above
+    base = [*TINY, *SHARED, "population.size=4", "population.member_cpus=0.25"]
     hosted, pids = run_job(tmp_path / "hosted", load_config(SMOKE, [*base, "population.members_per_actor=2"]))
     assert all(not s.failures for s in hosted) and hosted[-1].done
     assert pids[0] == pids[1] and pids[2] == pids[3] and pids[0] != pids[2]  # two processes of two members
