@@ -23,6 +23,7 @@ import pandas as pd
 
 from ..errors import MapperError
 from ..results import tables as results
+from ..results.run_dir import RunDir, RunDirLike, checkpoint_place
 from ..results.storage import location
 
 
@@ -114,14 +115,14 @@ class RunInfo:
         return "episodes" in self.tables or "selection" in self.tables
 
 
-def tables_present(run_dir: str | os.PathLike[str]) -> list[str]:
+def tables_present(run_dir: RunDirLike) -> list[str]:
     """The results tables with at least one written file under ``run_dir`` (a path or an object-store URI;
     cheap: no file is read)."""
-    run_dir = location(run_dir)
+    run_dir = RunDir.of(run_dir)
     present = []
     for name in results.TABLES:
         if name in results.GENERATION_TABLES:
-            found = bool(results.generations(run_dir, name)) if (run_dir / name).is_dir() else False
+            found = bool(results.generations(run_dir, name)) if run_dir.table(name).is_dir() else False
         else:
             found = results.has_files(run_dir, name)
         if found:
@@ -129,14 +130,14 @@ def tables_present(run_dir: str | os.PathLike[str]) -> list[str]:
     return present
 
 
-def run_info(run_dir: str | os.PathLike[str]) -> RunInfo:
+def run_info(run_dir: RunDirLike) -> RunInfo:
     """What :func:`find_runs` knows about one results directory."""
-    path = location(run_dir)
-    tables = tables_present(path)
-    info = RunInfo(path=path, run_id=path.name, tables=tables,
-                   has_checkpoint=(path / "checkpoints" / "latest.json").is_file())
+    run = RunDir.of(run_dir)
+    path = run.root
+    tables = tables_present(run)
+    info = RunInfo(path=path, run_id=path.name, tables=tables, has_checkpoint=run.latest.is_file())
     if "run" in tables:
-        manifest = results.read(path, "run")
+        manifest = results.read(run, "run")
         if len(manifest):
             row = manifest.iloc[0].to_dict()
             info.manifest = row
@@ -294,8 +295,8 @@ def eval_label(method: str, checkpoint: str | None = None) -> str:
                 return method_label(json.loads(manifest_file.read_text()).get("config"))
             except (OSError, ValueError, AttributeError):
                 pass
-        run_dir = path.parent.parent.parent if path.parent.parent.name == "checkpoints" else None
-        if run_dir is not None and (run_dir / "run").is_dir():
+        run_dir = checkpoint_place(path).run
+        if run_dir is not None and run_dir.table("run").is_dir():
             manifest = results.read(run_dir, "run")
             if len(manifest):
                 try:

@@ -24,7 +24,7 @@ from ..evaluation.suite import (
 )
 from ..learning import acting
 from ..results.files import check_writable
-from ..results.storage import location
+from ..results.run_dir import RunDir
 from ..results.tables import ResultWriter, read
 
 
@@ -47,7 +47,7 @@ def main(args: Any) -> int:
     flush_s = getattr(args, "flush_s", 30.0)
     if not (math.isfinite(flush_s) and flush_s >= 0):
         raise ConfigError(f"--flush-s {flush_s:g}: expected a number of seconds >= 0")
-    run_dir = location(args.output) / run_id
+    run_dir = RunDir.under(args.output, run_id)  # every path of the evaluation, built once
     if args.greedy and args.sample:
         raise ConfigError("--greedy and --sample: expected one (learned policies sample by default)")
     resume = getattr(args, "resume", False)
@@ -68,12 +68,12 @@ def main(args: Any) -> int:
         if not the_plan.chunks:
             print(summarize(before[before["suite"] == suite.name].to_dict("records"), suite))
             return 0
-    check_writable(run_dir)  # after the plan's checks (which write nothing), before Ray
+    check_writable(run_dir.root)  # after the plan's checks (which write nothing), before Ray
     where = "in this process" if args.workers == 0 else "on Ray"
     print(f"eval {run_id}: suite {suite.name!r}, {len(suite.settings)} settings x {len(methods)} methods "
           f"({', '.join(m.name for m in methods)}; learned policies {'greedy' if args.greedy else 'sampled'}), "
           f"{the_plan.episodes} episodes in {len(the_plan.chunks)} "
-          f"chunks {where}; results in {run_dir / 'eval'}", flush=True)
+          f"chunks {where}; results in {run_dir.table('eval')}", flush=True)
     warm_kernels()
     writer = ResultWriter(run_dir, run_id, "eval")
     outcome = run_plan(the_plan, writer, address=args.address, workers=args.workers,

@@ -68,7 +68,8 @@ from ..population.train import (
 from ..results import tables as results
 from ..results.files import WriteError, check_writable
 from ..results.lock import RunLock
-from ..results.storage import Location, location, set_retry_limit
+from ..results.run_dir import RunDir
+from ..results.storage import set_retry_limit
 
 
 def resume_command(args: argparse.Namespace, run_id: str) -> str:
@@ -117,8 +118,7 @@ def main(args: argparse.Namespace) -> int:
     set_retry_limit(config.run.storage_retry_s)
     preflight(config)  # maps, task placement, the run's rules: before the run directory, the lease or Ray
     run_id = choose_run_id(args)
-    output = location(args.output or config.run.output)
-    run_dir = output / run_id
+    run_dir = RunDir.under(args.output or config.run.output, run_id)  # every path of the run, built once
     resume = args.resume is not None
     init_from = getattr(args, "init_from", None)
     if init_from and resume:
@@ -127,7 +127,7 @@ def main(args: argparse.Namespace) -> int:
     init = initial_weights(init_from, config) if init_from else None
     command = resume_command(args, run_id)
     check_new_run_dir(run_dir, run_id, resume, command)
-    check_writable(run_dir)
+    check_writable(run_dir.root)
     lock = RunLock(run_dir)
     note = lock.acquire()
     try:
@@ -183,7 +183,7 @@ def _note_moves(job: Any, placed: Mapping[int, str], generation: Any, timeout_s:
     return now
 
 
-def _run(args: argparse.Namespace, config: Config, run_id: str, run_dir: Location, resume: bool, command: str,
+def _run(args: argparse.Namespace, config: Config, run_id: str, run_dir: RunDir, resume: bool, command: str,
          init: Any = None, embedded: bool = False, checked: Any = None) -> int:
     from ..population import remote
 
@@ -194,7 +194,7 @@ def _run(args: argparse.Namespace, config: Config, run_id: str, run_dir: Locatio
             remote.disconnect()
 
 
-def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_dir: Location, resume: bool,
+def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_dir: RunDir, resume: bool,
                    command: str, init: Any, embedded: bool, checked: Any = None) -> int:
     note = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
     start_time = prepare_run_dir(run_dir, run_id, resume, config, note, checked) or dt.datetime.now(dt.UTC)
@@ -205,7 +205,7 @@ def _run_connected(args: argparse.Namespace, config: Config, run_id: str, run_di
         from ..learning import checkpoint
 
         tensors = {name: torch.from_numpy(value.copy()) for name, value in init[0].items()}
-        checkpoint.save_state(checkpoint.initial_weights_path(run_dir), tensors)
+        checkpoint.save_state(run_dir.initial_weights, tensors)
     writer = results.ResultWriter(run_dir, run_id, "driver")
     manifest = dict(config_json=config.model_dump_json(), start_time=start_time, git_revision=git_revision(),
                     init_from_json=init[1] if init is not None else previous.get("init_from_json"))

@@ -207,11 +207,11 @@ def replay_row(run_dir: str, setting: str, episode: int, method: str | None = No
                suite: str | None = None, policy: str | None = None) -> ReplayedRow:
     """Find the row, play its episode again as eval did, with its trajectory; ReplayMismatch when the replay
     measures otherwise (module doc)."""
-    from ..results.storage import location
+    from ..results.run_dir import RunDir
     from ..results.tables import read
     from .suite import load_chunk_policy, load_suite, play_chunk_episode
 
-    where = location(run_dir)
+    where = RunDir.of(run_dir)
     if not where.is_dir():
         raise ConfigError(f"--from-eval {run_dir!r}: not a directory; expected an eval run directory (local or "
                           "object storage)")

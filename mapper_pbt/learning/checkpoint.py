@@ -34,7 +34,6 @@ import copy
 import io
 import json
 import os
-import re
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -43,7 +42,8 @@ import torch
 
 from ..errors import MapperError
 from ..results.files import atomic_write
-from ..results.storage import Location, RemotePath, location, reader, remove_tree
+from ..results.run_dir import RunDir, RunDirLike
+from ..results.storage import Location, location, reader, remove_tree
 
 
 class CheckpointError(MapperError, ValueError):
@@ -51,7 +51,6 @@ class CheckpointError(MapperError, ValueError):
 
 
 _NDARRAY = "__ndarray__"
-_GENERATION_DIR = re.compile(r"generation=(\d+)")
 # numpy dtypes that travel as tensors (fast for big arrays); any other dtype travels as a nested list.
 _TENSOR_DTYPES = {np.dtype(d) for d in ("float16", "float32", "float64", "int8", "int16", "int32", "int64",
                                         "uint8", "bool")}
@@ -86,40 +85,44 @@ def _decode(value: Any) -> Any:
     return value
 
 
-def checkpoint_dir(run_dir: str | os.PathLike[str] | RemotePath) -> Location:
-    return location(run_dir) / "checkpoints"
-
-
-def generation_dir(run_dir: str | os.PathLike[str], generation: int) -> Location:
+def _checked(run_dir: RunDirLike, generation: int, member_id: int | None = None) -> RunDir:
+    if member_id is not None and member_id < 0:
+        raise CheckpointError(f"member_id = {member_id}: expected >= 0")
     if generation < 0:
         raise CheckpointError(f"generation = {generation}: expected >= 0")
-    return checkpoint_dir(run_dir) / f"generation={generation}"
+    return RunDir.of(run_dir)
 
 
-def member_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Location:
-    if member_id < 0:
-        raise CheckpointError(f"member_id = {member_id}: expected >= 0")
-    return generation_dir(run_dir, generation) / f"member_{member_id}.pt"
+def checkpoint_dir(run_dir: RunDirLike) -> Location:
+    return RunDir.of(run_dir).checkpoints
 
 
-def trained_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Location:
+def generation_dir(run_dir: RunDirLike, generation: int) -> Location:
+    return _checked(run_dir, generation).generation(generation)
+
+
+def member_path(run_dir: RunDirLike, generation: int, member_id: int) -> Location:
+    return _checked(run_dir, generation, member_id).member(generation, member_id)
+
+
+def trained_path(run_dir: RunDirLike, generation: int, member_id: int) -> Location:
     """The member's state after training ``generation``, before selection (module doc)."""
-    return member_path(run_dir, generation, member_id).with_suffix(".trained.pt")
+    return _checked(run_dir, generation, member_id).trained(generation, member_id)
 
 
-def replaced_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Location:
+def replaced_path(run_dir: RunDirLike, generation: int, member_id: int) -> Location:
     """The record that the member took another member's state in the selection of ``generation``."""
-    return member_path(run_dir, generation, member_id).with_suffix(".replaced.json")
+    return _checked(run_dir, generation, member_id).replaced(generation, member_id)
 
 
-def fence_path(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> Location:
+def fence_path(run_dir: RunDirLike, generation: int, member_id: int) -> Location:
     """The coordinator's record that ``generation`` went on without the member (it did not answer within
     population.member_timeout_s): the member's rows of it are not the run's, whenever it wakes."""
-    return member_path(run_dir, generation, member_id).with_suffix(".fenced.json")
+    return _checked(run_dir, generation, member_id).fence(generation, member_id)
 
 
-def coordinator_path(run_dir: str | os.PathLike[str], generation: int) -> Location:
-    return generation_dir(run_dir, generation) / "coordinator.pt"
+def coordinator_path(run_dir: RunDirLike, generation: int) -> Location:
+    return _checked(run_dir, generation).coordinator(generation)
 
 
 def save_state(path: str | os.PathLike[str], state: Mapping[str, Any]) -> Location:
@@ -128,7 +131,7 @@ def save_state(path: str | os.PathLike[str], state: Mapping[str, Any]) -> Locati
     # without its cause, while a plain write of the bytes raises the OSError that names it.
     buffer = io.BytesIO()
     torch.save(_encode(dict(state)), buffer)
-    return atomic_write(location(path), lambda handle: handle.write(buffer.getbuffer()))
+    return atomic_write(path, lambda handle: handle.write(buffer.getbuffer()))
 
 
 def load_state(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -144,21 +147,21 @@ def load_state(path: str | os.PathLike[str]) -> dict[str, Any]:
     return _decode(state)
 
 
-def save_member(run_dir: str | os.PathLike[str], generation: int, member_id: int,
+def save_member(run_dir: RunDirLike, generation: int, member_id: int,
                 state: Mapping[str, Any]) -> Location:
     """Save one member's state (learner state_dict, ``rng.bit_generator.state``, counters, ...)."""
     return save_state(member_path(run_dir, generation, member_id), state)
 
 
-def load_member(run_dir: str | os.PathLike[str], generation: int, member_id: int) -> dict[str, Any]:
+def load_member(run_dir: RunDirLike, generation: int, member_id: int) -> dict[str, Any]:
     return load_state(member_path(run_dir, generation, member_id))
 
 
-def save_coordinator(run_dir: str | os.PathLike[str], generation: int, state: Mapping[str, Any]) -> Location:
+def save_coordinator(run_dir: RunDirLike, generation: int, state: Mapping[str, Any]) -> Location:
     return save_state(coordinator_path(run_dir, generation), state)
 
 
-def load_coordinator(run_dir: str | os.PathLike[str], generation: int) -> dict[str, Any]:
+def load_coordinator(run_dir: RunDirLike, generation: int) -> dict[str, Any]:
     return load_state(coordinator_path(run_dir, generation))
 
 
@@ -172,7 +175,7 @@ def rng_from_state(state: Mapping[str, Any]) -> np.random.Generator:
     return np.random.Generator(bit_generator)
 
 
-def mark_complete(run_dir: str | os.PathLike[str], generation: int, member_ids: Iterable[int],
+def mark_complete(run_dir: RunDirLike, generation: int, member_ids: Iterable[int],
                   coordinator: bool = True) -> Location:
     """Point ``latest.json`` at ``generation``, after checking that the file of every member in
     ``member_ids`` (and the coordinator's, unless ``coordinator`` is False) exists. Raises
@@ -186,12 +189,12 @@ def mark_complete(run_dir: str | os.PathLike[str], generation: int, member_ids: 
         raise CheckpointError(f"generation {generation}: cannot mark complete, missing {missing} in "
                               f"{str(generation_dir(run_dir, generation))!r}")
     text = json.dumps({"generation": generation, "member_ids": member_ids, "coordinator": coordinator})
-    return atomic_write(checkpoint_dir(run_dir) / "latest.json", lambda handle: handle.write(text.encode()))
+    return atomic_write(RunDir.of(run_dir).latest, lambda handle: handle.write(text.encode()))
 
 
-def latest_complete(run_dir: str | os.PathLike[str]) -> int | None:
+def latest_complete(run_dir: RunDirLike) -> int | None:
     """The newest generation marked complete, or None when there is none."""
-    path = checkpoint_dir(run_dir) / "latest.json"
+    path = RunDir.of(run_dir).latest
     if not path.is_file():
         return None
     return int(_read_latest(path)["generation"])
@@ -214,26 +217,25 @@ def _read_latest(path: Location) -> dict[str, Any]:
     return content
 
 
-def complete_members(run_dir: str | os.PathLike[str]) -> list[int]:
+def complete_members(run_dir: RunDirLike) -> list[int]:
     """The members whose files the latest complete checkpoint holds ([] when there is none)."""
-    path = checkpoint_dir(run_dir) / "latest.json"
+    path = RunDir.of(run_dir).latest
     return sorted(_read_latest(path)["member_ids"]) if path.is_file() else []
 
 
-def newest_member_generations(run_dir: str | os.PathLike[str], at_most: int | None = None) -> dict[int, int]:
+def newest_member_generations(run_dir: RunDirLike, at_most: int | None = None) -> dict[int, int]:
     """``{member_id: newest generation <= at_most holding its member_<id>.pt}`` over every generation dir."""
     newest: dict[int, int] = {}
-    pattern = re.compile(r"member_(\d+)\.pt")
-    for generation in checkpoint_generations(run_dir):
+    run_dir = RunDir.of(run_dir)
+    for generation in run_dir.checkpoint_generations():
         if at_most is not None and generation > at_most:
             continue
-        for path in generation_dir(run_dir, generation).iterdir():
-            if (m := pattern.fullmatch(path.name)) is not None:
-                newest[int(m.group(1))] = max(generation, newest.get(int(m.group(1)), -1))
+        for member_id in run_dir.member_files(generation):
+            newest[member_id] = max(generation, newest.get(member_id, -1))
     return newest
 
 
-def check_resumable(run_dir: str | os.PathLike[str], member_ids: Iterable[int]) -> tuple[int | None, dict[int, int]]:
+def check_resumable(run_dir: RunDirLike, member_ids: Iterable[int]) -> tuple[int | None, dict[int, int]]:
     """Validate what a resume will read, before anything is deleted: ``latest.json``, the coordinator's
     file and every member file of the latest complete generation g must load; raises a
     :class:`CheckpointError` naming the first bad file otherwise. Returns ``(g, fallbacks)``: g is None
@@ -256,7 +258,7 @@ def check_resumable(run_dir: str | os.PathLike[str], member_ids: Iterable[int]) 
     return latest, fallbacks
 
 
-def remove_after(run_dir: str | os.PathLike[str], generation: int | None) -> list[int]:
+def remove_after(run_dir: RunDirLike, generation: int | None) -> list[int]:
     """Delete the checkpoint directories of generations after ``generation`` (None: all): what a run that
     died left of the generation it was checkpointing. A resume calls it, so that a restarted member never
     takes such a file for its own progress. Returns the removed generations."""
@@ -266,20 +268,16 @@ def remove_after(run_dir: str | os.PathLike[str], generation: int | None) -> lis
     return doomed
 
 
-def _remove_generation_dir(run_dir: str | os.PathLike[str], generation: int) -> None:
+def _remove_generation_dir(run_dir: RunDirLike, generation: int) -> None:
     remove_tree(generation_dir(run_dir, generation))
 
 
-def checkpoint_generations(run_dir: str | os.PathLike[str]) -> list[int]:
+def checkpoint_generations(run_dir: RunDirLike) -> list[int]:
     """Generations with a checkpoint directory (complete or not), ascending."""
-    directory = checkpoint_dir(run_dir)
-    if not directory.is_dir():
-        return []
-    return sorted(int(m.group(1)) for p in directory.iterdir()
-                  if p.is_dir() and (m := _GENERATION_DIR.fullmatch(p.name)))
+    return RunDir.of(run_dir).checkpoint_generations()
 
 
-def prune(run_dir: str | os.PathLike[str], keep: int = 2) -> list[int]:
+def prune(run_dir: RunDirLike, keep: int = 2) -> list[int]:
     """Delete old generation directories, keeping the ``keep`` newest at or below the latest complete
     one, every newer one (possibly in progress), and every directory holding a member's newest checkpoint
     (a member left out of the last generations restarts from it). Nothing is deleted before a generation
@@ -319,14 +317,14 @@ def numpy_to_tensors(tree: Any) -> Any:
     return tree
 
 
-def initial_weights_path(run_dir: str | os.PathLike[str] | RemotePath) -> Location:
+def initial_weights_path(run_dir: RunDirLike) -> Location:
     """``<run>/init/weights.pt``: the weights ``train --init-from`` gives every member that has no checkpoint
     yet (a state dict of tensors, as ``policies/<name>/weights.pt``). It lives in the run directory, so a
     member restarted before the first checkpoint, and a copied run, start from it too."""
-    return location(run_dir) / "init" / "weights.pt"
+    return RunDir.of(run_dir).initial_weights
 
 
-def find_state(run_dir: str | os.PathLike[str] | RemotePath, member_id: int) -> tuple[int, str, Location] | None:
+def find_state(run_dir: RunDirLike, member_id: int) -> tuple[int, str, Location] | None:
     """``(generation, phase, path)`` of the newest state file of this member, or None.
 
     A checkpoint (phase 'saved') or trained state ('trained') of a generation after the latest complete one is
@@ -347,7 +345,7 @@ def find_state(run_dir: str | os.PathLike[str] | RemotePath, member_id: int) -> 
     return generation, "saved", member_path(run_dir, generation, member_id)
 
 
-def find_checkpoint(run_dir: str | os.PathLike[str] | RemotePath, member_id: int) -> int | None:
+def find_checkpoint(run_dir: RunDirLike, member_id: int) -> int | None:
     """The newest generation, at or before the latest complete one, holding this member's file.
 
     A member that missed the last checkpoint (dead or late then) falls back to its previous one."""

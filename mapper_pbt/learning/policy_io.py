@@ -26,7 +26,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,13 +35,11 @@ import numpy as np
 
 from ..config import Config, EnvConfig, load_stored, validate
 from ..results import tables as results
-from ..results.storage import Location, RemotePath, location
+from ..results.run_dir import RunDir, RunDirLike, checkpoint_place
+from ..results.storage import Location, location
 from ..seeds import action_rng
 from . import acting, checkpoint, policy_dirs
 from .policy_dirs import MANIFEST_FILE, WEIGHTS_FILE, PolicyError, read_manifest
-
-_MEMBER_FILE = re.compile(r"member_(\d+)\.pt")
-_GENERATION_DIR = re.compile(r"generation=(\d+)")
 
 
 def weights_digest(weights: Mapping[str, Any]) -> str:
@@ -107,18 +104,16 @@ def with_acting(ckpt: PolicyCheckpoint, override: acting.Override | None) -> Pol
 
 
 # ---------------------------------------------------------------------- finding the checkpoint
-def _run_dir_of(path: Path) -> tuple[Path | None, int | None, int | None]:
-    """(run dir, generation, member id) of a file at <run>/checkpoints/generation=<g>/member_<i>.pt."""
-    member = _MEMBER_FILE.fullmatch(path.name)
-    generation = _GENERATION_DIR.fullmatch(path.parent.name)
-    if member and generation and path.parent.parent.name == "checkpoints":
-        return path.parent.parent.parent, int(generation.group(1)), int(member.group(1))
-    return None, None, int(member.group(1)) if member else None
+def _run_dir_of(path: Location) -> tuple[Location | None, int | None, int | None]:
+    """(run dir, generation, member id) of a file at <run>/checkpoints/generation=<g>/member_<i>.pt
+    (:func:`~mapper_pbt.results.run_dir.checkpoint_place`)."""
+    place = checkpoint_place(path)
+    return None if place.run is None else place.run.root, place.generation, place.member_id
 
 
-def best_member(run_dir: str | Path | RemotePath, generation: int, member_ids: list[int]) -> int:
+def best_member(run_dir: RunDirLike, generation: int, member_ids: list[int]) -> int:
     """The member whose checkpoint of ``generation`` to evaluate (module doc)."""
-    run_dir = location(run_dir)
+    run_dir = RunDir.of(run_dir)
     selection = results.read(run_dir, "selection")
     rows = selection[selection["generation"] == generation]
     if len(rows):
@@ -142,19 +137,19 @@ def resolve(spec: str | Path) -> tuple[Location, Location | None, int | None, in
     if not path.is_dir():
         raise PolicyError(f"policy {str(spec)!r}: no such file or directory; expected a member checkpoint "
                           "(.pt) or a run directory")
-    generation = checkpoint.latest_complete(path)
+    run = RunDir(path)
+    generation = checkpoint.latest_complete(run)
     if generation is None:
-        latest = path / "checkpoints" / "latest.json"
-        raise PolicyError(f"policy {str(spec)!r}: no complete checkpoint ({latest} is missing); expected a "
+        raise PolicyError(f"policy {str(spec)!r}: no complete checkpoint ({run.latest} is missing); expected a "
                           "run directory with at least one finished generation")
-    latest = json.loads((checkpoint.checkpoint_dir(path) / "latest.json").read_bytes().decode("utf-8"))
+    latest = json.loads(run.latest.read_bytes().decode("utf-8"))
     members = [int(m) for m in latest.get("member_ids", [])
-               if checkpoint.member_path(path, generation, int(m)).is_file()]
+               if checkpoint.member_path(run, generation, int(m)).is_file()]
     if not members:
         raise PolicyError(f"policy {str(spec)!r}: generation {generation} is marked complete but holds no "
-                          f"member file in {checkpoint.generation_dir(path, generation)}")
-    member = best_member(path, generation, members)
-    return checkpoint.member_path(path, generation, member), path, generation, member
+                          f"member file in {checkpoint.generation_dir(run, generation)}")
+    member = best_member(run, generation, members)
+    return checkpoint.member_path(run, generation, member), path, generation, member
 
 
 def _training_config(state: Mapping[str, Any], path: Path, run_dir: Path | None) -> Config:

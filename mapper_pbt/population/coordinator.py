@@ -39,7 +39,6 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -47,7 +46,8 @@ import numpy as np
 from ..config import Config
 from ..errors import MapperError
 from ..learning import checkpoint
-from ..results.storage import location, set_retry_limit
+from ..results.run_dir import RunDir, RunDirLike
+from ..results.storage import set_retry_limit
 from ..results.tables import ResultWriter, compact
 from ..seeds import coordinator_seeds, explore_rng
 from .alerts import reward_hacking
@@ -77,12 +77,12 @@ class Coordinator:
     been submitted.
     """
 
-    def __init__(self, config: Config, run_dir: str | Path, run_id: str, seed: int,
+    def __init__(self, config: Config, run_dir: RunDirLike, run_id: str, seed: int,
                  members: Mapping[int, Any] | None = None, runtime: Any = None,
                  hooks: Mapping[str, Callable[..., Any]] | None = None) -> None:
         self.config = config
         set_retry_limit(config.run.storage_retry_s)  # this process's object-store outages (results.storage)
-        self.run_dir = location(run_dir)
+        self.run_dir = RunDir.of(run_dir)
         self.run_id = run_id
         self.members: dict[int, Any] = dict(members or {})
         self.runtime = runtime if runtime is not None else LocalRuntime()

@@ -58,7 +58,6 @@ import sys
 import threading
 import time
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -69,7 +68,8 @@ from ..errors import MapperError
 from ..learning import checkpoint
 from ..learning.learner import A2CLearner, RolloutBatch
 from ..results.files import atomic_write, write_error
-from ..results.storage import Location, location, replace, set_retry_limit
+from ..results.run_dir import RunDir, RunDirLike
+from ..results.storage import Location, replace, set_retry_limit
 from ..results.tables import ResultWriter, row_values, writer_has_rows
 from ..seeds import member_seed, member_seeds  # noqa: F401 - member_seed: imported from here by callers
 from .rollout import LocalRollouts, RolloutWorker
@@ -93,7 +93,7 @@ class Member:
     only choice when ``population.num_rollout_workers`` is 0. ``asynchronous``: A3C-style updates (default:
     ``run.algorithm == 'a3c'``)."""
 
-    def __init__(self, member_id: int, config: Config, run_dir: str | Path, run_id: str, seed: int, *,
+    def __init__(self, member_id: int, config: Config, run_dir: RunDirLike, run_id: str, seed: int, *,
                  rollouts: Any = None, asynchronous: bool | None = None) -> None:
         if member_id < 0:
             raise MemberError(f"member_id = {member_id!r}: expected an integer >= 0")
@@ -101,7 +101,7 @@ class Member:
         set_retry_limit(config.run.storage_retry_s)  # this process's object-store outages (results.storage)
         self.member_id = int(member_id)
         self.config = config
-        self.run_dir = location(run_dir)
+        self.run_dir = RunDir.of(run_dir)
         self.run_id = run_id
         self.seed = int(seed)
         self.asynchronous = config.asynchronous if asynchronous is None else bool(asynchronous)

@@ -26,7 +26,8 @@ from .. import run_ids
 from ..config import Config
 from ..errors import MapperError
 from ..results import tables as results
-from ..results.storage import Location, location
+from ..results.run_dir import RunDir, RunDirLike
+from ..results.storage import location
 
 
 class TrainError(MapperError, RuntimeError):
@@ -139,7 +140,7 @@ def initial_weights(spec: str, config: Config) -> tuple[dict[str, np.ndarray], d
     return {name: np.asarray(value) for name, value in source.items()}, record
 
 
-def run_budget(run_dir: Location, previous: Mapping[str, Any] | None, session: Mapping[str, Any]) -> dict[str, Any]:
+def run_budget(run_dir: RunDirLike, previous: Mapping[str, Any] | None, session: Mapping[str, Any]) -> dict[str, Any]:
     """What the run has cost so far: agent-steps (every member's own counter, summed), completed generations,
     the run's wall time over every session (the coordinator's clock), episodes, and each session's machine."""
     from ..learning import checkpoint
@@ -149,7 +150,7 @@ def run_budget(run_dir: Location, previous: Mapping[str, Any] | None, session: M
     episodes = int(len(results.read(run_dir, "episodes")))
     latest = checkpoint.latest_complete(run_dir)
     wall_time_s = None
-    if latest is not None and checkpoint.coordinator_path(run_dir, latest).is_file():
+    if latest is not None and RunDir.of(run_dir).coordinator(latest).is_file():
         wall_time_s = float(checkpoint.load_coordinator(run_dir, latest).get("elapsed_s", 0.0))
     sessions = [*((previous or {}).get("sessions") or []), dict(session)]
     return {"agent_steps": agent_steps, "generations": 0 if latest is None else latest + 1, "episodes": episodes,
@@ -158,7 +159,7 @@ def run_budget(run_dir: Location, previous: Mapping[str, Any] | None, session: M
             "machine": dict(session.get("machine") or {}), "sessions": sessions}
 
 
-def previous_manifest(run_dir: Location) -> dict[str, Any]:
+def previous_manifest(run_dir: RunDirLike) -> dict[str, Any]:
     manifest = results.read(run_dir, "run")
     if not len(manifest):
         return {}
@@ -177,10 +178,11 @@ def warm_kernels(config: Config) -> None:
     world.step(np.zeros(world.num_agents, dtype=np.int64))
 
 
-def check_new_run_dir(run_dir: Location, run_id: str, resume: bool, command: str) -> None:
+def check_new_run_dir(run_dir: RunDirLike, run_id: str, resume: bool, command: str) -> None:
+    run_dir = RunDir.of(run_dir)
     if not resume:
         try:
-            taken = run_dir.is_dir() and any(run_dir.iterdir())
+            taken = run_dir.is_dir() and any(run_dir.root.iterdir())
         except OSError:
             taken = False  # unreadable: check_writable names the path and the cause
         if taken:
@@ -190,7 +192,7 @@ def check_new_run_dir(run_dir: Location, run_id: str, resume: bool, command: str
         raise TrainError(f"--resume {run_id!r}: no run directory {str(run_dir)!r}")
 
 
-def check_resumable(run_dir: Location, config: Config | None = None) -> tuple[int | None, dict[int, int], Any]:
+def check_resumable(run_dir: RunDirLike, config: Config | None = None) -> tuple[int | None, dict[int, int], Any]:
     """What a resume reads, validated without writing anything (before Ray starts, so a bad run directory
     is a named error at once): latest.json and the checkpoint files load, every kept Parquet file is readable.
     Returns (latest complete generation, fallbacks, the run manifest)."""
@@ -202,7 +204,7 @@ def check_resumable(run_dir: Location, config: Config | None = None) -> tuple[in
     return latest, fallbacks, results.read(run_dir, "run")
 
 
-def prepare_run_dir(run_dir: Location, run_id: str, resume: bool, config: Config | None = None,
+def prepare_run_dir(run_dir: RunDirLike, run_id: str, resume: bool, config: Config | None = None,
                      say: Any = print, checked: tuple[int | None, dict[int, int], Any] | None = None
                      ) -> dt.datetime | None:
     """On resume: validate what the run will read (or take ``checked``, what :func:`check_resumable` found

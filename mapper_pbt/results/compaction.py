@@ -5,7 +5,6 @@ one, the commit point described in :mod:`mapper_pbt.results.tables`)."""
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterable
 
 import pyarrow as pa
@@ -16,20 +15,19 @@ from .layout import (
     COMPACTED_NAME,
     _children,
     _compacted_sources,
-    _partition_dir,
     _partition_values,
     _write_atomically,
     _writer_pattern,
 )
+from .run_dir import RunDir, RunDirLike
 from .schema import GENERATION_TABLES, TABLES, _spec
-from .storage import Location, RemotePath, location, reader, remove_tree
+from .storage import Location, reader, remove_tree
 
 
-def truncate_after(run_dir: str | os.PathLike[str] | RemotePath, generation: int) -> list[Location]:
+def truncate_after(run_dir: RunDirLike, generation: int) -> list[Location]:
     """Remove the partitions of generations > ``generation`` from every generation-partitioned table,
     so that a run resumed from the checkpoint of ``generation`` writes no row twice. Locally each partition
     is renamed to a hidden name first (readers skip it at once), then deleted. Returns the removed paths."""
-    run_dir = location(run_dir)
     removed = []
     for table in GENERATION_TABLES:
         for value, path in sorted(_partition_values(run_dir, table).items()):
@@ -39,7 +37,7 @@ def truncate_after(run_dir: str | os.PathLike[str] | RemotePath, generation: int
     return removed
 
 
-def remove_writer_rows(run_dir: str | os.PathLike[str] | RemotePath, writer_id: str,
+def remove_writer_rows(run_dir: RunDirLike, writer_id: str,
                        generations: Iterable[int], tables: Iterable[str] = GENERATION_TABLES) -> list[Location]:
     """Delete one writer's rows of ``generations`` from ``tables`` (default: every generation table): its
     files (``part-<writer_id>-*``), and its rows inside a compacted file (rewritten without them). A resume
@@ -48,11 +46,11 @@ def remove_writer_rows(run_dir: str | os.PathLike[str] | RemotePath, writer_id: 
     removed or rewritten."""
     removed: list[Location] = []
     pattern = _writer_pattern(writer_id)
-    run_dir = location(run_dir)
+    run_dir = RunDir.of(run_dir)
     for table in tables:
         spec = _spec(table)
         for value in sorted(set(generations)):
-            path = run_dir / table / _partition_dir(spec, value)
+            path = run_dir.partition(table, spec.partition, value)
             children = _children(path)
             for part in children:
                 if pattern.fullmatch(part.name):
@@ -76,10 +74,10 @@ def remove_writer_rows(run_dir: str | os.PathLike[str] | RemotePath, writer_id: 
     return removed
 
 
-def writer_has_rows(run_dir: str | os.PathLike[str] | RemotePath, writer_id: str, table: str, generation: int) -> bool:
+def writer_has_rows(run_dir: RunDirLike, writer_id: str, table: str, generation: int) -> bool:
     """Whether ``writer_id`` has rows of ``generation`` in ``table`` (its own files or a compacted file)."""
     spec = _spec(table)
-    directory = location(run_dir) / table / _partition_dir(spec, generation)
+    directory = RunDir.of(run_dir).partition(table, spec.partition, generation)
     pattern = _writer_pattern(writer_id)
     names = [p.name for p in _children(directory)]
     if any(pattern.fullmatch(name) for name in names):
@@ -94,15 +92,15 @@ def _write_compacted(path: Location, table: pa.Table, sources: list[tuple[str, i
     _write_atomically(table.replace_schema_metadata(metadata), path)
 
 
-def compact(run_dir: str | os.PathLike[str] | RemotePath, generation: int) -> list[Location]:
+def compact(run_dir: RunDirLike, generation: int) -> list[Location]:
     """Merge every generation table's files of ``generation`` into one compacted file per table (module
     doc); call only once the generation is complete (no writer adds rows to it any more). Returns the
     compacted files written."""
-    run_dir = location(run_dir)
+    run_dir = RunDir.of(run_dir)
     written = []
     for table in GENERATION_TABLES:
         spec = TABLES[table]
-        directory = run_dir / table / _partition_dir(spec, generation)
+        directory = run_dir.partition(table, spec.partition, generation)
         files = {p.name: p for p in _children(directory)
                  if p.name.endswith(".parquet") and not p.name.startswith((".", "_"))}
         compacted = directory / COMPACTED_NAME

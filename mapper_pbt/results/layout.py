@@ -5,24 +5,18 @@ the footer key that lists what it holds, the manifest's path) and the atomic wri
 from __future__ import annotations
 
 import json
-import os
 import re
 from typing import Any
-from urllib.parse import quote, unquote
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .files import atomic_write
-from .schema import RUN, TableSpec, _spec
-from .storage import Location, RemotePath, arrow_source, location, retrying
+from .run_dir import RunDir, RunDirLike, partition_name, partition_value
+from .schema import _spec
+from .storage import Location, arrow_source, retrying
 
 _WRITER_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
-
-
-def _partition_dir(spec: TableSpec, value: Any) -> str:
-    # quote() matches pyarrow's default segment_encoding="uri" for hive partitions.
-    return f"{spec.partition}={quote(str(value), safe='')}"
 
 
 def _write_atomically(table: pa.Table, path: Location) -> None:
@@ -66,26 +60,24 @@ def _arrow_table(schema: pa.Schema, rows: list[dict[str, Any]]) -> pa.Table:
                                  for field in schema}, schema=schema)
 
 
-def manifest_path(run_dir: str | os.PathLike[str] | RemotePath) -> Location:
+def manifest_path(run_dir: RunDirLike) -> Location:
     """``<run_dir>/run/manifest.parquet``: the one file of the ``run`` table."""
-    return location(run_dir) / RUN.name / "manifest.parquet"
+    return RunDir.of(run_dir).manifest
 
 
-def _partition_values(run_dir: Location, table: str) -> dict[Any, Location]:
+def _partition_values(run_dir: RunDirLike, table: str) -> dict[Any, Location]:
     spec = _spec(table)
-    directory = location(run_dir) / table
+    directory = RunDir.of(run_dir).table(table)
     if spec.partition is None or not directory.is_dir():
         return {}
-    prefix = f"{spec.partition}="
     found: dict[Any, Location] = {}
     for path in directory.iterdir():
-        if path.is_dir() and path.name.startswith(prefix):
-            raw = path.name[len(prefix):]
+        if path.is_dir() and (raw := partition_value(spec.partition, path.name)) is not None:
             if spec.partition == "generation":
-                if raw.isdigit():
+                if raw.isdigit() and partition_name(spec.partition, raw) == path.name:  # digits, not escaped
                     found[int(raw)] = path
             else:
-                found[unquote(raw)] = path
+                found[raw] = path
     return found
 
 

@@ -35,9 +35,9 @@ from typing import Any
 
 from ..errors import MapperError
 from .files import atomic_write, make_dirs, write_error
-from .storage import RemotePath, location
+from .run_dir import LEASE_NAME, RunDir, RunDirLike
 
-LOCK_NAME = "lock.json"
+LOCK_NAME = LEASE_NAME  # <run_dir>/lock.json (RunDir.lease)
 
 
 class LockError(MapperError, RuntimeError):
@@ -66,11 +66,11 @@ def _pid_alive(pid: int, start_time: str | None) -> bool:
 class RunLock:
     """The lease of one run directory (module doc)."""
 
-    def __init__(self, run_dir: str | os.PathLike[str] | RemotePath, renew_s: float = 30.0,
+    def __init__(self, run_dir: RunDirLike, renew_s: float = 30.0,
                  stale_after_s: float = 300.0, settle_s: float = 2.0) -> None:
-        self.run_dir = location(run_dir)
+        self.run_dir = RunDir.of(run_dir)
         self.settle_s = settle_s
-        self.path = self.run_dir / LOCK_NAME
+        self.path = self.run_dir.lease
         self.renew_s = renew_s
         self.stale_after_s = stale_after_s
         self.token = uuid.uuid4().hex
@@ -153,9 +153,9 @@ class RunLock:
 
     def acquire(self) -> str | None:
         """Take the lease; returns a note when it took over a dead run's lease, else None."""
-        if isinstance(self.run_dir, RemotePath):
+        if self.run_dir.is_remote:
             return self._acquire_object_store()
-        make_dirs(self.run_dir)
+        make_dirs(self.run_dir.root)
         note = None
         for _ in range(3):
             try:

@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -15,8 +14,9 @@ import pyarrow as pa
 import pyarrow.dataset as ds
 
 from .layout import COMPACTED_NAME, _compacted_sources, _partition_values, _read_metadata, _visible_files
+from .run_dir import RunDir, RunDirLike
 from .schema import GENERATION_TABLES, TABLES, ResultsError, _spec, _to_pandas, empty_frame
-from .storage import Location, RemotePath, arrow_source, location, retrying
+from .storage import Location, arrow_source, location, retrying
 
 
 def _unreadable(path: Location) -> str | None:
@@ -37,14 +37,14 @@ def _corrupt_file_error(files: Iterable[Location | str], error: BaseException, w
     return ResultsError(f"results table {str(where)!r}: cannot read ({type(error).__name__}: {reason})")
 
 
-def check_files(run_dir: str | os.PathLike[str] | RemotePath, up_to: int | None = None) -> int:
+def check_files(run_dir: RunDirLike, up_to: int | None = None) -> int:
     """Check the footer of every visible file of the run's tables (generation-partitioned ones only up to
     generation ``up_to`` when given): raises a :class:`ResultsError` naming the first unreadable file.
     ``train --resume`` calls it before it deletes anything. Returns the number of files checked."""
-    run_dir = location(run_dir)
+    run_dir = RunDir.of(run_dir)
     checked = 0
     for table, spec in TABLES.items():
-        directory = run_dir / table
+        directory = run_dir.table(table)
         if not directory.is_dir():
             continue
         kept = [directory]
@@ -58,9 +58,9 @@ def check_files(run_dir: str | os.PathLike[str] | RemotePath, up_to: int | None 
     return checked
 
 
-def has_files(run_dir: str | os.PathLike[str] | RemotePath, table: str) -> bool:
+def has_files(run_dir: RunDirLike, table: str) -> bool:
     """Whether ``table`` has at least one written (visible) file under ``run_dir``; no file is read."""
-    directory = location(run_dir) / _spec(table).name
+    directory = RunDir.of(run_dir).table(_spec(table).name)
     return directory.is_dir() and _has_data(directory)
 
 
@@ -70,15 +70,15 @@ def _has_data(directory: Location) -> bool:
                for path in directory.rglob("*.parquet"))
 
 
-def generations(run_dir: str | os.PathLike[str] | RemotePath, table: str) -> set[int]:
+def generations(run_dir: RunDirLike, table: str) -> set[int]:
     """Generations that have at least one written file in ``table`` (a generation-partitioned table)."""
     if table not in GENERATION_TABLES:
         raise ResultsError(f"results table {table!r}: not partitioned by generation; expected one of "
                            f"{list(GENERATION_TABLES)}")
-    return {g for g, path in _partition_values(location(run_dir), table).items() if _has_data(path)}
+    return {g for g, path in _partition_values(run_dir, table).items() if _has_data(path)}
 
 
-def completed_generations(run_dir: str | os.PathLike[str] | RemotePath) -> set[int]:
+def completed_generations(run_dir: RunDirLike) -> set[int]:
     """Generations whose ``selection`` rows are written: by the coordinator's contract (module doc),
     every other row of those generations is written too."""
     return generations(run_dir, "selection")
@@ -124,7 +124,7 @@ def _changed(directory: Location, listing: _Listing) -> bool:
                                                          for path, sources in listing.held.items())
 
 
-def read(run_dir: str | os.PathLike[str] | RemotePath, table: str) -> pd.DataFrame:
+def read(run_dir: RunDirLike, table: str) -> pd.DataFrame:
     """All rows of ``table`` under ``run_dir`` (a path or an object-store URI) as a DataFrame with the
     schema's columns and dtypes, sorted by the table's keys. Files written before an optional column existed
     read it as null; a file that a compacted file holds is read once (module doc).
@@ -133,7 +133,7 @@ def read(run_dir: str | os.PathLike[str] | RemotePath, table: str) -> pd.DataFra
     compacted a generation, or a resume removed files), it lists and reads again, up to
     :data:`READ_ATTEMPTS` times, so every row is returned exactly once."""
     spec = _spec(table)
-    directory = location(run_dir) / table
+    directory = RunDir.of(run_dir).table(table)
     partitioning = None
     if spec.partition is not None:
         field = spec.schema.field(spec.partition)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import os
 import re
 from collections.abc import Iterable, Mapping
 from importlib import metadata
@@ -13,9 +12,10 @@ from typing import Any
 
 from .compaction import remove_writer_rows, truncate_after
 from .files import make_dirs
-from .layout import _WRITER_ID, _arrow_table, _partition_dir, _taken_names, _write_atomically, manifest_path
+from .layout import _WRITER_ID, _arrow_table, _taken_names, _write_atomically, manifest_path
+from .run_dir import RunDir, RunDirLike
 from .schema import GENERATION_TABLES, RUN, TABLES, ResultsError, _spec, validate_rows
-from .storage import Location, location
+from .storage import Location
 
 
 class ResultWriter:
@@ -28,14 +28,14 @@ class ResultWriter:
     writer never overwrites its earlier files).
     """
 
-    def __init__(self, run_dir: str | os.PathLike[str], run_id: str, writer_id: str = "driver",
+    def __init__(self, run_dir: RunDirLike, run_id: str, writer_id: str = "driver",
                  flush_rows: int = 50_000) -> None:
         if not _WRITER_ID.fullmatch(writer_id):
             raise ResultsError(f"writer_id = {writer_id!r}: expected letters, digits, '_', '.', '-', not "
                                "starting with '.', '_' or '-'")
         if not run_id:
             raise ResultsError("run_id: expected a non-empty string")
-        self.run_dir = location(run_dir)
+        self.run_dir = RunDir.of(run_dir)
         self.run_id = run_id
         self.writer_id = writer_id
         self.flush_rows = flush_rows
@@ -79,9 +79,9 @@ class ResultWriter:
             return None
         table, partition = key
         spec = TABLES[table]
-        directory = self.run_dir / table
+        directory = self.run_dir.table(table)
         if spec.partition is not None:
-            directory = directory / _partition_dir(spec, partition)
+            directory = self.run_dir.partition(table, spec.partition, partition)
         make_dirs(directory)
         sequence = self._sequence(directory)
         path = directory / f"part-{self.writer_id}-{sequence:06d}.parquet"
@@ -136,7 +136,7 @@ class ResultWriter:
         for key in [k for k in self._buffers if k[0] in tables and k[1] == generation]:
             del self._buffers[key]
         for name in tables:
-            self._next_sequence.pop(self.run_dir / name / _partition_dir(TABLES[name], generation), None)
+            self._next_sequence.pop(self.run_dir.partition(name, TABLES[name].partition, generation), None)
         return remove_writer_rows(self.run_dir, self.writer_id, [generation], tables)
 
     def truncate_after(self, generation: int) -> list[Location]:

@@ -29,7 +29,6 @@ import os
 import platform
 import tempfile
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,6 +38,7 @@ from ...population.coordinator import Coordinator
 from ...population.local import LocalHandle
 from ...population.member import Member, member_seed
 from ...population.slots import draws_members
+from ...results.run_dir import RunDir
 
 #: Small worlds: a generation of a few seconds per member on one core.
 SMALL_WORLDS = ["population.interaction=shared", "population.worlds_per_worker=2", "a2c.n_steps=16",
@@ -66,7 +66,7 @@ def _machine() -> dict[str, Any]:
     return {"cpu_model": model or platform.processor(), "cpus": os.cpu_count() or 1, "load_1min": load}
 
 
-def _run(config: Config, run_dir: Path, local: bool) -> tuple[list[dict[str, Any]], list[int], float]:
+def _run(config: Config, run_dir: RunDir, local: bool) -> tuple[list[dict[str, Any]], list[int], float]:
     """Every generation's summary, each member's resident bytes at the end, and the cores available."""
     size = config.population.size
     if local:
@@ -99,7 +99,7 @@ def _run(config: Config, run_dir: Path, local: bool) -> tuple[list[dict[str, Any
 def measure(config: Config, local: bool) -> dict[str, Any]:
     """One size's figures (module doc), the mean over the generations after the first."""
     with tempfile.TemporaryDirectory(prefix="mapper-bench-population-") as tmp:
-        run_dir = Path(tmp) / f"bench-n{config.population.size}"
+        run_dir = RunDir.under(tmp, f"bench-n{config.population.size}")
         summaries, resident, cores = _run(config, run_dir, local)
     timed = [s for s in summaries[1:] if s.phases_s] or [s for s in summaries if s.phases_s]
     size = config.population.size

@@ -45,6 +45,7 @@ from ...population.rollout import opponent_count
 from ...population.slots import draws_members, routes
 from ...population.train import initial_weights
 from ...results import tables as results
+from ...results.run_dir import RunDir
 
 
 def _synthetic_batch(config: Config, horizon: int, batch: int, rng: np.random.Generator) -> RolloutBatch:
@@ -74,11 +75,11 @@ def _timed(function: Any, seconds: float, warmup: int = 3) -> tuple[int, float]:
             return calls, elapsed
 
 
-def _install_initial_weights(run_dir: str, weights: Mapping[str, np.ndarray] | None) -> None:
+def _install_initial_weights(run_dir: RunDir, weights: Mapping[str, np.ndarray] | None) -> None:
     """``--init-from``: the weights every member of ``run_dir`` without a checkpoint starts from (as train's)."""
     if weights is not None:
         tensors = {name: torch.from_numpy(np.array(value)) for name, value in weights.items()}
-        checkpoint.save_state(checkpoint.initial_weights_path(run_dir), tensors)
+        checkpoint.save_state(run_dir.initial_weights, tensors)
 
 
 def network_bound(config: Config, seconds: float, seed: int = 0) -> dict[str, Any]:
@@ -119,7 +120,8 @@ def end_to_end_shared(config: Config, seconds: float, seed: int = 0,
     weights every member starts from (``--init-from``)."""
     size = config.population.size
     n_steps = None if config.a2c.returns == "monte_carlo" else config.a2c.n_steps
-    with tempfile.TemporaryDirectory(prefix="mapper-bench-") as run_dir:
+    with tempfile.TemporaryDirectory(prefix="mapper-bench-") as tmp:
+        run_dir = RunDir(tmp)
         _install_initial_weights(run_dir, init)
         members = [Member(i, config, run_dir, "bench", member_seed(seed, i)) for i in range(size)]
         for member in members:
@@ -168,7 +170,8 @@ def end_to_end(config: Config, seconds: float, seed: int = 0,
     config = config.model_copy(update={
         "evolution": config.evolution.model_copy(update={"interval_episodes": 10**9}),
         "population": config.population.model_copy(update={"num_rollout_workers": 0})})
-    with tempfile.TemporaryDirectory(prefix="mapper-bench-") as run_dir:
+    with tempfile.TemporaryDirectory(prefix="mapper-bench-") as tmp:
+        run_dir = RunDir(tmp)
         _install_initial_weights(run_dir, init)
         member = Member(0, config, run_dir, "bench", seed)
         # Warm-up: kernels from the on-disk cache, torch's first passes, the first world resets.
