@@ -13,6 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..results import tables as results
+from ..results.run_dir import RunDir
 from .frames import ReportError, find_runs, read_runs, slug
 
 
@@ -82,8 +83,9 @@ def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str],
     written = []
     for suite, rows in frame.groupby("suite", sort=True):
         target = Path(out_root) / slug(str(suite))
-        if (target / "eval").is_dir():
-            old = results.read(target, "eval")
+        packed = RunDir(target)  # a packed suite is read as an eval run is
+        if packed.table("eval").is_dir():
+            old = results.read(packed, "eval")
             replaced = set(zip(rows["method"], acting_key(rows), rows["setting"], strict=True))
             keep = [key not in replaced for key in zip(old["method"], acting_key(old), old["setting"], strict=True)]
             rows = pd.concat([old[keep], rows], ignore_index=True)
@@ -99,7 +101,7 @@ def pack_eval(source: str | os.PathLike[str], out_root: str | os.PathLike[str],
         try:
             with results.ResultWriter(staging, slug(str(suite)), "packed", flush_rows=10**9) as writer:
                 writer.append("eval", records)
-            _swap_in(staging / "eval", target / "eval", staging / "replaced")
+            _swap_in(RunDir(staging).table("eval"), packed.table("eval"), staging / "replaced")
         finally:
             shutil.rmtree(staging, ignore_errors=True)
         written.append(target)

@@ -10,6 +10,10 @@ Layout under ``<run_dir>/checkpoints/``::
                                        reloads it, so it rejoins exactly where it was
     latest.json                       {"generation": g, "member_ids": [...]}: the newest complete one
 
+These paths are :class:`~mapper_pbt.results.run_dir.RunDir`'s (``run_dir.member(g, i)``, ``run_dir.latest``, ...;
+every function here takes a ``RunDir`` or a path or URI); this module owns what the files hold and the rules
+over them.
+
 Files are written with ``torch.save`` to a temporary name, synced and renamed (``os.replace``; a failed write
 raises :class:`~mapper_pbt.results.files.WriteError` and leaves the target as it was), and loaded with
 ``torch.load(weights_only=True)`` only, so a checkpoint can never run code. Values that the

@@ -1,7 +1,8 @@
 """The results layer: where a run's files live and what is in them.
 
-``tables`` (every Parquet schema, the writer, compaction, ``read``), ``storage`` (a local path or an
-object-store URI), ``files`` (atomic writes) and ``lock`` (the run's lease). Imports neither the world nor
+``run_dir`` (``RunDir``: every path of a run), ``tables`` (every Parquet schema, the writer, compaction,
+``read``), ``storage`` (a local path or an object-store URI), ``files`` (atomic writes) and ``lock`` (the
+run's lease). Imports neither the world nor
 torch nor ray.
 
 ``read`` is the public entry point::

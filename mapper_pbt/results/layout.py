@@ -1,6 +1,7 @@
-"""Where a table's files lie (``<table>/generation=<g>/part-<writer>-<seq>.parquet``, the compacted file and
-the footer key that lists what it holds, the manifest's path) and the atomic write of one file. Part of
-:mod:`mapper_pbt.results.tables`; the only module that spells a file name of a table."""
+"""The files of a table (``part-<writer>-<seq>.parquet``, the compacted file and the footer key that lists what
+it holds), a table's partitions found on disk, and the atomic write of one file. Part of
+:mod:`mapper_pbt.results.tables`; the only module that spells a part file's name. The directories they lie in
+(``<table>/generation=<g>/``, ``run/manifest.parquet``) are :class:`~mapper_pbt.results.run_dir.RunDir`'s."""
 
 from __future__ import annotations
 
