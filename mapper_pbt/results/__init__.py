@@ -11,6 +11,7 @@ torch nor ray.
     episodes = results.read("results/<run_id>", "episodes")
 """
 
+from .run_dir import RunDir
 from .tables import TABLES, ResultsError, read
 
-__all__ = ["TABLES", "ResultsError", "read"]
+__all__ = ["TABLES", "ResultsError", "RunDir", "read"]
