@@ -285,6 +285,49 @@ def test_the_second_curriculums_runs_are_compacted_beside_the_first(tmp_path):
     assert table[table.run == "passages-doors-s1"].stage.tolist() == ["wide-doors", "one-cell-doors"]
 
 
+def test_the_second_doors_curriculums_figures_are_its_rows():
+    """The second doors curriculum's section of docs/experiments/code_recipe/README.md, recomputed from the compact
+    rows (passages.parquet, passages_layouts.parquet, passages_validation.parquet)."""
+    passages = _passages()
+    prose = " ".join((EXPERIMENTS / "code_recipe" / "README.md").read_text().split())
+    frame = pd.read_parquet(passages.COMPACT)
+    frame = frame[frame.run.str.startswith("passages-doors")]
+    table = passages.summary(frame).set_index("run")
+    assert set(table.stage) == {"wide-doors"}  # "Neither run left the first stage"
+    s0, s1 = table.loc["passages-doors-s0"], table.loc["passages-doors-s1"]
+    assert s0.generations == s1.generations == "0-19"
+    assert (f"({s0.agent_steps_end / 1e6:.2f} M and {s1.agent_steps_end / 1e6:.2f} M agent-steps)") in prose
+    per = frame.groupby("run").own_success.agg(["min", "max"])
+    assert (f"{per.loc['passages-doors-s0', 'min']:.3f}-{per.loc['passages-doors-s0', 'max']:.3f} (seed 0) and "
+            f"{per.loc['passages-doors-s1', 'min']:.3f}-{per.loc['passages-doors-s1', 'max']:.3f} (seed 1)") in prose
+    assert (f"{s0.success_first3:.3f} -> {s0.success_last3:.3f} and {s1.success_first3:.3f} -> "
+            f"{s1.success_last3:.3f}") in prose
+    assert table.alerts.sum() == 0 and table.static_per_episode.sum() == 0
+    layouts = pd.read_parquet(passages.LAYOUTS)
+    layouts = layouts[layouts.run.str.startswith("passages-doors")]
+
+    def edges(run, name):
+        g = layouts[(layouts.run == run) & (layouts.layout == name)].sort_values("generation")
+        return f"{g.own_success.head(3).mean():.3f} -> {g.own_success.tail(3).mean():.3f}"
+
+    for name, words in (("rooms door=1", "one-cell doors succeeded"), ("rooms door=2", "two-cell rooms went"),
+                        ("32_32", "32x32 map")):
+        assert (f"{words} {edges('passages-doors-s0', name)} " + ("(seed 0) and " if name == "rooms door=1" else "and ")
+                + edges("passages-doors-s1", name)) in prose, name
+    tail = passages.layout_summary(layouts).set_index(["run", "layout"])
+    agent = [tail.loc[(r, "rooms door=1"), "agent_per_episode"] for r in ("passages-doors-s0", "passages-doors-s1")]
+    dynamic = [tail.loc[(r, "rooms door=1"), "dynamic_per_episode"] for r in ("passages-doors-s0", "passages-doors-s1")]
+    assert (f"{agent[0]:.0f} and {agent[1]:.0f} blocked moves into another agent and {dynamic[0]:.0f} and "
+            f"{dynamic[1]:.0f} into a dynamic obstacle") in prose
+    ranked = passages.choice(pd.read_parquet(passages.VALIDATION)).set_index("method")
+    for method in ("passages-doors-s0", "passages-doors-s1", "mapper-code"):
+        assert f"{ranked.loc[method, 'worst']:.3f}" in prose and f"{ranked.loc[method, 'mean']:.3f}" in prose
+    assert (f"`passages-doors-s0` {ranked.loc['passages-doors-s0', 'worst']:.3f} worst / "
+            f"{ranked.loc['passages-doors-s0', 'mean']:.3f} mean") in prose
+    order = list(ranked.index)
+    assert order.index("passages-doors-s0") < order.index("mapper-code") < order.index("passages-doors-s1")
+
+
 def test_the_layout_summary_is_the_plain_mean_of_each_stages_last_generations():
     passages = _passages()
     rows = pd.DataFrame({"run": "passages-s0", "seed": 0, "generation": [0, 0, 1, 1, 2, 2, 3, 3, 4, 4],
