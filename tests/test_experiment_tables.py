@@ -164,16 +164,20 @@ def test_the_code_recipe_page_says_what_its_rows_say():
     assert (code.alerts == 0).all() and (mask.alerts == 0).all()  # "no reward-hacking alert fired"
     success, explored = arms["code-mask-success"].set_index("seed"), arms["code-mask-explore"].set_index("seed")
     assert sorted(success.index) == sorted(explored.index) == [0, 1]  # "seeds 0 and 1"
-    s0, mask1 = success.loc[0], mask.set_index("seed").loc[1]
-    assert (f"0.9 at {s0['agent_steps_to_0.9'] / 1e6:.2f} M agent-steps, final success "
-            f"{s0.final_success:.3f}, no alert") in prose and s0.alerts == 0
-    # "Its seed 1 equals the masked recipe's seed 1 row for row" (success fitness tied under shared)
     rows = pd.read_parquet(experiments.COMPACT)
-    tied, plain = (rows[rows.run == run].drop(columns=["run", "variant", "wall_time_s"]).reset_index(drop=True)
-                   for run in ("code-mask-success-s1", "code-mask-s1"))
-    pd.testing.assert_frame_equal(tied, plain)
-    assert (f"(0.9 at {mask1['agent_steps_to_0.9'] / 1e6:.2f} M agent-steps, final success "
-            f"{mask1.final_success:.3f}, both on this machine)") in prose
+    s0, s1 = success.loc[0], success.loc[1]
+    assert (f"0.9 at {s0['agent_steps_to_0.9'] / 1e6:.2f} M and {s1['agent_steps_to_0.9'] / 1e6:.2f} M agent-steps, "
+            f"final success {s0.final_success:.3f} and {s1.final_success:.3f}, no alert") in prose
+    assert success.alerts.sum() == 0
+    assert (f"inside the masked recipe's range ({span(mask['agent_steps_to_0.9'], 2, 1e6)} M, "
+            f"{span(mask.final_success)})") in prose
+    assert mask["agent_steps_to_0.9"].min() <= success["agent_steps_to_0.9"].min()
+    assert success["agent_steps_to_0.9"].max() <= mask["agent_steps_to_0.9"].max()
+    assert mask.final_success.min() <= success.final_success.min() <= success.final_success.max() <= \
+        mask.final_success.max()
+    # the runs with the fix no longer tie every member: seed 1 is not the return-fitness run of its seed
+    tied, plain = (rows[rows.run == run].ret.reset_index(drop=True) for run in ("code-mask-success-s1", "code-mask-s1"))
+    assert not tied.equals(plain)
     e0, e1 = explored.loc[0], explored.loc[1]
     assert (f"seed 0 reached 0.9 at {e0['agent_steps_to_0.9'] / 1e6:.2f} M agent-steps, final success "
             f"{e0.final_success:.3f}, and the slow reward-hacking rule fired {int(e0.alerts)} times") in prose
