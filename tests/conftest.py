@@ -44,6 +44,22 @@ def where(request, tmp_path):
     return storage.location(f"{bucket}/{request.node.name.replace('[', '-').rstrip(']')}/run")
 
 
+@pytest.fixture(scope="module")
+def local_ray():
+    """An embedded Ray of 2 CPUs for one test module (on loopback, never another cluster's), ended after it."""
+    import os
+
+    import ray
+
+    from mapper_pbt.population import remote
+
+    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    os.environ.pop("RAY_ADDRESS", None)
+    remote.connect(None, num_cpus=2)
+    yield ray
+    remote.disconnect()
+
+
 @pytest.fixture(scope="session")
 def smoke_run(tmp_path_factory):
     """One finished run of the tiny smoke job (tests/runs.py: ``mapper-pbt train jobs/smoke.yaml --run-id smoke``

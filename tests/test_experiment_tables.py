@@ -454,8 +454,13 @@ def test_the_policy_the_readme_names_for_a_new_site_is_the_validation_suites_fir
     passages = _passages()
     readme = (ROOT / "README.md").read_text()
     section = readme[readme.index("### Which policy to take to a new site"):readme.index("## Benchmarks")]
-    ranked = passages.choice(pd.read_parquet(passages.VALIDATION)).set_index("method")
+    every = passages.choice(pd.read_parquet(passages.VALIDATION)).set_index("method")
+    shipped = [m for m in every.index if (ROOT / "policies" / m / "manifest.json").exists()]  # runs are not named
+    ranked = every.loc[shipped]
     assert section.split("\n\n", 1)[1].startswith(f"**`{ranked.index[0]}`**")
+    folded = " ".join(section.split())
+    for run in ("passages-doors-s0",):  # a run above a shipped policy is said to be one, with its figures
+        assert f"`{run}`, ranks {every.loc[run, 'worst']:.3f} / {every.loc[run, 'mean']:.3f}" in folded
     for method in ("mapper-general", "mapper-code", "mapper"):
         assert f"{ranked.loc[method, 'worst']:.3f}" in section and f"{ranked.loc[method, 'mean']:.3f}" in section
     assert ranked.loc[ranked.index[0], "acting_override"] != "-"  # "a labelled variant"

@@ -144,21 +144,6 @@ SHARED = ["population.interaction=shared", 'curriculum.0.world={map: "20_20", nu
           'goal_range: 5}']
 
 
-@pytest.fixture(scope="module")
-def local_ray():
-    import os
-
-    import ray
-
-    from mapper_pbt.population import remote
-
-    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
-    os.environ.pop("RAY_ADDRESS", None)
-    remote.connect(None, num_cpus=2)
-    yield ray
-    remote.disconnect()
-
-
 @pytest.mark.ray
 def test_two_members_per_actor_on_ray_give_the_rows_of_one_per_actor(tmp_path, local_ray):
     # shared only on Ray (the richest seam: every member's weights in every host); self is pinned in process above

@@ -78,19 +78,6 @@ def test_resume_continues_from_the_last_complete_generation_without_duplicates(s
     assert refused.returncode == 2 and "--resume" in refused.stderr
 
 
-@pytest.fixture(scope="module")
-def local_ray():
-    import ray
-
-    from mapper_pbt.population import remote
-
-    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
-    os.environ.pop("RAY_ADDRESS", None)
-    remote.connect(None, num_cpus=2)
-    yield ray
-    remote.disconnect()
-
-
 def kill_member_mid_generation(ray, config, run_dir, wait_s):
     """Run generation 0, kill member 1 (Ray restarts it) ``wait_s`` into generation 1, run generation 2."""
     from mapper_pbt.population import remote
