@@ -19,8 +19,9 @@ fault waits for, the delay after that generation starts, the target and the dura
 - ``store_outage``: the relay in front of the object store stopped for 5 to ``--max-outage`` s, then back;
 - ``node_freeze``: a worker node's process group SIGSTOPped for 5-15 s (longer than a round), then SIGCONT;
 - ``disk_full`` (with ``--output local`` only, where it takes ``store_outage``'s place): the run's local disk (a
-  tmpfs the harness mounts) filled by a ballast file until a write fails, the driver left to stop with its
-  one-line error, then the ballast deleted; the harness resumes the run as after any ending fault.
+  tmpfs the harness mounts) filled by ballast files and kept full until the driver stops with its one-line
+  error (at most 120 s), then the ballast deleted; the harness resumes the run as after any ending fault. A
+  fill after the run's last write (the driver exits 0) is reported as not injected. Moto still starts (unused).
 
 ``--output local`` writes both runs to that tmpfs instead of the object store (the nodes of a loopback cluster
 share the machine's disk, as a one-machine user's would); ``--kinds a,b`` draws the schedule from those kinds

@@ -282,7 +282,7 @@ def test_the_second_curriculums_runs_are_compacted_beside_the_first(tmp_path):
     synthetic_run(runs / "passages-doors-s1", "passages-doors-s1", "jobs/code_doors.yaml", generations=3)
     frame = passages.compact(runs, tmp_path / "passages.parquet")
     assert frame.groupby("run").generation.count().to_dict() == {"passages-doors-s1": 3, "passages-s0": 2}
-    assert frame.set_index("run").seed.groupby("run").first().to_dict() == {"passages-doors-s1": 1, "passages-s0": 0}
+    assert frame.groupby("run").seed.first().to_dict() == {"passages-doors-s1": 1, "passages-s0": 0}
     frame["stage"] = ["open", "doors", "wide-doors", "wide-doors", "one-cell-doors"]
     frame["own_success"] = 0.5
     table = passages.summary(frame)
