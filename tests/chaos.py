@@ -7,7 +7,8 @@ It starts a Ray head (no CPUs, as infra/cluster.yaml) and two worker nodes (``ra
 process group and temporary directory), moto's S3 server on loopback behind a TCP relay (tests/servers.py),
 trains the control run (the smoke job cut down, 3 members, K = 2, on ``s3://``) without faults, then the same
 config and seed again while it injects, from a schedule drawn from ``--seed`` (the kinds, the generation each
-fault waits for, the delay after that generation starts, the target and the duration):
+fault waits for, the moment after that generation starts as a fraction of the control run's generation time,
+the target and the duration):
 
 - ``member_busy``: a member actor SIGKILLed while it runs ``run_generation`` (a random moment of it: with
   ``a2c.n_steps = 8`` rollouts and updates alternate every 8 steps, so it lands mid-rollout or mid-update);
@@ -56,6 +57,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from faults import children, title, tmpfs  # noqa: E402
@@ -86,7 +89,7 @@ class Fault:
     index: int
     kind: str
     generation: int  # fires once the driver prints this generation's line (or a later one)
-    delay_s: float  # after that line
+    moment: float  # after that line, as a fraction of the control run's generation (0 <= moment < 1)
     duration_s: float  # outage, freeze, node down
     pick: int  # which member / node, modulo what is there
     injected: bool = False
@@ -109,10 +112,10 @@ def schedule(seed: int, count: int, generations: int, max_outage_s: float,
     for kind in kinds:
         duration = (rng.uniform(5.0, max_outage_s) if kind == "store_outage"
                     else rng.uniform(5.0, 15.0) if kind in ("node_freeze", "node_kill") else 0.0)
-        drawn.append((rng.randint(1, max(1, generations - 3)), kind, rng.uniform(0.0, 3.0), duration,
+        drawn.append((rng.randint(1, max(1, generations - 3)), kind, rng.uniform(0.0, 3.0) / 3.0, duration,
                       rng.randrange(1 << 30)))
     drawn.sort(key=lambda item: item[0])
-    return [Fault(i, kind, g, delay, duration, pick) for i, (g, kind, delay, duration, pick) in enumerate(drawn)]
+    return [Fault(i, kind, g, moment, duration, pick) for i, (g, kind, moment, duration, pick) in enumerate(drawn)]
 
 
 @dataclass
@@ -185,6 +188,10 @@ class Storm:
         self.frozen: list[int] = []  # the processes of a node SIGSTOPped now
         self.restarting: threading.Thread | None = None  # a killed node being started again
         self.restart_error: BaseException | None = None
+        # seconds between the control run's generation lines (median): a fault's moment is a fraction of it, so a
+        # schedule lands inside generations on a fast machine and a slow one alike (fixed seconds did not: on
+        # local disk a generation takes a quarter of a second and a 1.7 s delay outlasted the run)
+        self.generation_s = 1.0
 
     def settle(self) -> None:
         """Wait for a killed node to be back (its start failing is the harness's failure)."""
@@ -233,7 +240,7 @@ class Storm:
                 fault.detail = "no member seen in that state before the run ended"
                 return
             if busy:  # a random moment of its run_generation, if it still runs it then
-                time.sleep(fault.delay_s / 3)
+                time.sleep(fault.moment * self.generation_s / 2)
                 if "run_generation" not in title(found[0]):
                     fault.detail = "its run_generation ended before the moment drawn"
                     return
@@ -341,6 +348,7 @@ class Storm:
         base = [sys.executable, "-m", "mapper_pbt.cli", "train", str(SMOKE), "--output", output]
         pending = list(faults)
         drivers, notes, progress = 0, [], -1
+        seen_at: list[float] = []  # when each generation line came (the control: generation_s)
         log = self.work / f"{run_id}.stderr.log"
         while True:
             command = base + (["--resume", run_id] if drivers else ["--run-id", run_id]) + sets
@@ -356,9 +364,10 @@ class Storm:
                 match = GEN_LINE.match(line)
                 if match and not ending:
                     progress = max(progress, int(match.group(1)))
+                    seen_at.append(time.monotonic())
                     while pending and pending[0].generation <= progress and self.driver.process.poll() is None:
                         fault = pending.pop(0)
-                        time.sleep(0.0 if fault.kind.startswith("member_") else fault.delay_s)
+                        time.sleep(0.0 if fault.kind.startswith("member_") else fault.moment * self.generation_s)
                         self.inject(fault)
                         if not fault.injected:  # its target not seen: at the next generation, after those due
                             fault.generation = progress + 1
@@ -372,6 +381,8 @@ class Storm:
             text = "".join(self.driver.output)
             if code == 0 and f"run {run_id} completed" in text:
                 self.settle()
+                if not faults and len(seen_at) > 2:
+                    self.generation_s = float(sorted(np.diff(seen_at))[(len(seen_at) - 1) // 2])
                 return drivers, notes
             notes.append(f"driver {drivers} exited {code}")
             if code != 0 and not any(f.injected and f.kind in ENDING for f in faults):
@@ -418,7 +429,8 @@ def run(args) -> int:
                     control_s = time.monotonic()
                     storm.train(runs, "control", [], driver_env)
                     control_s = time.monotonic() - control_s
-                    print(f"control run: {args.generations} generations in {control_s:.0f} s", flush=True)
+                    print(f"control run: {args.generations} generations in {control_s:.0f} s, "
+                          f"{storm.generation_s:.2f} s a generation", flush=True)
                     try:
                         drivers, notes = storm.train(runs, "chaos", faults, driver_env)
                         completed = True
@@ -450,6 +462,12 @@ def run(args) -> int:
             print(fault.line(), flush=True)
     if report is not None and not report.same:
         print(report.describe(), flush=True)
+    if report is None or not report.same or not completed:  # why, from the drivers' own lines (the run's logs)
+        log = work / "chaos.stderr.log"
+        said = [line for line in (log.read_text(errors="replace").splitlines() if log.is_file() else [])
+                if line.startswith(("warning:", "error:"))]
+        for line in said[-20:]:
+            print(f"driver said: {line[:400]}", flush=True)
     for pid, name in left:
         print(f"left behind: pid {pid} {name[:100]}", flush=True)
     print(f"chaos run: {drivers} driver(s), {time.monotonic() - started:.0f} s in all", flush=True)

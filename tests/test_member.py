@@ -44,13 +44,31 @@ def test_run_generation_completes_k_episodes_and_writes_rows(tmp_path):
     assert episodes.episode.is_unique and set(episodes.generation) == {0, 1}
 
 
+def _same_report(a, b):
+    def kept(report):
+        return {k: v for k, v in vars(report).items() if k not in ("wall_s", "timings", "restored_generation")}
+    return kept(a) == kept(b)
+
+
 def test_running_a_generation_again_writes_its_rows_once(tmp_path):
     member = Member(0, tiny_config(), tmp_path, "run", seed=1)
-    member.run_generation(0, 0)
-    first = results.read(tmp_path, "episodes")
-    # The same state asked for the same generation again: refused, nothing written.
+    report = member.run_generation(0, 0)
+    first, updates = results.read(tmp_path, "episodes"), results.read(tmp_path, "updates")
+    # The same call again (Ray retries a call whose answer was lost): the same report, nothing written.
+    again = member.run_generation(0, 0)
+    assert _same_report(again, report) and again.accumulated_return == report.accumulated_return
+    assert results.read(tmp_path, "episodes").equals(first) and results.read(tmp_path, "updates").equals(updates)
+    # A process lost after it wrote its trained state and before its answer reached the coordinator (seen in CI's
+    # chaos storm): the restarted actor reloads that state with the report, and the retried call returns it.
+    restarted = Member(0, tiny_config(), tmp_path, "run", seed=1)
+    assert restarted.generation_state == (0, "trained")
+    retried = restarted.run_generation(0, 0)
+    assert _same_report(retried, report) and retried.restored_generation == 0
+    assert results.read(tmp_path, "episodes").equals(first) and results.read(tmp_path, "updates").equals(updates)
+    # Once it took a winner's state, the generation is not its to run again: refused, nothing written.
+    restarted.set_state(member.get_state())
     with pytest.raises(MemberError, match="already that of generation 0"):
-        member.run_generation(0, 0)
+        restarted.run_generation(0, 0)
     assert results.read(tmp_path, "episodes").equals(first)
     # A process that died before its generation ended (no trained state) runs it again on a fresh actor.
     checkpoint.trained_path(tmp_path, 0, 0).unlink()

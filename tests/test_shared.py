@@ -139,6 +139,44 @@ def test_a_member_that_fails_mid_generation_rolls_everyone_back_and_the_generati
     assert sorted(set(results.read(tmp_path, "selection").generation)) == [0, 1]
 
 
+def _shared_generations(run_dir, config, restart_after_end=None):
+    members = {i: Member(i, config, run_dir, "run", member_seed(config.run.seed, i)) for i in range(2)}
+    handles = {i: LocalHandle(m) for i, m in members.items()}
+    if restart_after_end is not None:
+        end = members[restart_after_end].shared_end
+
+        def lost_answer(generation, stopped=False):
+            # The member ends generation 0, then its process is lost before the answer returns; Ray retries the
+            # call on the restarted actor, which reloads its files (the trained state and the report with it).
+            end(generation, stopped)
+            if generation != 0:
+                return end(generation, stopped)
+            restarted = Member(restart_after_end, config, run_dir, "run",
+                               member_seed(config.run.seed, restart_after_end))
+            handles[restart_after_end].target = restarted
+            return restarted.shared_end(generation, stopped)
+
+        members[restart_after_end].shared_end = lost_answer
+    coordinator = Coordinator(config, run_dir, "run", 0, members=handles)
+    summaries = [coordinator.step(), coordinator.step()]
+    for handle in handles.values():
+        handle.shutdown()
+    return summaries
+
+
+def test_a_shared_member_lost_after_ending_its_generation_answers_the_retry_with_the_same_report(tmp_path):
+    from mapper_pbt.results.compare import COMPARED_TABLES, compare_runs
+
+    config = load_config(None, [*TINY, "run.max_generations=2"])
+    plain = _shared_generations(tmp_path / "plain", config)
+    lost = _shared_generations(tmp_path / "lost", config, restart_after_end=1)
+    assert [s.shared_attempts for s in lost] == [1, 1] and not any(s.failures for s in lost)
+    assert lost[0].reports[1].restored_generation == 0
+    assert lost[0].reports[1].accumulated_return == plain[0].reports[1].accumulated_return
+    report = compare_runs(str(tmp_path / "plain"), str(tmp_path / "lost"), COMPARED_TABLES)
+    assert report.same, report.describe()
+
+
 def test_monte_carlo_plays_one_whole_episode_per_world_with_no_bootstrap():
     config = load_config(None, ["a2c.returns=monte_carlo", "env.world.time_limit=12",
                                 'curriculum=[{name: t, world: {map: "20_20", num_agents: 3, num_dynamic: 2, '

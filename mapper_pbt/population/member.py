@@ -52,6 +52,7 @@ retry) is refused, and the next generation starts from the rolled-back state, as
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -149,6 +150,7 @@ class Member:
         self._stop = threading.Event()
         self._submitted = False  # asynchronous mode: every worker has a rollout in flight
         self._generation: dict[str, Any] | None = None  # shared: the generation in progress
+        self._trained_report: MemberReport | None = None  # the report saved with the trained state
         self._restore()
         # what a rollback before the first checkpoint returns to (after --init-from's weights): shared, fenced
         self._initial_state = self.checkpoint_state()
@@ -164,6 +166,8 @@ class Member:
         self._load_checkpoint_state(state)
         self.restored_generation = generation
         self.generation_state = (generation, phase)
+        if phase == "trained" and state.get("report"):
+            self._trained_report = MemberReport(**json.loads(state["report"]))
         replaced = checkpoint.replaced_path(self.run_dir, generation, self.member_id)
         if phase == "trained" and replaced.is_file():
             self._replay_replacement(generation, replaced)
@@ -358,6 +362,9 @@ class Member:
         ``wall_time_s``: the run's wall time when the generation started (rows add the time since).
         Returns the generation's :class:`~mapper_pbt.population.seam.MemberReport` (R_i, the means over the K
         episodes, the counters, the timings, the hyperparameters it trained with)."""
+        retried = self._retried_report(generation)
+        if retried is not None:
+            return retried
         self._check_fences(generation)
         self._check_can_run(generation)
         if stage_index != self.stage_index:
@@ -412,13 +419,29 @@ class Member:
         self.writer.flush()
         if self._fenced(generation):  # after the flush: rows written before the fence are removed here
             self._leave_fenced(generation)
-        if not self._stop.is_set():  # a stopped generation is run again after a resume, never saved
-            checkpoint.save_state(checkpoint.trained_path(self.run_dir, generation, self.member_id),
-                                  self.checkpoint_state())
-            self.generation_state = (generation, "trained")
-        timing["write"] += time.perf_counter() - t0
-        return self._report(generation, stage_index, counted, first_episode, first_update, first_steps,
-                             time.perf_counter() - start, self._stop.is_set(), timing)
+        report = self._report(generation, stage_index, counted, first_episode, first_update, first_steps,
+                              time.perf_counter() - start, self._stop.is_set(), timing)
+        if not report.stopped:  # a stopped generation is run again after a resume, never saved
+            self._save_trained(report)
+        report.timings["write"] += time.perf_counter() - t0
+        return report
+
+    def _save_trained(self, report: MemberReport) -> None:
+        # The report goes into the trained file with the state: a process lost after this write and before its
+        # answer reached the coordinator is retried, and the retry returns the same report (_retried_report).
+        state = dict(self.checkpoint_state(), report=json.dumps(dataclasses.asdict(report)))
+        checkpoint.save_state(checkpoint.trained_path(self.run_dir, report.generation, self.member_id), state)
+        self.generation_state = (report.generation, "trained")
+        self._trained_report = report
+
+    def _retried_report(self, generation: int) -> MemberReport | None:
+        """The report of ``generation`` if this member's state is its trained state, written with it (the call
+        retried on a restarted process, or on this one): training it again would write its rows twice."""
+        report = self._trained_report
+        if report is None or report.generation != generation or self.generation_state != (generation, "trained") \
+                or self._fenced(generation):
+            return None
+        return dataclasses.replace(report, restored_generation=self.restored_generation)
 
     def _report(self, generation: int, stage_index: int, counted: list[tuple[float, float]], first_episode: int,
                  first_update: int, first_steps: int, wall_s: float, stopped: bool,
@@ -548,19 +571,21 @@ class Member:
 
     def shared_end(self, generation: int, stopped: bool = False) -> MemberReport:
         """Close shared generation ``generation``: flush its rows; the report of :meth:`run_generation`."""
+        retried = self._retried_report(generation) if self._generation is None else None
+        if retried is not None:
+            return retried
         state = self._in_generation(generation)
         t0 = time.perf_counter()
         self.writer.flush()
-        if not stopped:  # as run_generation: the trained state is written before the report returns
-            checkpoint.save_state(checkpoint.trained_path(self.run_dir, generation, self.member_id),
-                                  self.checkpoint_state())
-            self.generation_state = (generation, "trained")
-        state["timing"]["write"] += time.perf_counter() - t0
         self._generation = None
         first_episode, first_update, first_steps = state["first"]
-        return self._report(generation, state["stage_index"], state["counted"], first_episode, first_update,
-                             first_steps, time.perf_counter() - state["start"], stopped, state["timing"],
-                             state["traffic"])
+        report = self._report(generation, state["stage_index"], state["counted"], first_episode, first_update,
+                              first_steps, time.perf_counter() - state["start"], stopped, state["timing"],
+                              state["traffic"])
+        if not stopped:  # as run_generation: the trained state (and the report) written before the report returns
+            self._save_trained(report)
+        report.timings["write"] += time.perf_counter() - t0
+        return report
 
     def shared_abort(self, generation: int) -> int | None:
         """Roll back to the last complete checkpoint (or the initial state) and remove this generation's
