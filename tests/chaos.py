@@ -14,11 +14,12 @@ the target and the duration):
   ``a2c.n_steps = 8`` rollouts and updates alternate every 8 steps, so it lands mid-rollout or mid-update);
 - ``member_idle``: a member actor SIGKILLed between calls;
 - ``node_kill``: a worker node's raylet SIGKILLed (the rest of that node's process group after it), the node
-  started again 5-15 s later;
+  started again 5 to ``--max-down`` (default 15) s later;
 - ``coordinator_kill``: the coordinator actor SIGKILLed (the driver stops with the ``--resume`` command);
 - ``driver_kill``: the driver SIGKILLed;
 - ``store_outage``: the relay in front of the object store stopped for 5 to ``--max-outage`` s, then back;
-- ``node_freeze``: a worker node's process group SIGSTOPped for 5-15 s (longer than a round), then SIGCONT;
+- ``node_freeze``: a worker node's process group SIGSTOPped for 5 to ``--max-down`` s (longer than a round), then
+  SIGCONT;
 - ``disk_full`` (with ``--output local`` only, where it takes ``store_outage``'s place): the run's local disk (a
   tmpfs the harness mounts) filled by ballast files and kept full until the driver stops with its one-line
   error (at most 120 s), then the ballast deleted; the harness resumes the run as after any ending fault. A
@@ -101,7 +102,7 @@ class Fault:
 
 
 def schedule(seed: int, count: int, generations: int, max_outage_s: float,
-             kinds_of: tuple[str, ...] = KINDS) -> list[Fault]:
+             kinds_of: tuple[str, ...] = KINDS, max_down_s: float = 15.0) -> list[Fault]:
     """``count`` faults of ``kinds_of``, every kind at least once when ``count`` >= their number, at generations
     1 .. generations - 3 (the last generations left for a fault whose target was not seen to wait for)."""
     rng = random.Random(seed)
@@ -111,7 +112,7 @@ def schedule(seed: int, count: int, generations: int, max_outage_s: float,
     drawn = []
     for kind in kinds:
         duration = (rng.uniform(5.0, max_outage_s) if kind == "store_outage"
-                    else rng.uniform(5.0, 15.0) if kind in ("node_freeze", "node_kill") else 0.0)
+                    else rng.uniform(5.0, max_down_s) if kind in ("node_freeze", "node_kill") else 0.0)
         drawn.append((rng.randint(1, max(1, generations - 3)), kind, rng.uniform(0.0, 3.0) / 3.0, duration,
                       rng.randrange(1 << 30)))
     drawn.sort(key=lambda item: item[0])
@@ -405,7 +406,7 @@ def run(args) -> int:
     work = Path(args.work or "/tmp") / f"chaos-{args.seed}-{os.getpid()}"
     work.mkdir(parents=True, exist_ok=True)
     kinds = tuple(args.kinds.split(",")) if args.kinds else LOCAL_KINDS if args.output == "local" else KINDS
-    faults = schedule(args.seed, args.faults, args.generations, args.max_outage, kinds)
+    faults = schedule(args.seed, args.faults, args.generations, args.max_outage, kinds, args.max_down)
     seen = Seen()
     started = time.monotonic()
     report, completed, drivers = None, False, 0
@@ -481,6 +482,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--faults", type=int, default=20, help="how many faults to inject")
     parser.add_argument("--generations", type=int, default=24, help="run.max_generations of both runs")
     parser.add_argument("--max-outage", type=float, default=60.0, help="the longest object-store outage (s)")
+    parser.add_argument("--max-down", type=float, default=15.0,
+                        help="the longest node freeze, and the longest a killed node stays down (s)")
     parser.add_argument("--work", default=None, help="where the drivers' logs go (default /tmp)")
     parser.add_argument("--output", choices=("s3", "local"), default="s3",
                         help="where both runs write: the object store (default) or a local tmpfs (disk_full)")
@@ -500,6 +503,8 @@ def main(argv: list[str] | None = None) -> int:
                      f"(with --output {args.output})")
     if not 5.0 <= args.max_outage <= 600.0:
         parser.error(f"--max-outage = {args.max_outage:g}: expected 5 to 600 seconds")
+    if not 5.0 <= args.max_down <= 600.0:
+        parser.error(f"--max-down = {args.max_down:g}: expected 5 to 600 seconds")
     return run(args)
 
 

@@ -21,10 +21,11 @@ HARNESS = Path(__file__).resolve().parent / "chaos.py"
 def test_a_short_storm_of_every_fault_kind_ends_with_the_rows_of_the_run_without_faults(tmp_path):
     from runs import ray_env
 
-    # 14 generations: on idle cores the 10-generation run ended (28 s) before its last two faults found a target
+    # 14 generations: on idle cores the 10-generation run ended (28 s) before its last two faults found a target;
+    # outages up to 6 s, a node frozen or down up to 7 s (the long storms draw up to 60 and 15)
     done = subprocess.run([sys.executable, str(HARNESS), "--seed", "3", "--faults", "7", "--generations", "14",
-                           "--max-outage", "6", "--work", str(tmp_path)], env=ray_env(), capture_output=True,
-                          text=True, timeout=1500)
+                           "--max-outage", "6", "--max-down", "7", "--work", str(tmp_path)], env=ray_env(),
+                          capture_output=True, text=True, timeout=1500)
     out = done.stdout
     summary = [line for line in out.splitlines() if line.startswith("chaos seed 3:")]
     assert len(summary) == 1, out[-4000:] + done.stderr[-4000:]
@@ -71,6 +72,9 @@ def test_the_harness_refuses_a_fault_kind_its_output_cannot_have():
                               capture_output=True, timeout=60)
         assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
         assert f"--kinds = '{kind}': expected a comma-separated subset of" in done.stderr.strip().splitlines()[-1]
+    done = subprocess.run([sys.executable, str(HARNESS), "--max-down", "3"], text=True, capture_output=True, timeout=60)
+    assert done.returncode == 2 and done.stderr.strip().splitlines()[-1].endswith(
+        "--max-down = 3: expected 5 to 600 seconds"), done.stderr
 
 
 def test_a_coordinator_killed_by_rays_memory_monitor_is_the_one_line_error_with_the_resume_command(monkeypatch):

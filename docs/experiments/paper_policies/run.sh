@@ -4,7 +4,7 @@
 #   bash docs/experiments/paper_policies/run.sh [RUNS_DIR] [STEP ...]
 # Steps: mapper, no-traj, no-guid, primal-star (train + export), table1, goal-range (evaluate what is
 # exported), pack (compact eval rows into docs/results/ and redraw docs/results.md). Without steps: all.
-# more-mapper, more-no-traj, more-no-guid, more-primal-star: another sitting of that policy's stage 2, MORE_S
+# more-mapper, more-no-traj, more-no-guid, more-primal-star, more-code (mapper-code): another sitting of that policy's stage 2, MORE_S
 # seconds --init-from the shipped policy (its run directory may be gone), exported over it; the policy's
 # manifest keeps every sitting's budget (`mapper-pbt policy list` sums them). MORE_STEPS (agent-steps) instead
 # of MORE_S bounds the sitting by agent-steps, not wall time: an equal budget on another machine (an ablation
@@ -61,8 +61,8 @@ two_stages() {  # name stage1_preset stage2_preset
   $BIN policy export "$OUT/$name-s2" --name "$name" --force
 }
 
-more() {  # name stage2_preset: one more sitting of the shipped policy's stage 2
-  local name=$1 s2=$2
+more() {  # name stage2_preset [overrides...]: one more sitting of the shipped policy's stage 2
+  local name=$1 s2=$2; shift 2
   # The run is named after the weights it starts from (a stop and a restart continue it; once exported, the
   # next sitting is a new run) and seeded by the sittings so far (its worlds are not the earlier sittings').
   local tag seed
@@ -73,9 +73,9 @@ print(len(policies.lineage(policies.read_manifest('$POLICIES/$name'))))") || ret
   local budget=(--set run.max_wall_time_s="$MORE_S")
   [[ -n $MORE_STEPS ]] && budget=(--set run.max_agent_steps="$MORE_STEPS" --set run.max_wall_time_s=null)
   if [[ -d $OUT/$run ]]; then
-    train "$run" "$s2" --set run.seed="$seed" "${budget[@]}"
+    train "$run" "$s2" --set run.seed="$seed" "${budget[@]}" "$@"
   else
-    train "$run" "$s2" --init-from "$name" --set run.seed="$seed" "${budget[@]}"
+    train "$run" "$s2" --init-from "$name" --set run.seed="$seed" "${budget[@]}" "$@"
   fi
   [[ $(run_status "$OUT/$run") == completed ]] || return 1
   $BIN policy export "$OUT/$run" --name "$name" --force
@@ -113,6 +113,9 @@ for step in $STEPS; do
     more-no-traj) more mapper-no-traj jobs/ablation_no_traj_stage2.yaml ;;
     more-no-guid) more mapper-no-guid jobs/ablation_no_guid_stage2.yaml ;;
     more-primal-star) more primal-star jobs/primal_star_stage2.yaml ;;
+    # mapper-code's stage 2 as its first sitting ran it (docs/experiments/code_recipe/README.md): the mask, 4 members
+    more-code) more mapper-code jobs/code_stage2.yaml --set model.mask_blocked_moves=true --set population.size=4 \
+      --set population.worlds_per_worker=4 --set population.member_cpus=0.5 ;;
     pack)
       for run in table1-sampled table1-greedy goal-range-sampled goal-range-greedy; do
         [[ -d $OUT/$run ]] && $BIN report "$OUT/$run" --pack docs/results
