@@ -11,3 +11,8 @@ extends: curriculum.yaml      # both stages, their move-on rule, and the paper's
 
 population:
   size: 64                    # the cluster population: 16x the laptop's 4, more diversity for selection
+                              # members_per_actor stays 1 (curriculum.yaml's): each member has a core here, and
+                              # a host of k members runs them one after another in one interpreter while it
+                              # reserves k cores (not measured on a cluster); k = 4 saves memory, 185-195 MB a
+                              # member against 647-660 MB (docs/experiments/population_scale/README.md):
+                              # --set population.members_per_actor=4 where memory, not cores, is short
