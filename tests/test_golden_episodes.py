@@ -83,6 +83,10 @@ EXPECTED = {
 }
 
 
+#: EpisodeMetrics fields added after the digests were pinned (each checked against its own oracle, named here)
+ADDED_SINCE_PINNED = {"discounted_returns"}  # tests/test_world.py: ..._discounted_returns_are_the_sum_of_...
+
+
 class Digest:
     """A sha256 over arrays (dtype, shape and bytes) and plain values."""
 
@@ -106,6 +110,8 @@ class Digest:
                 self.add(item)
         elif dataclasses.is_dataclass(value):
             for field in dataclasses.fields(value):
+                if field.name in ADDED_SINCE_PINNED:
+                    continue
                 self.add(field.name)
                 self.add(getattr(value, field.name))
         else:

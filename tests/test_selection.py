@@ -213,3 +213,8 @@ def test_fitness_bad_inputs_are_named():
         fitness_values("success", {0: 1.0}, {0: float("nan")})
     with pytest.raises(SelectionError, match="fitness: members"):
         select({0: 1.0, 1: 2.0}, 2.0, np.random.default_rng(0), fitness={0: 1.0})
+    with pytest.raises(SelectionError, match=r"discounted_returns: no value for member\(s\) \[1\]"):
+        fitness_values("discounted_return", {0: 1.0, 1: 2.0}, {}, {0: 0.5})
+    with pytest.raises(SelectionError, match=r"discounted_returns\[0\] = nan"):
+        fitness_values("discounted_return", {0: 1.0}, {}, {0: float("nan")})
+    assert fitness_values("discounted_return", {0: 1.0, 1: 2.0}, {}, {0: 0.5, 1: -0.5, 2: 9.0}) == {0: 0.5, 1: -0.5}

@@ -97,6 +97,24 @@ def test_success_fitness_under_shared_ranks_each_member_by_its_own_agents(tmp_pa
     assert (by_generation > 1).any(), selection[["generation", "member_id", "fitness"]]
 
 
+def test_discounted_fitness_ranks_each_member_by_algorithm_1s_discounted_r(tmp_path):
+    """``evolution.fitness: discounted_return``: R_i = the sum over the member's K counted episodes of
+    sum_t gamma^t r_t (episodes.discounted_return, itself checked against its oracle in tests/test_world.py),
+    below the undiscounted R_i for the negative rewards of these short episodes' first steps."""
+    rows = run_case(tmp_path, ["population.size=4", "evolution.fitness=discounted_return", "a2c.gamma=0.9",
+                               "run.max_generations=2", "env.world.time_limit=24"])
+    episodes, selection = rows["episodes"], rows["selection"]
+    k = 3  # BASE's evolution.interval_episodes
+    assert set(selection.fitness_kind) == {"discounted_return"}
+    for (generation, member), g in episodes.sort_values("episode").groupby(["generation", "member_id"]):
+        chosen = selection[(selection.generation == generation) & (selection.member_id == member)]
+        assert chosen.fitness.iloc[0] == pytest.approx(g.discounted_return.head(k).sum()), (generation, member)
+        assert chosen.accumulated_return.iloc[0] == pytest.approx(g["return"].head(k).sum())
+    assert (selection.fitness != selection.accumulated_return).all()
+    best = selection.loc[selection.groupby("generation").fitness.idxmax()]
+    assert (best.member_id == best.best_member_id).all()
+
+
 if __name__ == "__main__":
     import sys
     import tempfile

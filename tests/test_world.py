@@ -574,3 +574,71 @@ def test_a_blocked_dynamic_obstacle_gives_up_after_patience_steps_or_never(patie
         assert draws[-1] == draws[0] and w.dyn_wait[0, 0] >= 19  # holds on to its goal, never moves
     else:
         assert draws[-1] > draws[0]  # gave up and drew new goals, every patience + 1 steps
+
+
+def _play(world: BatchedWorld, steps: int, rng: np.random.Generator, record: list | None = None) -> list:
+    """Random moves for ``steps`` steps; the finished episodes' metrics, and (record) each step's float32 rewards
+    with the step index t each world was at."""
+    finished = []
+    for _ in range(steps):
+        t = world.t.copy()
+        result = world.step(rng.integers(0, 9, size=world.num_worlds * world.num_agents))
+        if record is not None:
+            record.append((t, result.reward.reshape(world.num_worlds, world.num_agents).copy(),
+                           world.episode_over.copy()))
+        finished += world.pop_finished()
+    return finished
+
+
+def test_episode_discounted_returns_are_the_sum_of_gamma_to_the_t_times_each_steps_reward():
+    config = env_config_from_kwargs(map="20_20", num_agents=4, num_dynamic=3, goal_range=4, time_limit=30)
+    world = BatchedWorld(config, num_worlds=3, seed=5, discount=0.9)
+    world.reset()
+    record: list = []
+    finished = _play(world, 200, np.random.default_rng(0), record)
+    # The slow oracle: per world, the rewards since its episode began, each times 0.9 ** (its step index).
+    sums = {b: (np.zeros(4), np.zeros(4)) for b in range(3)}
+    expected = []
+    for t, reward, over in record:
+        for b in range(3):
+            plain, discounted = sums[b]
+            plain += reward[b]
+            discounted += reward[b] * 0.9 ** t[b]
+            if over[b]:
+                expected.append((b, plain.copy(), discounted.copy()))
+                sums[b] = (np.zeros(4), np.zeros(4))
+    assert len(finished) == len(expected) >= 6
+    for metrics, (b, plain, discounted) in zip(sorted(finished, key=lambda m: (m.world, m.episode)),
+                                               sorted(expected, key=lambda e: e[0]), strict=True):
+        assert metrics.world == b
+        np.testing.assert_allclose(metrics.discounted_returns, discounted, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(metrics.returns, plain, rtol=1e-5, atol=1e-5)  # float64 sums of float32 rewards
+        assert not np.allclose(metrics.discounted_returns, metrics.returns)
+    # discount 1 (the default, eval's worlds): the return itself
+    undiscounted = BatchedWorld(config, num_worlds=3, seed=5)
+    undiscounted.reset()
+    for m in _play(undiscounted, 200, np.random.default_rng(0)):
+        np.testing.assert_allclose(m.discounted_returns, m.returns, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match=r"discount = 1.5: expected 0 < discount <= 1"):
+        BatchedWorld(config, num_worlds=1, discount=1.5)
+
+
+def test_a_world_restored_mid_episode_continues_its_discounted_returns_and_an_older_snapshot_still_loads():
+    config = env_config_from_kwargs(map="20_20", num_agents=4, num_dynamic=3, goal_range=4, time_limit=30)
+    plain = BatchedWorld(config, num_worlds=2, seed=9, discount=0.95)
+    plain.reset()
+    rng = np.random.default_rng(1)
+    _play(plain, 13, rng)  # mid-episode (time limit 30)
+    state = plain.get_state()
+    restored = BatchedWorld(config, num_worlds=2, seed=9, discount=0.95)
+    restored.set_state(state)
+    after = _play(plain, 100, np.random.default_rng(2))
+    again = _play(restored, 100, np.random.default_rng(2))
+    assert [m.discounted_returns.tolist() for m in after] == [m.discounted_returns.tolist() for m in again]
+    # a snapshot from before the field: the episodes in progress start their discounted sums at 0
+    older = {k: v for k, v in state.items() if k != "episode_discounted_return"}
+    restored_old = BatchedWorld(config, num_worlds=2, seed=9, discount=0.95)
+    restored_old.set_state(older)
+    assert not restored_old.episode_discounted_return.any()
+    assert [m.returns.tolist() for m in _play(restored_old, 100, np.random.default_rng(2))] == \
+        [m.returns.tolist() for m in after]

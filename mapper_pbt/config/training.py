@@ -178,11 +178,13 @@ class EvolutionConfig(_Section):
     reset_optimizer: bool = Field(False, description="A replaced member gets fresh Adam state instead of the "
                                   "winner's (default: weights and optimiser state move together).")
     enabled: bool = Field(True, description="False trains the members independently (no selection).")
-    fitness: Literal["return", "success", "success_return"] = Field(
-        "return", description="What Algorithm 1 ranks the members by (beyond the paper): 'return' (the paper's "
-        "accumulated return R_i, default), 'success' (mean success over the K episodes: a member that learns to "
-        "avoid collisions instead of reaching goals cannot spread) or 'success_return' (success, the return "
-        "breaking ties). Recorded in the selection table (fitness, fitness_kind).")
+    fitness: Literal["return", "success", "success_return", "discounted_return"] = Field(
+        "return", description="What Algorithm 1 ranks the members by: 'return' (the accumulated undiscounted "
+        "return R_i over the K episodes, default, as the authors' code sums it), 'discounted_return' (Algorithm 1 "
+        "as written: R_i = sum over the K episodes of sum_t gamma^t r_t, gamma = a2c.gamma), and beyond the paper "
+        "'success' (mean success over the K episodes: a member that learns to avoid collisions instead of reaching "
+        "goals cannot spread) or 'success_return' (success, the return breaking ties). Recorded in the selection "
+        "table (fitness, fitness_kind).")
     explore: ExploreConfig = ExploreConfig()
 
 

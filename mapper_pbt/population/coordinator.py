@@ -277,7 +277,8 @@ class Coordinator:
         reports = summary.reports
         eta = self.config.evolution.eta if self.config.evolves else 0.0
         kind = self.config.evolution.fitness
-        fitness = fitness_values(kind, returns, {i: reports[i].mean_success for i in returns})
+        fitness = fitness_values(kind, returns, {i: reports[i].mean_success for i in returns},
+                                 {i: reports[i].accumulated_discounted_return for i in returns})
         selection = select(returns, eta, self.rng, fitness=fitness, fitness_kind=kind)
         selection_s = time.perf_counter() - t0
         replacements = selection.replacements

@@ -375,7 +375,7 @@ class Member:
         n_steps = self.config.a2c.n_steps
         start = time.perf_counter()
         first_episode, first_update, first_steps = self.episodes, self.updates, self.env_steps
-        counted: list[tuple[float, float]] = []  # (return, success) of the first K episodes
+        counted: list[tuple[float, float, float]] = []  # (return, success, discounted return) of the first K
         timing = {"sample": 0.0, "update": 0.0, "write": 0.0}
 
         def now() -> float:
@@ -407,7 +407,7 @@ class Member:
                 for row in episodes:
                     rows.append(self._episode_row(row, generation, stage, now()))
                     if len(counted) < interval:
-                        counted.append((row["return"], row["own_success_rate"]))
+                        counted.append((row["return"], row["own_success_rate"], row["discounted_return"]))
             if rows:
                 self.writer.append("episodes", rows)
             self.writer.append("updates", [self._update_row(stats, generation, stage, now())])
@@ -443,15 +443,16 @@ class Member:
             return None
         return dataclasses.replace(report, restored_generation=self.restored_generation)
 
-    def _report(self, generation: int, stage_index: int, counted: list[tuple[float, float]], first_episode: int,
+    def _report(self, generation: int, stage_index: int, counted: list[tuple[float, float, float]], first_episode: int,
                  first_update: int, first_steps: int, wall_s: float, stopped: bool,
                  timing: Mapping[str, float], traffic: Mapping[str, int] | None = None) -> MemberReport:
-        returns = [r for r, _ in counted]
+        returns = [r for r, _, _ in counted]
         return MemberReport(
             member_id=self.member_id, generation=generation, stage_index=stage_index,
             accumulated_return=float(np.sum(returns)) if returns else float("nan"),
             mean_return=float(np.mean(returns)) if returns else float("nan"),
-            mean_success=float(np.mean([s for _, s in counted])) if counted else float("nan"),
+            mean_success=float(np.mean([s for _, s, _ in counted])) if counted else float("nan"),
+            accumulated_discounted_return=float(np.sum([d for _, _, d in counted])) if counted else float("nan"),
             episodes=self.episodes - first_episode, counted_episodes=len(counted),
             updates=self.updates - first_update, env_steps=self.env_steps - first_steps,
             wall_s=wall_s, stopped=stopped, restored_generation=self.restored_generation, timings=dict(timing),
@@ -555,7 +556,7 @@ class Member:
             for row in piece[1]:
                 rows.append(self._episode_row(row, generation, state["stage"], wall))
                 if len(state["counted"]) < interval:
-                    state["counted"].append((row["return"], row["own_success_rate"]))
+                    state["counted"].append((row["return"], row["own_success_rate"], row["discounted_return"]))
         if rows:
             self.writer.append("episodes", rows)
         update_row = self._update_row(stats, generation, state["stage"], wall)

@@ -162,7 +162,7 @@ class RolloutWorker:
                                f"{self.policy.image_shape}, the policy's input")
         self.env_config = env_config
         self.world = BatchedWorld(env_config, num_worlds=self.num_worlds, seed=self.world_seed,
-                                  auto_reset=not self.episodic)
+                                  auto_reset=not self.episodic, discount=self.a2c_cfg.gamma)
         if episode_index is not None:
             # Continue the episode counters, so a rebuilt world never replays an episode it already ran.
             self.world.episode_index[:] = episode_index
@@ -420,6 +420,8 @@ class RolloutWorker:
         return {
             "world": int(metrics.world), "world_episode": int(metrics.episode),
             "return": float(np.mean(own)), "success_rate": float(metrics.success_rate),
+            "discounted_return": float("nan") if metrics.discounted_returns is None
+            else float(np.mean(metrics.discounted_returns[slots])),
             "all_success": bool(metrics.all_success), "collision_rate": float(metrics.collision_rate),
             "steps": int(metrics.steps), "reached_goal": int(metrics.reached),
             "collisions_static": int(metrics.collisions_static),

@@ -46,6 +46,8 @@ class MemberReport:
     timings: dict[str, float] = field(default_factory=dict)  # seconds: sample, update, write
     hyperparameters: dict[str, float] = field(default_factory=dict)  # as it trained with them
     traffic: dict[str, int] | None = None  # shared: installs, bytes, piece_bytes over the generation
+    # Algorithm 1's R_i: the sum over the same K episodes of their discounted returns (episodes.discounted_return)
+    accumulated_discounted_return: float = float("nan")
 
     @property
     def selectable(self) -> bool:

@@ -11,7 +11,8 @@ Returns in, decisions out; the caller copies weights. No torch, no ray.
 What is ranked (``evolution.fitness``, beyond the paper; :func:`fitness_values`): 'return' (default) is R_i
 above; 'success' the member's mean success over its K episodes, so a member that games the reward (fewer
 collisions, no goals) cannot spread; 'success_return' success, with R_i as the tie-break (among members of equal
-success the return decides, at Algorithm 1's full strength).
+success the return decides, at Algorithm 1's full strength); 'discounted_return' R_i as Algorithm 1 writes it, the
+sum over the K episodes of sum_t gamma^t r_t (the default sums the undiscounted returns, as the authors' code).
 
 The paper's prose says i *keeps* its weights with probability p_i; the algorithm (and the authors'
 code) replaces with probability p_i. The algorithm is the one that makes sense: p_i grows as R_i falls
@@ -74,7 +75,7 @@ class SelectionResult:
         ]
 
 
-FITNESS_KINDS = ("return", "success", "success_return")
+FITNESS_KINDS = ("return", "success", "success_return", "discounted_return")
 #: 'success_return': the return's share of the fitness, R scaled to [0, 1] over the members times this. Two
 #: members' mean successes differ by more (a success is a share of at most 4096 agents over K episodes) unless
 #: they are equal, so the return only breaks ties.
@@ -82,14 +83,26 @@ TIE_BREAK = 1e-9
 
 
 def fitness_values(kind: str, accumulated_returns: Mapping[int, float],
-                   mean_successes: Mapping[int, float]) -> dict[int, float]:
+                   mean_successes: Mapping[int, float],
+                   discounted_returns: Mapping[int, float] | None = None) -> dict[int, float]:
     """What Algorithm 1 ranks, per member (module doc): ``kind`` one of :data:`FITNESS_KINDS`. The members are
-    those of ``accumulated_returns``; 'success' and 'success_return' need each one's mean success."""
+    those of ``accumulated_returns``; 'success' and 'success_return' need each one's mean success,
+    'discounted_return' each one's accumulated discounted return (Algorithm 1's R_i = sum over the K episodes of
+    sum_t gamma^t r_t)."""
     if kind not in FITNESS_KINDS:
         raise SelectionError(f"evolution.fitness = {kind!r}: expected one of {', '.join(FITNESS_KINDS)}")
     returns = {int(m): float(v) for m, v in accumulated_returns.items()}
     if kind == "return":
         return returns
+    if kind == "discounted_return":
+        given = {int(m): float(v) for m, v in (discounted_returns or {}).items()}
+        missing = sorted(set(returns) - set(given))
+        if missing:
+            raise SelectionError(f"discounted_returns: no value for member(s) {missing}; fitness {kind!r} needs one")
+        for member in returns:
+            if not math.isfinite(given[member]):
+                raise SelectionError(f"discounted_returns[{member}] = {given[member]!r}: expected a finite number")
+        return {m: given[m] for m in returns}
     missing = sorted(set(returns) - {int(m) for m in mean_successes})
     if missing:
         raise SelectionError(f"mean_successes: no value for member(s) {missing}; fitness {kind!r} needs one")

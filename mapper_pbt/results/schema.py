@@ -113,6 +113,8 @@ EPISODES = TableSpec("episodes", (
     _o("own_success_rate", "float64", "share of the member's own agents on their goal (shared, mixed: the "
        "member's slots; self: every agent)"),
     _o("dynamic_stuck", "int64", "dynamic obstacles that had not moved for 50 steps at the episode's end"),
+    _o("discounted_return", "float64", "sum_t gamma^t r_t (gamma = a2c.gamma, t from the episode's first step), "
+       "mean over the member's agents: Algorithm 1's R, what evolution.fitness = discounted_return ranks"),
 ), partition="generation", sort_keys=("generation", "member_id", "episode"))
 
 UPDATES = TableSpec("updates", (

@@ -89,10 +89,14 @@ class BatchedWorld:
     """``num_worlds`` independent worlds of one configuration, stepped together."""
 
     def __init__(self, config: EnvConfig, num_worlds: int = 1, seed: int | list[int] = 0, *,
-                 auto_reset: bool = True, maps: list[GridMap] | None = None) -> None:
+                 auto_reset: bool = True, maps: list[GridMap] | None = None, discount: float = 1.0) -> None:
         if num_worlds < 1:
             raise ValueError(f"num_worlds = {num_worlds}: expected >= 1")
+        if not 0.0 < discount <= 1.0:
+            raise ValueError(f"discount = {discount!r}: expected 0 < discount <= 1")
         self.config = config
+        # gamma of EpisodeMetrics.discounted_returns (Algorithm 1's R = sum_t gamma^t r_t); 1: the return itself
+        self.discount = float(discount)
         wcfg, ocfg = config.world, config.observation
         self.num_worlds = num_worlds
         self.seeds = list(seed) if isinstance(seed, list | tuple) else [int(seed) + b for b in range(num_worlds)]
@@ -324,6 +328,7 @@ class BatchedWorld:
             off_route_weight=float(rcfg.off_route_weight), r_goal=float(rcfg.goal))
         self.agent_start = positions(N)
         self.astar_len = np.ones((B, N), dtype=np.int64)
+        self.episode_discounted_return = np.zeros((B, N), dtype=np.float64)  # sum_t discount^t r_t, per agent
         self.done = np.zeros((B, N), dtype=np.bool_)
         self.episode_over = np.zeros(B, dtype=np.bool_)
         self.time_limit = np.ones(B, dtype=np.int64)
@@ -411,6 +416,7 @@ class BatchedWorld:
         self.astar_len[b] = np.maximum(self.path_len[b] - 1, 1)
         self.waypoint_index[b] = 1
         self.episode_return[b] = 0.0
+        self.episode_discounted_return[b] = 0.0
         self.collision_counts[b] = 0
         self.reach_time[b] = -1
         self.replans[b] = 0
@@ -440,6 +446,8 @@ class BatchedWorld:
         self._phases["dynamic_obstacles_propose"]()
         t1 = time.perf_counter()
         self._phases["move_and_score"]()  # also advances t
+        # this step's reward, at the step index it was earned (t - 1), discounted; an agent done earns 0
+        self.episode_discounted_return += self.reward * np.power(self.discount, self.t - 1)[:, None]
         needed = math.ceil(wcfg.done_fraction * self.num_agents - 1e-9)
         self.episode_over[:] = (self.agent_done.sum(axis=1) >= needed) | (self.t >= self.time_limit)
         np.logical_or(self.reached, self.episode_over[:, None] & self.acted, out=self.done)
@@ -478,13 +486,15 @@ class BatchedWorld:
         else:
             extra = float("nan")
         returns = self.episode_return[b].copy()
+        discounted = self.episode_discounted_return[b].copy()
         return EpisodeMetrics(
             world=b, seed=self.seeds[b], episode=int(self.episode_index[b]), steps=steps,
             num_agents=self.num_agents, success_rate=float(done.mean()), all_success=bool(done.all()),
             collision_rate=float((counts.sum(axis=1) > 0).mean()), collisions_static=int(counts[:, 0].sum()),
             collisions_agent=int(counts[:, 1].sum()), collisions_dynamic=int(counts[:, 2].sum()),
             makespan=int(arrival.max()), sum_of_costs=int(arrival.sum()), extra_time_ratio=extra,
-            mean_return=float(returns.mean()), returns=returns, reached=int(done.sum()),
+            mean_return=float(returns.mean()), returns=returns, discounted_returns=discounted,
+            reached=int(done.sum()),
             dynamic_replans=int(self.replans[b]), dynamic_goal_draws=int(self.goal_draws[b]),
             done=done.copy(), dynamic_stuck=int((self.dyn_wait[b] >= STUCK_STEPS).sum()))
 
@@ -500,7 +510,10 @@ class BatchedWorld:
     SNAPSHOT_FIELDS = tuple(name for name in WorldState._fields if name not in (
         "cost", "cost_pad", "static_pad", "labels", "map_of", "pool_cells", "pool_count", "goal_fields",
         "field_ready", "search", "path_buf", "order_buf", "obj_buf", "traj_buf", "work_cost", "path"))
-    SNAPSHOT_ATTRIBUTES = ("agent_start", "astar_len", "done", "episode_over", "time_limit", "episode_index")
+    SNAPSHOT_ATTRIBUTES = ("agent_start", "astar_len", "done", "episode_over", "time_limit", "episode_index",
+                           "episode_discounted_return")
+    #: attributes a snapshot from before they existed lacks, and what they start from then
+    SNAPSHOT_DEFAULTS = {"episode_discounted_return": 0.0}
 
     def get_state(self) -> dict[str, object]:
         """The worlds as they stand, episodes in progress included: :meth:`set_state` on a world of the same
@@ -525,6 +538,9 @@ class BatchedWorld:
         arrays = {}
         for name in self.SNAPSHOT_FIELDS + self.SNAPSHOT_ATTRIBUTES:
             target = getattr(self, name)
+            if name not in state and name in self.SNAPSHOT_DEFAULTS:  # a snapshot older than the attribute
+                arrays[name] = np.full(target.shape, self.SNAPSHOT_DEFAULTS[name], dtype=target.dtype)
+                continue
             value = np.asarray(state.get(name) if name in state else None)
             if value.shape != target.shape:
                 raise ValueError(f"world state: {name} has shape {value.shape}, expected {target.shape}")

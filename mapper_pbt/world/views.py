@@ -32,6 +32,8 @@ class EpisodeMetrics:
     extra_time_ratio: float  # mean over arrived agents of (arrival - A* length) / A* length; NaN if none
     mean_return: float  # shaped return, mean over agents
     returns: np.ndarray = field(repr=False)  # per-agent shaped return
+    # per-agent sum_t gamma^t r_t (the world's discount: a rollout worker's is a2c.gamma; else 1, the return)
+    discounted_returns: np.ndarray | None = field(default=None, repr=False)
     reached: int = 0  # agents that reached their goal (the sparse signal)
     dynamic_replans: int = 0
     dynamic_goal_draws: int = 0
