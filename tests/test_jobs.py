@@ -185,6 +185,15 @@ def test_curriculum_runs_stage1_then_stage2_and_moves_on() -> None:
     assert config.population.interaction == "shared"
 
 
+def test_algorithm1_is_stage1_with_monte_carlo_returns_and_the_discounted_fitness() -> None:
+    algorithm1, stage1 = load("algorithm1"), load("stage1")
+    assert set(differences(algorithm1, stage1)) == {"a2c.returns", "evolution.fitness"}
+    assert algorithm1.a2c.returns == "monte_carlo" and algorithm1.evolution.fitness == "discounted_return"
+    # one network per agent: as many members as agents in a world, every world shared by all of them
+    assert algorithm1.population.interaction == "shared"
+    assert algorithm1.population.size == algorithm1.stage_env(0).world.num_agents == 4
+
+
 def test_cluster_is_the_curriculum_with_a_larger_population() -> None:
     cluster, curriculum = load("cluster"), load("curriculum")
     assert cluster.population.size == 64
