@@ -34,7 +34,8 @@ TARGET = 0.9
 #: figure -> {variant: label}: which runs each figure draws, in legend order
 FIGURES: dict[str, dict[str, str]] = {
     "recipe": {"shared-evo": "shared-evo", "shared-evo-bf16": "shared-evo", "self-evo": "self-evo",
-               "shared-noevo": "shared-noevo", "self-noevo": "self-noevo", "shared-paper": "shared-paper"},
+               "shared-noevo": "shared-noevo", "self-noevo": "self-noevo", "shared-paper": "shared-paper",
+               "algorithm1": "Algorithm 1 (MC, discounted R_i)"},
     "precision": {"shared-evo": "shared-evo", "shared-evo-bf16": "shared-evo"},
     "fig3": {"shared-evo": "MAPPER", "shared-evo-bf16": "MAPPER", "no-traj": "MAPPER w/o traj",
              "no-traj-bf16": "MAPPER w/o traj", "no-guid": "MAPPER w/o guid", "no-guid-bf16": "MAPPER w/o guid",

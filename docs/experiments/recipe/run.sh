@@ -22,6 +22,9 @@ VARIANTS=(
   # bf16 autocast against shared-evo's fp32 (issue 7's precision comparison; needs native bf16: AMX or
   # AVX512-BF16, else the learner falls back to fp32 and the run says so)
   "shared-evo-bf16|--set population.interaction=shared --set a2c.bf16=true"
+  # the paper's Algorithm 1 as written (= jobs/algorithm1.yaml, tests/test_jobs.py): Monte-Carlo returns, one update
+  # per episode, selection by the discounted R_i; one network per agent as in every arm here (issue 25)
+  "algorithm1|--set population.interaction=shared --set a2c.returns=monte_carlo --set evolution.fitness=discounted_return"
 )
 SEEDS=${SEEDS:-"0 1 2"}
 ONLY=${ONLY:-.}  # a regular expression on the run name: run only those (e.g. ONLY='^self-' for one arm)
@@ -30,7 +33,8 @@ for seed in $SEEDS; do
   for entry in "${VARIANTS[@]}"; do
     name=${entry%%|*}; overrides=${entry#*|}
     # 2 seeds suffice for the evolution-off and paper-recipe arms (the issue's minimum); 3 for the others
-    if [[ $seed == 2 && $name != *-evo && $name != *-bf16 ]]; then continue; fi
+    # (ONLY='^algorithm1-' SEEDS="0 1 2" EXTRA="--set a2c.bf16=false": Algorithm 1's three seeds alone, in fp32)
+    if [[ $seed == 2 && $name != *-evo && $name != *-bf16 && $name != algorithm1 ]]; then continue; fi
     run="$name-s$seed"
     [[ $run =~ $ONLY ]] || continue
     # shellcheck disable=SC2086  # the overrides are words
