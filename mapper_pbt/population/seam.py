@@ -1,6 +1,7 @@
 """What crosses the seam between the coordinator and the members, typed (issue 27, step 1).
 
-Three records, each a frozen or plain dataclass that Ray pickles as it pickled the dicts they replace:
+The error a member raises (:class:`MemberError`) and three records, each a frozen or plain dataclass that Ray
+pickles as it pickled the dicts they replace:
 
 - :class:`MemberReport`: what a member hands back for one generation (``Member.run_generation``,
   ``Member.shared_end``): R_i and the means selection and the alerts read, the counters, the timings, the
@@ -19,6 +20,12 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
+
+from ..errors import MapperError
+
+
+class MemberError(MapperError, ValueError):
+    """A member was given an unusable argument (stage index, state), or a call its state does not lead to."""
 
 
 @dataclass(frozen=True)

@@ -95,8 +95,7 @@ class BatchedWorld:
         if not 0.0 < discount <= 1.0:
             raise ValueError(f"discount = {discount!r}: expected 0 < discount <= 1")
         self.config = config
-        # gamma of EpisodeMetrics.discounted_returns (Algorithm 1's R = sum_t gamma^t r_t); 1: the return itself
-        self.discount = float(discount)
+        self.discount = float(discount)  # gamma of EpisodeMetrics.discounted_returns; 1: the return itself
         wcfg, ocfg = config.world, config.observation
         self.num_worlds = num_worlds
         self.seeds = list(seed) if isinstance(seed, list | tuple) else [int(seed) + b for b in range(num_worlds)]
@@ -446,8 +445,7 @@ class BatchedWorld:
         self._phases["dynamic_obstacles_propose"]()
         t1 = time.perf_counter()
         self._phases["move_and_score"]()  # also advances t
-        # this step's reward, at the step index it was earned (t - 1), discounted; an agent done earns 0
-        self.episode_discounted_return += self.reward * np.power(self.discount, self.t - 1)[:, None]
+        self.episode_discounted_return += self.reward * (self.discount ** (self.t - 1))[:, None]  # earned at t - 1
         needed = math.ceil(wcfg.done_fraction * self.num_agents - 1e-9)
         self.episode_over[:] = (self.agent_done.sum(axis=1) >= needed) | (self.t >= self.time_limit)
         np.logical_or(self.reached, self.episode_over[:, None] & self.acted, out=self.done)
@@ -486,15 +484,14 @@ class BatchedWorld:
         else:
             extra = float("nan")
         returns = self.episode_return[b].copy()
-        discounted = self.episode_discounted_return[b].copy()
         return EpisodeMetrics(
             world=b, seed=self.seeds[b], episode=int(self.episode_index[b]), steps=steps,
             num_agents=self.num_agents, success_rate=float(done.mean()), all_success=bool(done.all()),
             collision_rate=float((counts.sum(axis=1) > 0).mean()), collisions_static=int(counts[:, 0].sum()),
             collisions_agent=int(counts[:, 1].sum()), collisions_dynamic=int(counts[:, 2].sum()),
             makespan=int(arrival.max()), sum_of_costs=int(arrival.sum()), extra_time_ratio=extra,
-            mean_return=float(returns.mean()), returns=returns, discounted_returns=discounted,
-            reached=int(done.sum()),
+            mean_return=float(returns.mean()), returns=returns, reached=int(done.sum()),
+            discounted_returns=self.episode_discounted_return[b].copy(),
             dynamic_replans=int(self.replans[b]), dynamic_goal_draws=int(self.goal_draws[b]),
             done=done.copy(), dynamic_stuck=int((self.dyn_wait[b] >= STUCK_STEPS).sum()))
 
@@ -512,8 +509,7 @@ class BatchedWorld:
         "field_ready", "search", "path_buf", "order_buf", "obj_buf", "traj_buf", "work_cost", "path"))
     SNAPSHOT_ATTRIBUTES = ("agent_start", "astar_len", "done", "episode_over", "time_limit", "episode_index",
                            "episode_discounted_return")
-    #: attributes a snapshot from before they existed lacks, and what they start from then
-    SNAPSHOT_DEFAULTS = {"episode_discounted_return": 0.0}
+    SNAPSHOT_DEFAULTS = {"episode_discounted_return": 0.0}  # what a snapshot older than the attribute starts from
 
     def get_state(self) -> dict[str, object]:
         """The worlds as they stand, episodes in progress included: :meth:`set_state` on a world of the same
