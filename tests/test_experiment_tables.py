@@ -332,6 +332,38 @@ def test_the_second_doors_curriculums_figures_are_its_rows():
     assert order.index("passages-doors-s0") < order.index("mapper-code") < order.index("passages-doors-s1")
 
 
+def test_mapper_codes_second_stage2_sitting_is_quoted_from_its_rows():
+    """'The second sitting (2026-12-25)' of docs/experiments/code_recipe/README.md: its budget and block means from
+    stage2_runs.parquet, its validation figures from passages_validation.parquet, and the kept weights' manifest."""
+
+    prose = " ".join((EXPERIMENTS / "code_recipe" / "README.md").read_text().split())
+    runs = pd.read_parquet(EXPERIMENTS / "stage2" / "stage2_runs.parquet").query("policy == 'mapper-code'")
+    first, second = (runs[runs.run == r] for r in ("code-mask-stage2", "mapper-code-s2-from-5c9a2b5a"))
+    assert (second.start_generation == len(first)).all()
+    minutes = second.wall_time_s.max() / 60
+    assert (f"It ran {len(second)} generations and {second.agent_steps.max() / 1e6:.2f} M agent-steps in "
+            f"{minutes:.0f} minutes") in prose
+    total_min = first.wall_time_s.max() / 60 + minutes
+    assert (f"stage 2 in all: {total_min:.0f} minutes, {len(first) + len(second)} generations, "
+            f"{(first.agent_steps.max() + second.agent_steps.max()) / 1e6:.2f} M agent-steps") in prose
+    blocks = second.assign(block=(second.generation + second.start_generation) // 10).groupby("block").success.mean()
+    assert ", ".join(f"{v:.3f}" for v in blocks) + f" (generations {len(first)}-{len(first) + len(second) - 1})" in prose
+    assert second.collisions_static.sum() == 0 and second.alerts.sum() == 0
+    passages = _passages()
+    rows = pd.read_parquet(passages.VALIDATION)
+    ranked = passages.choice(rows).set_index("method")
+    new, old = ranked.loc["mapper-code-2h"], ranked.loc["mapper-code"]
+    assert (f"{new.worst:.3f} / {new['mean']:.3f} against {old.worst:.3f} / {old['mean']:.3f}") in prose
+    paired = (rows[rows.method == "mapper-code-2h"].set_index(["setting", "episode"]).success_rate
+              - rows[rows.method == "mapper-code"].set_index(["setting", "episode"]).success_rate)
+    assert len(paired) == 80 and paired.notna().all()
+    assert f"episode by episode {paired.mean():.3f} (standard error {paired.std() / len(paired) ** 0.5:.3f})" in prose
+    kept = json.loads((ROOT / "policies" / "stage2" / "mapper-code-2h" / "manifest.json").read_text())
+    assert kept["source"]["run_id"] == "mapper-code-s2-from-5c9a2b5a" and kept["config"]["run"]["seed"] == 2
+    assert kept["weights_sha256"] != json.loads((ROOT / "policies" / "mapper-code" / "manifest.json").read_text())[
+        "weights_sha256"]
+
+
 def test_the_layout_summary_is_the_plain_mean_of_each_stages_last_generations():
     passages = _passages()
     rows = pd.DataFrame({"run": "passages-s0", "seed": 0, "generation": [0, 0, 1, 1, 2, 2, 3, 3, 4, 4],
