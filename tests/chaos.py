@@ -460,6 +460,7 @@ def run(args) -> int:
     left = seen.alive()
     for fault in faults:
         if not fault.injected:  # the run ended before it could be
+            fault.detail = fault.detail or "never tried: the run completed before its generation's line"
             print(fault.line(), flush=True)
     if report is not None and not report.same:
         print(report.describe(), flush=True)
