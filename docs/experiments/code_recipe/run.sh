@@ -21,6 +21,9 @@ VARIANTS=(
   "code-mask|0 1 2|$MASK"
   "code-mask-success|0 1|$MASK --set evolution.fitness=success_return"
   "code-mask-explore|0 1|$MASK --set evolution.explore.enabled=true"
+  # fewer networks than agents (stage 2 runs 4 members for 20 agents, not the code's 20): 2 members, each
+  # driving 2 of a world's 4 agents, against code-mask's 4 (one network per agent)
+  "code-mask-m2|0 1|$MASK --set population.size=2"
 )
 ONLY=${ONLY:-.}  # a regular expression on the run name: run only those
 EXTRA=${EXTRA:-}  # overrides added to every run started here

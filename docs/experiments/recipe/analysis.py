@@ -44,7 +44,7 @@ FIGURES: dict[str, dict[str, str]] = {
     # mask, then success fitness and explore on the masked one; the paper's recipe is shared-evo (fp32 rows)
     "code_recipe": {"shared-evo": "paper's recipe (jobs/stage1.yaml)", "code": "code's recipe",
                     "code-mask": "code's recipe + mask", "code-mask-success": "code + mask, success fitness",
-                    "code-mask-explore": "code + mask, explore"},
+                    "code-mask-explore": "code + mask, explore", "code-mask-m2": "code + mask, 2 members"},
 }
 #: figures that draw every seed's own curve as well as the mean and the band
 EVERY_SEED = {"code_recipe"}
