@@ -241,9 +241,11 @@ class Storm:
                 fault.detail = "no member seen in that state before the run ended"
                 return
             if busy:  # a random moment of its run_generation, if it still runs it then
-                time.sleep(fault.moment * self.generation_s / 2)
+                # (a member trains for part of a generation only: up to a quarter of one; each miss halves it)
+                time.sleep(fault.moment * self.generation_s / 4)
                 if "run_generation" not in title(found[0]):
                     fault.detail = "its run_generation ended before the moment drawn"
+                    fault.moment /= 2
                     return
             os.kill(found[0], signal.SIGKILL)
             fault.injected, fault.detail = True, f"SIGKILL pid {found[0]} ({found[1][:60]})"
