@@ -347,7 +347,8 @@ def test_mapper_codes_second_stage2_sitting_is_quoted_from_its_rows():
     assert (f"stage 2 in all: {total_min:.0f} minutes, {len(first) + len(second)} generations, "
             f"{(first.agent_steps.max() + second.agent_steps.max()) / 1e6:.2f} M agent-steps") in prose
     blocks = second.assign(block=(second.generation + second.start_generation) // 10).groupby("block").success.mean()
-    assert ", ".join(f"{v:.3f}" for v in blocks) + f" (generations {len(first)}-{len(first) + len(second) - 1})" in prose
+    span = f" (generations {len(first)}-{len(first) + len(second) - 1})"
+    assert ", ".join(f"{v:.3f}" for v in blocks) + span in prose
     assert second.collisions_static.sum() == 0 and second.alerts.sum() == 0
     passages = _passages()
     rows = pd.read_parquet(passages.VALIDATION)

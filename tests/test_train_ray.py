@@ -115,6 +115,34 @@ def test_a_killed_member_restarts_from_its_checkpoint_and_loses_no_row(tmp_path,
     assert_same_rows(tmp_path / "plain", run_dir)
 
 
+def test_a_member_killed_for_good_mid_generation_is_started_again_with_the_rows_of_the_control(tmp_path, local_ray):
+    """An actor Ray will not restart (killed for good here; in a chaos storm, one whose placement-group bundle Ray
+    lost when three nodes died at once: ActorUnschedulableError): the coordinator starts a fresh actor for the
+    member, which reloads its checkpoint and runs the generation again, so selection sees every member and the
+    run ends with every value of the run without the kill (before, the member was left out for good)."""
+    from mapper_pbt.config import load_config
+    from mapper_pbt.population import remote
+
+    config = load_config(SMOKE, [*TINY, "evolution.interval_episodes=40", "run.max_generations=3"])
+    run_dir = tmp_path / "gone"
+    job = remote.launch(config, run_dir, run_dir.name)
+    try:
+        first = job.step()
+        ref = job.coordinator.step.remote()
+        time.sleep(1.0)
+        local_ray.kill(job.members[1], no_restart=True)
+        second = local_ray.get(ref, timeout=240)
+        third = job.step()
+    finally:
+        job.close()
+    assert not first.failures and not second.failures and not third.failures, (second.failures, third.failures)
+    assert second.reports[1].restored_generation == 0, second.reports[1]
+    assert third.done
+    assert_rows_once(run_dir, (0, 1, 2), k=40)
+    run_job(tmp_path / "plain", config)
+    assert_same_rows(tmp_path / "plain", run_dir)
+
+
 def test_a3c_with_remote_rollout_workers(tmp_path, local_ray):
     from mapper_pbt.config import load_config
     from mapper_pbt.population import remote

@@ -54,6 +54,24 @@ class MemberCalls:
         self.runtime = runtime
         self.timeout_s = timeout_s
         self.run_dir = run_dir
+        self.gone: set[int] = set()  # members whose actor will never answer again (runtime.gone), to revive
+
+    def revive_gone(self, generation: int) -> list[int]:
+        """A fresh actor for every member whose actor is gone for good, where the runtime can start one (its
+        constructor reloads the member's newest state, as a restart's does); returns those revived."""
+        revived = []
+        for member_id in sorted(self.gone):
+            try:
+                self.members[member_id] = self.runtime.revive(member_id)
+            except Exception as error:
+                print(f"note: generation {generation}: member {member_id}'s actor is gone and was not started "
+                      f"again ({error})", flush=True)
+                continue
+            revived.append(member_id)
+            print(f"note: generation {generation}: member {member_id}'s actor was gone for good; started again",
+                  flush=True)
+        self.gone.clear()
+        return revived
 
     def call_all(self, method: str, member_ids: Iterable[int], *args: Any) -> dict[int, Any]:
         """``{member: future}`` of ``method(*args)`` on each member; a handle that cannot even submit is left
@@ -94,6 +112,8 @@ class MemberCalls:
                 if fatal is not None:
                     raise fatal from None
                 failures[member_id] = self.runtime.describe(error)
+                if getattr(self.runtime, "gone", lambda _: False)(error):
+                    self.gone.add(member_id)
         return results, failures
 
     def fence(self, generation: int, member_ids: Iterable[int]) -> None:
@@ -144,6 +164,16 @@ class SelfPlay:
         self.on_dispatch(generation, futures)
         now_late: set[int] = set()
         reports, failures = self.calls.gather(futures, now_late)
+        # A member whose actor is gone for good: a fresh actor, which reloads its state, runs the generation
+        # again (its own rows of it are removed first, as on a restart), so selection sees every member.
+        revived = [m for m in self.calls.revive_gone(generation) if m in failures]
+        if revived:
+            again, still = self.calls.gather(self.calls.call_all("run_generation", revived, generation, stage_index,
+                                                                 elapsed_s), now_late)
+            for member_id in revived:
+                failures.pop(member_id, None)
+            reports.update(again)
+            failures.update(still)
         self.calls.fence(generation, now_late)
         for member_id in member_ids:
             if member_id not in futures:
@@ -204,6 +234,7 @@ class Shared:
                 return Drive(reports, failures, attempts=attempt + 1, traffic=traffic)
             if self.stopping():
                 break
+            self.calls.revive_gone(generation)  # a fresh actor for a member gone for good, rolled back with the rest
             restored, abort_failures = self.calls.gather(self.calls.call_all("shared_abort", member_ids, generation))
             print(f"generation {generation}: shared attempt {attempt + 1} failed ({failures}); members rolled "
                   f"back to generation {sorted(set(restored.values()), key=str)}"

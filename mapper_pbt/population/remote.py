@@ -40,7 +40,14 @@ from typing import Any
 
 import numpy as np
 import ray
-from ray.exceptions import GetTimeoutError, OutOfMemoryError, RayActorError, RayTaskError
+from ray.exceptions import (
+    ActorDiedError,
+    ActorUnschedulableError,
+    GetTimeoutError,
+    OutOfMemoryError,
+    RayActorError,
+    RayTaskError,
+)
 from ray.util.placement_group import placement_group, remove_placement_group
 from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 
@@ -180,7 +187,24 @@ def cluster_cpus() -> float:
 
 
 class RayRuntime:
-    """Waits on and resolves ObjectRefs for the :class:`~mapper_pbt.population.coordinator.Coordinator`."""
+    """Waits on and resolves ObjectRefs for the :class:`~mapper_pbt.population.coordinator.Coordinator`.
+
+    ``reviver(member_id) -> handle``: a fresh member actor for one whose actor is gone for good (:meth:`gone`:
+    dead past its restarts, killed for good, or unschedulable because Ray lost its placement-group bundle, as
+    when several nodes holding one group die at once); None: such a member stays left out."""
+
+    def __init__(self, reviver: Callable[[int], Any] | None = None) -> None:
+        self.reviver = reviver
+
+    @staticmethod
+    def gone(error: BaseException) -> bool:
+        """The call failed because its actor will never run again (not a failure inside the call)."""
+        return isinstance(error, ActorDiedError | ActorUnschedulableError)
+
+    def revive(self, member_id: int) -> Any:
+        if self.reviver is None:
+            raise ClusterError(f"member {member_id}: its actor is gone and this runtime cannot start another")
+        return self.reviver(member_id)
 
     def wait(self, refs: Any, timeout: float | None) -> set[Any]:
         refs = list(refs)
@@ -332,7 +356,11 @@ class CoordinatorActor(Coordinator):
 
     def __init__(self, config: Config, run_dir: str, run_id: str, seed: int, members: Mapping[int, Any],
                  hooks: Mapping[str, Callable[..., Any]] | None = None) -> None:
-        super().__init__(config, run_dir, run_id, seed, members=members, runtime=RayRuntime(), hooks=hooks)
+        # A member whose actor is gone for good is started again outside the placement group (whose bundle Ray
+        # may have lost), owned by this actor; hosts of several members are not (population/host.py).
+        reviver = ((lambda member_id: start_member(config, run_dir, run_id, member_id))
+                   if config.population.members_per_actor == 1 else None)
+        super().__init__(config, run_dir, run_id, seed, members=members, runtime=RayRuntime(reviver), hooks=hooks)
 
     @ray.method(concurrency_group="control")
     def request_stop(self) -> None:
