@@ -218,6 +218,24 @@ def test_the_code_recipe_page_says_what_its_rows_say():
             f"{last.hp_lr.min():.1e} to {last.hp_lr.max():.1e}") in prose
 
 
+def test_the_fewer_networks_arm_is_quoted_from_its_rows():
+    """code-mask-m2 (2 members for 4 agents) against code-mask (one network per agent), as the page quotes it."""
+    experiments = _experiments()
+    table = experiments.summary_table(pd.read_parquet(experiments.COMPACT).query("status == 'completed'"))
+    m2, mask = (table[table.variant == v].sort_values("seed") for v in ("code-mask-m2", "code-mask"))
+    prose = " ".join((EXPERIMENTS / "code_recipe" / "README.md").read_text().split())
+    assert m2.seed.tolist() == [0, 1] and len(mask) == 3
+    steps = m2["agent_steps_to_0.9"].astype(int).tolist()
+    assert f"It reached 0.9 at {steps[0]:,} and {steps[1]:,} agent-steps" in prose
+    reached = mask["agent_steps_to_0.9"].astype(int)
+    assert f"(`code-mask`, one network per agent: {reached.min():,}-{reached.max():,})" in prose
+    assert max(steps) < reached.min()  # "sooner per agent-step"
+    finals = m2.final_success.tolist()
+    assert (f"ended at {finals[0]:.3f} and {finals[1]:.3f} (`code-mask`: {mask.final_success.min():.3f}-"
+            f"{mask.final_success.max():.3f})") in prose
+    assert (m2.final_collisions_static == 0).all()
+
+
 def test_the_code_recipe_probe_table_is_its_rows():
     """The probe table of docs/experiments/code_recipe/README.md: mapper-code's 4 episodes (code_probe.parquet) and the
     packed Table I rows of the same episodes."""
