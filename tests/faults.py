@@ -60,17 +60,20 @@ def find_process(root: int, prefix: str) -> int:
 
 class KillWhenTrained:
     """A coordinator ``after_dispatch`` hook: in ``generation``, once ``member_id`` has finished training
-    (its run_generation returned; other members may still be training), SIGKILL its process."""
+    (its run_generation returned, or in a shared generation its first round; other members may still be
+    training), SIGKILL its process. Once: a shared generation dispatches again on every attempt."""
 
     def __init__(self, generation: int, member_id: int) -> None:
         self.generation, self.member_id = generation, member_id
+        self.fired = False
 
     def __call__(self, coordinator, generation, futures) -> None:
         import os
         import signal
 
-        if generation != self.generation:
+        if generation != self.generation or self.fired:
             return
+        self.fired = True
         coordinator.runtime.wait([futures[self.member_id]], None)
         pid = coordinator.runtime.get(coordinator.members[self.member_id].pid.remote())
         os.kill(pid, signal.SIGKILL)

@@ -244,11 +244,26 @@ def test_shared_population_on_real_ray_selects_checkpoints_and_resumes_without_d
 
 
 def test_a_killed_shared_member_rolls_the_generation_back_and_loses_no_row(tmp_path, local_ray):
+    """Member 1 SIGKILLed in generation 1 once its first shared round is done (the coordinator's after_dispatch
+    hook: in the rounds, every time; a kill 1.5 s in once landed in shared_begin, which Ray's retry absorbed)."""
+    import sys
+
+    from faults import KillWhenTrained
+
     from mapper_pbt.config import load_config
+    from mapper_pbt.population import remote
 
     config = load_config(SMOKE, [*TINY, *SHARED, "evolution.interval_episodes=40", "run.max_generations=3"])
     run_dir = tmp_path / "kill-shared"
-    pid, new_pid, second, third = kill_member_mid_generation(local_ray, config, run_dir, wait_s=1.5)
+    local_ray.cloudpickle.register_pickle_by_value(sys.modules[KillWhenTrained.__module__])
+    job = remote.launch(config, run_dir, run_dir.name, hooks={"after_dispatch": KillWhenTrained(1, 1)})
+    try:
+        job.step()
+        pid = local_ray.get(job.members[1].pid.remote())
+        second, third = job.step(), job.step()
+        new_pid = local_ray.get(job.members[1].pid.remote())
+    finally:
+        job.close()
     assert new_pid != pid
     assert second.shared_attempts == 2  # the kill ended attempt 1; everyone rolled back, then ran it again
     assert not second.failures and not third.failures, (second.failures, third.failures)

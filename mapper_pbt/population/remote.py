@@ -197,9 +197,22 @@ class RayRuntime:
         self.reviver = reviver
 
     @staticmethod
-    def gone(error: BaseException) -> bool:
-        """The call failed because its actor will never run again (not a failure inside the call)."""
-        return isinstance(error, ActorDiedError | ActorUnschedulableError)
+    def gone(error: BaseException, handle: Any) -> bool:
+        """The call on ``handle`` failed because that actor will never run again: the error names it (not an
+        input's actor: a shared piece of a member that died), and Ray's actor table says DEAD (not RESTARTING)."""
+        if not isinstance(error, ActorDiedError | ActorUnschedulableError):
+            return False
+        try:
+            actor_id = handle._actor_id.hex()
+        except AttributeError:  # not an actor handle (a host's member handle): not revived
+            return False
+        if getattr(error, "actor_id", None) not in (None, actor_id):
+            return False
+        try:
+            state = ray._private.state.state.actor_table(actor_id).get("State")
+        except Exception:  # the table cannot be read: do not guess
+            return False
+        return state == "DEAD"
 
     def revive(self, member_id: int) -> Any:
         if self.reviver is None:
