@@ -112,7 +112,7 @@ class MemberCalls:
                 if fatal is not None:
                     raise fatal from None
                 failures[member_id] = self.runtime.describe(error)
-                if getattr(self.runtime, "gone", lambda *_: False)(error, self.members[member_id]):
+                if self.runtime.gone(error, self.members[member_id]):
                     self.gone.add(member_id)
         return results, failures
 

@@ -86,5 +86,9 @@ class LocalRuntime:
     def describe(self, error: BaseException) -> str:
         return f"{type(error).__name__}: {error}"
 
+    def gone(self, error: BaseException, handle: Any) -> bool:
+        """An in-process member never dies for good (``remote.RayRuntime.gone``): nothing to revive."""
+        return False
+
 
 # ---------------------------------------------------------------------- the coordinator
