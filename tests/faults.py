@@ -61,10 +61,15 @@ def find_process(root: int, prefix: str) -> int:
 class KillWhenTrained:
     """A coordinator ``after_dispatch`` hook: in ``generation``, once ``member_id`` has finished training
     (its run_generation returned, or in a shared generation its first round; other members may still be
-    training), SIGKILL its process. Once: a shared generation dispatches again on every attempt."""
+    training), SIGKILL its process. Once: a shared generation dispatches again on every attempt.
 
-    def __init__(self, generation: int, member_id: int) -> None:
+    ``pid_file``: kill the pid written there (before the generation) instead of asking the member for it: a
+    host of several members runs their calls one after another, so a ``pid`` call would wait behind the
+    next member's training and the kill land after it."""
+
+    def __init__(self, generation: int, member_id: int, pid_file: str | Path | None = None) -> None:
         self.generation, self.member_id = generation, member_id
+        self.pid_file = None if pid_file is None else str(pid_file)
         self.fired = False
 
     def __call__(self, coordinator, generation, futures) -> None:
@@ -75,5 +80,8 @@ class KillWhenTrained:
             return
         self.fired = True
         coordinator.runtime.wait([futures[self.member_id]], None)
-        pid = coordinator.runtime.get(coordinator.members[self.member_id].pid.remote())
+        if self.pid_file is None:
+            pid = coordinator.runtime.get(coordinator.members[self.member_id].pid.remote())
+        else:
+            pid = int(Path(self.pid_file).read_text())
         os.kill(pid, signal.SIGKILL)

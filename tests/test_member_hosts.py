@@ -13,8 +13,6 @@ reload their files, and the run ends with every value of a control run (``runs.a
 
 from __future__ import annotations
 
-import time
-
 import pandas as pd
 import pytest
 from runs import SMOKE, TINY, assert_same_rows, run_job
@@ -156,21 +154,26 @@ def test_two_members_per_actor_on_ray_give_the_rows_of_one_per_actor(tmp_path, l
     assert_same_rows(tmp_path / "alone", tmp_path / "hosted")
 
 
-def kill_host_mid_generation(ray, config, run_dir, wait_s):
-    """Run generation 0, kill the host of members 0 and 1 ``wait_s`` into generation 1 (Ray restarts it),
-    then run the rest of the run; the pids before and after, and the summaries."""
+def kill_host_mid_generation(ray, config, run_dir):
+    """Run generation 0, then SIGKILL the host of members 0 and 1 in generation 1 once member 0 has trained
+    (the host runs member 1 next: the kill lands in its training; Ray restarts the host), then run the rest
+    of the run; the pids before and after, and the summaries."""
+    import sys
+
+    from faults import KillWhenTrained
+
     from mapper_pbt.population import remote
 
-    job = remote.launch(config, run_dir, run_dir.name)
+    pid_file = run_dir.parent / f"{run_dir.name}.host.pid"
+    ray.cloudpickle.register_pickle_by_value(sys.modules[KillWhenTrained.__module__])  # the hook, by value
+    job = remote.launch(config, run_dir, run_dir.name, hooks={"after_dispatch": KillWhenTrained(1, 0, pid_file)})
     try:
         summaries = [job.step()]
         assert not summaries[0].failures, summaries[0].failures
         pid = ray.get(job.members[1].pid.remote())
         assert ray.get(job.members[0].pid.remote()) == pid
-        ref = job.coordinator.step.remote()
-        time.sleep(wait_s)
-        ray.kill(job.members[1].host, no_restart=False)
-        summaries.append(ray.get(ref, timeout=300))
+        pid_file.write_text(str(pid))
+        summaries.append(job.step())
         while not summaries[-1].done:
             summaries.append(job.step())
         new_pid = ray.get(job.members[0].pid.remote())
@@ -184,19 +187,19 @@ def kill_host_mid_generation(ray, config, run_dir, wait_s):
 @pytest.mark.parametrize("interaction", [[], SHARED], ids=["self", "shared"])
 def test_a_killed_host_of_two_members_recovers_both_with_the_values_of_a_control_run(tmp_path, local_ray,
                                                                                        interaction):
-    # Long enough generations (K = 40) that the kill lands while the host's members train.
+    # Long enough generations (K = 40) that member 1 is still training when member 0's answer comes.
     config = load_config(SMOKE, [*TINY, *interaction, "population.size=4", "population.member_cpus=0.25",
                                  "population.members_per_actor=2", "evolution.interval_episodes=40",
                                  "run.max_generations=3"])
     run_dir = tmp_path / "kill"
-    pid, new_pid, summaries = kill_host_mid_generation(local_ray, config, run_dir, wait_s=2.0)
+    pid, new_pid, summaries = kill_host_mid_generation(local_ray, config, run_dir)
     assert new_pid != pid  # Ray restarted the host: a new process for members 0 and 1
     second = summaries[1]
     assert not any(s.failures for s in summaries), [s.failures for s in summaries]
     if interaction:
         assert second.shared_attempts == 2  # the kill ended attempt 1; every member rolled back, then ran it again
-    else:  # the member whose generation the kill interrupted reloaded generation 0 and ran it again
-        assert any(second.reports[m].restored_generation == 0 for m in (0, 1)), second
+    else:  # member 1, whose generation the kill interrupted, reloaded generation 0 and ran it again
+        assert second.reports[1].restored_generation == 0, second
     assert summaries[-1].done and len(summaries) == 3
     run_job(tmp_path / "plain", config)  # the same run without the kill: the same values
     assert_same_rows(tmp_path / "plain", run_dir)
