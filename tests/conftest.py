@@ -3,10 +3,17 @@
 
 from __future__ import annotations
 
+import sys
 import time
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
+
+# The tests live in one folder per layer (tests/world/, tests/population/, ..., tests/system/, tests/docs/), with
+# no __init__.py: pytest puts each test's own folder on sys.path. The helper modules they share (runs, servers,
+# faults, chaos, pages) stay here in tests/, so tests/ itself goes on sys.path for `from runs import ...`.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def pytest_configure(config):

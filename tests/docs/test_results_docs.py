@@ -1,0 +1,108 @@
+"""docs/results.md is redrawn by one command (`make results`) from the compact eval rows committed in
+docs/results/: run here as the Makefile runs it, with paths relative to the repository root."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from mapper_pbt import report, results
+
+ROOT = Path(__file__).resolve().parents[2]
+PACKED = ROOT / "docs" / "results"
+
+
+def test_the_committed_results_hold_table1_rows_of_the_shipped_policy_and_lra_star():
+    rows = results.read(PACKED / "table1", "eval")
+    assert {"lra_star", "mapper"} <= set(rows.method)
+    assert set(rows[rows.method == "mapper"].acting) == {"sampled", "greedy"}
+    assert (rows.status == "ok").all()
+
+
+@pytest.mark.notebook
+def test_make_results_with_relative_paths_draws_table1(tmp_path, monkeypatch):
+    """The notebooks run in their own working directory: a relative docs/results must still reach them
+    (it did not: the table notebook found no rows and drew nothing)."""
+    monkeypatch.chdir(ROOT)
+    out = tmp_path / "out"
+    _, jobs = report.make_report(os.path.relpath(PACKED, ROOT), out, markdown=tmp_path / "results.md", quiet=True)
+    assert [j.status for j in jobs] == ["ok"] * len(jobs)
+    assert (out / "table1.png").is_file() and (out / "table1_details.csv").is_file()
+    assert "table1.png" in (tmp_path / "results.md").read_text()
+
+
+def _tables(section: str) -> list[list[list[str]]]:
+    """The markdown tables of ``section``: each a list of rows of cells (header first, the rule left out)."""
+    tables, current = [], []
+    for line in [*section.splitlines(), ""]:
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if not set("".join(cells)) <= set("- "):
+                current.append(cells)
+        elif current:
+            tables.append(current)
+            current = []
+    return tables
+
+
+def test_the_mapper_code_section_says_what_the_packed_rows_say():
+    """docs/results/README.md, the 2026-12-24 section: every cell of its three tables and the figures its prose
+    quotes, recomputed from the packed rows."""
+    page = (PACKED / "README.md").read_text()
+    section = page[page.index("## `table1/`, `generated/` and `goal_range/` (2026-12-24)"):]
+    columns = {"LRA*": ("lra_star", None), "mapper-code sampled": ("mapper-code", "sampled"),
+               "mapper-code greedy": ("mapper-code", "greedy"), "mapper-code": ("mapper-code", "sampled"),
+               "mapper-general sampled (variant)": ("mapper-general", "sampled"),
+               "mapper-general (variant)": ("mapper-general", "sampled"), "mapper sampled": ("mapper", "sampled"),
+               "mapper": ("mapper", "sampled")}
+    suites = ("table1", "generated", "goal_range")
+    tables = _tables(section)
+    assert len(tables) == len(suites)
+    means = {}
+    for suite, table in zip(suites, tables, strict=True):
+        rows = results.read(PACKED / suite, "eval")
+        assert (rows.status == "ok").all()
+        settings = [row[0] for row in table[1:]]
+        assert sorted(settings) == sorted(set(rows.setting)), suite  # every setting of the suite, once
+        for cells in table[1:]:
+            for name, text in zip(table[0][1:], cells[1:], strict=False):
+                name = name.replace(" [pick]", "")  # the mark of a number resting on mapper's stage-1 seed pick
+                if name == "mapper-code - LRA*":
+                    expected = means[suite, cells[0], "mapper-code"] - means[suite, cells[0], "LRA*"]
+                    assert abs(float(text) - expected) <= 0.001 + 1e-9, (suite, cells[0], name)
+                    continue
+                method, acting = columns[name]
+                mine = rows[(rows.setting == cells[0]) & (rows.method == method)
+                            & ((rows.acting == acting) if acting else rows.acting.isna())]
+                assert len(mine) == (100 if suite != "generated" else 50), (suite, cells[0], name)
+                means[suite, cells[0], name] = float(mine.success_rate.mean())
+                # (to the third decimal; a mean on the half rounds either way with the summation order)
+                assert abs(float(text) - means[suite, cells[0], name]) <= 0.0005 + 1e-9, (suite, cells[0], name, text)
+    hard = ["60x65hard_a70_d100", "60x65hard_a130_d140"]
+    gaps = [means["table1", s, "LRA*"] - means["table1", s, "mapper-code sampled"] for s in hard]
+    assert f"{gaps[0]:.3f} and {gaps[1]:.3f} below LRA*" in section
+    rows = results.read(PACKED / "table1", "eval")
+    code = rows[(rows.method == "mapper-code") & (rows.acting == "sampled") & rows.setting.isin(hard)]
+    assert (code.collisions_static == 0).all() and not code.all_success.any()  # "0 static", "all-success 0"
+    per_agent = code.groupby("setting", sort=False)[["collisions_agent", "collisions_dynamic"]].mean()
+    per_agent = per_agent.div(code.groupby("setting", sort=False).num_agents.first(), axis=0).loc[hard]
+    agent, dynamic = per_agent.collisions_agent.tolist(), per_agent.collisions_dynamic.tolist()
+    assert f"{agent[0]:.1f} and {agent[1]:.1f} blocked moves into other agents per agent" in section
+    assert f"{dynamic[0]:.1f} and {dynamic[1]:.1f} into dynamic obstacles" in section
+    gen = {s: means["generated", s, "mapper-general (variant)"] - means["generated", s, "mapper-code"]
+           for s in set(results.read(PACKED / "generated", "eval").setting)}
+    assert f"(by {min(gen.values()):.3f}-{max(gen.values()):.3f})" in section
+
+
+def test_every_packed_row_of_a_learned_policy_carries_its_weights_digest_and_one_per_method():
+    """Issue 24: every eval row carries the weights' digest; a method's packed rows of a suite are of one set of
+    weights (report --pack warns otherwise); a variant's rows say how it acted otherwise than trained."""
+    for suite in ("table1", "generated", "goal_range"):
+        rows = results.read(PACKED / suite, "eval")
+        learned = rows[rows.method != "lra_star"]
+        assert learned.weights_digest.notna().all(), (suite, sorted(set(learned[learned.weights_digest.isna()].method)))
+        assert (learned.groupby("method").weights_digest.nunique() == 1).all(), suite
+        general = rows[rows.method == "mapper-general"]
+        assert len(general) and (general.acting_override == "guidance.mode=carrot, model.mask_blocked_moves=true").all()
