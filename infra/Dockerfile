@@ -2,7 +2,7 @@
 # The mapper-pbt image: Ray's CPU image (Python 3.11) + CPU-only torch + this project.
 # Ray's tested version is pinned once, in constraints.txt (ray==2.60.0; pyproject.toml states a range); the
 # base tag below and every image tag and rayVersion in infra/ must say the same version
-# (tests/test_infra.py checks it).
+# (tests/system/test_infra.py checks it).
 #
 # Build from the repository root (the tag is <project version>-ray<ray version>):
 #   docker build -f infra/Dockerfile -t registry.example.com/mapper-pbt:0.1.0-ray2.60.0 .

@@ -1,5 +1,5 @@
 # jobs/curriculum.yaml (the full paper setting) on a Ray cluster: the only difference is the population
-# size (tests/test_jobs.py checks that nothing else differs).
+# size (tests/system/test_jobs.py checks that nothing else differs).
 # Needs 64 CPUs (one per member, its worlds in its own process); see infra/README.md.
 #   ray job submit ... -- mapper-pbt train jobs/cluster.yaml --run-id <id>
 

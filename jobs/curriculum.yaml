@@ -2,7 +2,7 @@
 # (the defaults: population 4, K = 50, eta = 2, lr = 3e-4, gamma = 0.99, lambda = 0.3).
 # The curriculum is written out, although it equals the default, so that this preset does not move if the
 # defaults' move-on rule does (the stages' worlds are the paper's, mapper_pbt.config.PAPER_STAGES);
-# jobs/cluster.yaml is this file with a larger population (tests/test_jobs.py checks it).
+# jobs/cluster.yaml is this file with a larger population (tests/system/test_jobs.py checks it).
 #   mapper-pbt train jobs/curriculum.yaml
 
 curriculum:

@@ -13,7 +13,7 @@
 # One stage, not stage 1 + this one in a file: a2c settings hold for a whole run, and from trained weights
 # the value weight must be the code's 0.001 (docs/experiments/stage2/README.md), stage 1 from scratch needs 0.5.
 # Every map seed is drawn per episode with bit 45 set and never bit 46, so no layout here is one of
-# jobs/eval/generated.yaml's (tests/test_map_source.py). Layouts: mapper-pbt maps generate KIND --list-params.
+# jobs/eval/generated.yaml's (tests/world/test_map_source.py). Layouts: mapper-pbt maps generate KIND --list-params.
 
 extends: stage2.yaml        # the paper's population, as stage 2, and the authors' code's value-loss weight 0.001,
                             # as every preset that starts from trained weights: the default 0.5 collapsed stage 2

@@ -1,7 +1,7 @@
 # The paper's first curriculum stage ("Training Details"), alone, for 30 minutes:
 # 4 agents and 10 dynamic obstacles on the 20x20 map, starts within 7 cells of their goals.
 #   mapper-pbt train jobs/stage1.yaml
-# The training parameters are the defaults, which are the paper's numbers (pinned by tests/test_jobs.py):
+# The training parameters are the defaults, which are the paper's numbers (pinned by tests/system/test_jobs.py):
 # population 4, K = 50 episodes per generation, eta = 2, lr = 3e-4, gamma = 0.99, lambda = 0.3.
 
 curriculum:

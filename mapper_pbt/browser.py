@@ -1,4 +1,4 @@
-"""A real headless Chromium for the replay page: ``mapper-pbt bench render`` and tests/test_replay_page.py.
+"""A real headless Chromium for the replay page: ``mapper-pbt bench render`` and tests/world/test_replay_page.py.
 
     with chromium() as driver:                      # selenium WebDriver over Debian's chromedriver
         open_page(driver, "episode.html")           # waits for window.replay.ready; the page's errors raise

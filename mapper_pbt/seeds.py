@@ -20,12 +20,12 @@
 
 Seeds are integers of any size; each derivation masks them to what its generator takes (63 bits for a
 ``SeedSequence`` entry, 48 bits of a world seed, 32 of a controller seed), exactly as the code it replaced, so
-every derived number is bit-identical to the earlier versions (tests/test_golden_episodes.py). Evaluation
+every derived number is bit-identical to the earlier versions (tests/world/test_golden_episodes.py). Evaluation
 seeds carry bit 46, which no training world seed has (training world seeds are 32-bit draws plus a world
 index, below 2**33), so no evaluation episode is a training episode. A generated map's seed is its world's
 seed (``map_draw: per_world``) or an ``episode_map`` draw, which keeps the world seed's bit 46 and sets bit 45
 (``MAP_SEED_DOMAIN``), so a training map seed never has bit 46 and an evaluation map seed always does: no
-training layout is one an evaluation suite plays on (tests/test_map_source.py). This module imports numpy
+training layout is one an evaluation suite plays on (tests/world/test_map_source.py). This module imports numpy
 only.
 """
 

@@ -1,7 +1,7 @@
 # Layouts no training run uses (issue 12): warehouse-style, random and rooms-and-doors maps at several sizes
 # and agent counts, with dynamic obstacles. Every episode is played on its own map: the generated map's seed
 # is the episode's seed (no seed= in the specs), and evaluation seeds carry bit 46, which no training world's
-# seed has (tests/test_generators.py checks both), so no episode's layout is one a policy trained on.
+# seed has (tests/world/test_generators.py checks both), so no episode's layout is one a policy trained on.
 #   mapper-pbt eval --suite jobs/eval/generated.yaml --method lra_star --method mapper --method mapper-general
 # Generator parameters: mapper-pbt maps generate KIND --list-params; ranges (LOW..HIGH) are drawn per map.
 

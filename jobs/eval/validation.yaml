@@ -3,7 +3,7 @@
 # passage kinds the curriculum trains toward (one-cell corridors, one-cell doors, one-cell aisles) plus a crowd,
 # every episode on its own generated map. Episode seeds carry bit 46 like every evaluation seed (no training map
 # has it), and its base seed and setting names differ from both reported suites, so no episode here is one of
-# theirs (tests/test_generators.py checks the seeds of all three suites are disjoint).
+# theirs (tests/world/test_generators.py checks the seeds of all three suites are disjoint).
 #   mapper-pbt eval --suite jobs/eval/validation.yaml --method mapper-code --method run=RUN_DIR ...
 
 name: validation

@@ -160,7 +160,7 @@ def play_chunk_episode(chunk: EvalChunk, episode: int, seed: int, policy: Any = 
         act = load_controller(chunk.spec, chunk.env, seed=seed, greedy=chunk.greedy, act=chunk.act)
     if trajectory:
         played = play(chunk.env, act, seed, trajectory=True)
-    else:  # through play_episode, the seam tests/test_evaluation.py replaces
+    else:  # through play_episode, the seam tests/evaluation/test_evaluation.py replaces
         metrics, decide_s, world_s = play_episode(chunk.env, act, seed)
         played = PlayedEpisode(metrics, [], decide_s, world_s)
     metrics = played.metrics

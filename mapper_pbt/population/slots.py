@@ -10,12 +10,12 @@ Two schemes, chosen by the population size N against the agents per world A of t
   set, one slot each, in an order drawn per episode (``seeds.slot_rng(world seed, episode)``,
   :func:`episode_owners`).
 
-What the drawn scheme guarantees (tests/test_slots.py, tests/test_shared_drawn.py): every member is in exactly
-A hosts' sets and owns exactly one slot of every world of those hosts at every step, so each member plays
-exactly A x W agent slots at every step (W: worlds per host), the same as with N = A, and the same number of
-agent-steps over a generation; no member holds two slots of one world; a host needs the weights of A - 1 other
-members per round, so the weight traffic of a round is N x (A - 1) installs: linear in N. Members meet the
-2 (A - 1) ring neighbours of their windows within a stage, and a new ring at every stage; selection mixes the
+What the drawn scheme guarantees (tests/population/test_slots.py, tests/population/test_shared_drawn.py): every
+member is in exactly A hosts' sets and owns exactly one slot of every world of those hosts at every step, so each
+member plays exactly A x W agent slots at every step (W: worlds per host), the same as with N = A, and the same
+number of agent-steps over a generation; no member holds two slots of one world; a host needs the weights of A - 1
+other members per round, so the weight traffic of a round is N x (A - 1) installs: linear in N. Members meet
+the 2 (A - 1) ring neighbours of their windows within a stage, and a new ring at every stage; selection mixes the
 population beyond that (the winner's weights go to every replaced member).
 
 Pure numpy; imports neither torch nor ray.

@@ -22,7 +22,7 @@ VARIANTS=(
   # bf16 autocast against shared-evo's fp32 (issue 7's precision comparison; needs native bf16: AMX or
   # AVX512-BF16, else the learner falls back to fp32 and the run says so)
   "shared-evo-bf16|--set population.interaction=shared --set a2c.bf16=true"
-  # the paper's Algorithm 1 as written (= jobs/algorithm1.yaml, tests/test_jobs.py): Monte-Carlo returns, one update
+  # the paper's Algorithm 1 as written (= jobs/algorithm1.yaml, tests/system/test_jobs.py): Monte-Carlo returns, one update
   # per episode, selection by the discounted R_i; one network per agent as in every arm here (issue 25)
   "algorithm1|--set population.interaction=shared --set a2c.returns=monte_carlo --set evolution.fitness=discounted_return"
 )
