@@ -16,12 +16,14 @@ import pyarrow.dataset as ds
 from .layout import COMPACTED_NAME, _compacted_sources, _partition_values, _read_metadata, _visible_files
 from .run_dir import RunDir, RunDirLike
 from .schema import GENERATION_TABLES, TABLES, ResultsError, _spec, _to_pandas, empty_frame
-from .storage import Location, arrow_source, location, retrying
+from .storage import Location, StorageUnavailable, arrow_source, location, retrying
 
 
 def _unreadable(path: Location) -> str | None:
     try:
         _read_metadata(path)
+    except StorageUnavailable:
+        raise  # the store is away, which says nothing of the file
     except (pa.ArrowException, OSError) as error:
         return " ".join(str(error).split())[:200] or type(error).__name__
     return None
@@ -118,6 +120,8 @@ def _changed(directory: Location, listing: _Listing) -> bool:
     or removed by a resume), or a compacted file among them was rewritten."""
     try:
         now = _list_readable(directory)
+    except StorageUnavailable:
+        raise
     except (pa.ArrowException, OSError):
         return True
     return not set(listing.files) <= set(now.files) or any(now.held.get(path) != sources
@@ -144,6 +148,10 @@ def read(run_dir: RunDirLike, table: str) -> pd.DataFrame:
             time.sleep(min(0.01 * 2**attempt, 1.0))  # let the compaction (or the resume) finish its deletes
         try:
             listing = _list_readable(directory)
+        except StorageUnavailable:
+            # past run.storage_retry_s: not files that changed while listed, so not listed again (each new
+            # attempt met the outage once more: a run stopped by one took about a minute to say so)
+            raise
         except (pa.ArrowException, OSError) as error:
             if last:
                 raise _corrupt_file_error(_visible_files(directory), error, directory) from None
@@ -158,6 +166,8 @@ def read(run_dir: RunDirLike, table: str) -> pd.DataFrame:
                                   schema=spec.schema).to_table()
 
             arrow = load() if filesystem is None else retrying(load, f"read {directory}")
+        except StorageUnavailable:
+            raise
         except (pa.ArrowException, OSError) as error:
             if not last and _changed(directory, listing):
                 continue

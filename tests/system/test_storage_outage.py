@@ -6,6 +6,7 @@ not the store's (a missing file) are never retried."""
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 
@@ -97,3 +98,32 @@ def test_what_the_store_answers_is_not_retried(relayed, limit):
                                         "Couldn't connect to server"))
     assert storage.is_transient(OSError("AWS Error UNKNOWN (HTTP status 503) during HeadObject operation: "
                                         "HTTP response code: 503"))
+
+
+def test_a_table_read_in_an_outage_past_the_limit_stops_at_once_instead_of_listing_again(relayed, limit, capsys):
+    """A results table read whose store stays away past the limit raises StorageUnavailable after its first
+    listing: the reader lists a table again when its files change while read (a compaction), and it had
+    taken the outage for such a change, 20 times over (a run stopped by an outage took about a minute more to
+    say so). Counted by the requests the outage retried, which the note prints when the store is back."""
+    proxy, bucket = relayed
+    limit(1)
+    run = storage.location(f"{bucket}/reads")
+    writer = results.ResultWriter(run, "r", "member-0")
+    writer.append("selection", [dict(generation=0, member_id=0, accumulated_return=1.0, normalized_return=0.0,
+                                     p_replace=0.0, draw=0.5, replaced=False, source_member_id=0,
+                                     best_member_id=0, selection_s=0.0, copy_s=0.0)])
+    writer.flush()
+    capsys.readouterr()
+    proxy.stop()
+    try:
+        with pytest.raises(storage.StorageUnavailable, match=r"^the object store did not answer for .*"
+                                                             r"run\.storage_retry_s = 1\): list s3://outages/reads"):
+            results.read(run, "selection")
+    finally:
+        proxy.start()
+    assert len(results.read(run, "selection")) == 1  # the store back: the first request ends the outage
+    err = capsys.readouterr().err
+    retried = re.search(r"note: the object store answers again after [\d.]+ s \((\d+) requests retried\)", err)
+    # within the 1 s limit a request is asked again a few times (0.25 s, then 0.5 s apart); listing again after
+    # the limit asked once more per attempt (20 attempts, each with its own listings)
+    assert retried and int(retried[1]) <= 6, err
