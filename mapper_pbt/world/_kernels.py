@@ -364,6 +364,8 @@ def _score(s, rules):
                     s.occupancy[b, r + rules.pad, c + rules.pad] = 0
             s.reward[b, i] = rew
             s.episode_return[b, i] += rew
+            # the reward as stored (float32), earned at time t (the clock advances below)
+            s.episode_discounted_return[b, i] += float(s.reward[b, i]) * math.pow(rules.discount, float(s.t[b]))
         # History ring: index 0 is the most recent past step.
         for h in range(n_hist - 1, 0, -1):
             for i in range(n_agents):

@@ -289,6 +289,7 @@ class BatchedWorld:
             reached=np.zeros((B, N), dtype=np.bool_), acted=np.zeros((B, N), dtype=np.bool_),
             collision=np.zeros((B, N), dtype=np.int8), moved=np.zeros((B, N), dtype=np.bool_),
             episode_return=np.zeros((B, N), dtype=np.float64),
+            episode_discounted_return=np.zeros((B, N), dtype=np.float64),
             collision_counts=np.zeros((B, N, 3), dtype=np.int64),
             reach_time=np.full((B, N), -1, dtype=np.int64), t=np.zeros(B, dtype=np.int64),
             hist_agent=np.full((B, self.history, N, 2), -1, dtype=np.int64),
@@ -324,10 +325,9 @@ class BatchedWorld:
             r_collision=np.array([rcfg.collision_static, rcfg.collision_agent, rcfg.collision_dynamic],
                                  dtype=np.float64),
             r_oscillation=float(rcfg.oscillation), oscillation_on_wait=rcfg.oscillation_on_wait,
-            off_route_weight=float(rcfg.off_route_weight), r_goal=float(rcfg.goal))
+            off_route_weight=float(rcfg.off_route_weight), r_goal=float(rcfg.goal), discount=self.discount)
         self.agent_start = positions(N)
         self.astar_len = np.ones((B, N), dtype=np.int64)
-        self.episode_discounted_return = np.zeros((B, N), dtype=np.float64)  # sum_t discount^t r_t, per agent
         self.done = np.zeros((B, N), dtype=np.bool_)
         self.episode_over = np.zeros(B, dtype=np.bool_)
         self.time_limit = np.ones(B, dtype=np.int64)
@@ -445,7 +445,6 @@ class BatchedWorld:
         self._phases["dynamic_obstacles_propose"]()
         t1 = time.perf_counter()
         self._phases["move_and_score"]()  # also advances t
-        self.episode_discounted_return += self.reward * (self.discount ** (self.t - 1))[:, None]  # earned at t - 1
         needed = math.ceil(wcfg.done_fraction * self.num_agents - 1e-9)
         self.episode_over[:] = (self.agent_done.sum(axis=1) >= needed) | (self.t >= self.time_limit)
         np.logical_or(self.reached, self.episode_over[:, None] & self.acted, out=self.done)
@@ -507,9 +506,8 @@ class BatchedWorld:
     SNAPSHOT_FIELDS = tuple(name for name in WorldState._fields if name not in (
         "cost", "cost_pad", "static_pad", "labels", "map_of", "pool_cells", "pool_count", "goal_fields",
         "field_ready", "search", "path_buf", "order_buf", "obj_buf", "traj_buf", "work_cost", "path"))
-    SNAPSHOT_ATTRIBUTES = ("agent_start", "astar_len", "done", "episode_over", "time_limit", "episode_index",
-                           "episode_discounted_return")
-    SNAPSHOT_DEFAULTS = {"episode_discounted_return": 0.0}  # what a snapshot older than the attribute starts from
+    SNAPSHOT_ATTRIBUTES = ("agent_start", "astar_len", "done", "episode_over", "time_limit", "episode_index")
+    SNAPSHOT_DEFAULTS = {"episode_discounted_return": 0.0}  # what a snapshot older than the field starts from
 
     def get_state(self) -> dict[str, object]:
         """The worlds as they stand, episodes in progress included: :meth:`set_state` on a world of the same

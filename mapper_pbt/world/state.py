@@ -64,6 +64,7 @@ class WorldState(NamedTuple):
     collision: np.ndarray  # int8[B, N]: the kind that blocked it (codes above)
     moved: np.ndarray  # bool[B, N]
     episode_return: np.ndarray  # float64[B, N]
+    episode_discounted_return: np.ndarray  # float64[B, N]: sum_t discount^t r_t (StepRules.discount)
     collision_counts: np.ndarray  # int64[B, N, 3]: per kind
     reach_time: np.ndarray  # int64[B, N]: step of arrival, -1 before
     t: np.ndarray  # int64[B]: the time step
@@ -118,6 +119,7 @@ class StepRules(NamedTuple):
     oscillation_on_wait: bool
     off_route_weight: float  # lambda: times the distance to the nearest reference-path cell
     r_goal: float  # Table II: reaching the goal, once
+    discount: float  # gamma of episode_discounted_return (a rollout worker's a2c.gamma; 1: the return itself)
 
 
 # Each phase is called with only the fields it reads: numba unboxes every array of an argument on every call
@@ -132,7 +134,7 @@ MoveAndScoreState = namedtuple("MoveAndScoreState", [
     "cost_pad", "occupancy", "claim", "stamp", "agent_pos", "agent_prev", "agent_target", "agent_goal",
     "agent_done", "agent_visible", "agent_visible_prev", "dyn_pos", "dyn_prev", "dyn_next", "dyn_target",
     "rng_state", "order_buf", "actions", "reward", "reached", "acted", "collision", "moved", "episode_return",
-    "collision_counts", "reach_time", "t", "hist_agent", "hist_dyn", "hist_count", "path", "path_len"])
+    "episode_discounted_return", "collision_counts", "reach_time", "t", "hist_agent", "hist_dyn", "hist_count", "path", "path_len"])
 GuidanceState = namedtuple("GuidanceState", [
     "cost", "occupancy", "agent_pos", "agent_goal", "agent_done", "t", "path", "path_len", "waypoint_index",
     "waypoint", "work_cost", "search", "path_buf", "goal_fields"])
