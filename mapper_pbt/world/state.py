@@ -134,7 +134,8 @@ MoveAndScoreState = namedtuple("MoveAndScoreState", [
     "cost_pad", "occupancy", "claim", "stamp", "agent_pos", "agent_prev", "agent_target", "agent_goal",
     "agent_done", "agent_visible", "agent_visible_prev", "dyn_pos", "dyn_prev", "dyn_next", "dyn_target",
     "rng_state", "order_buf", "actions", "reward", "reached", "acted", "collision", "moved", "episode_return",
-    "episode_discounted_return", "collision_counts", "reach_time", "t", "hist_agent", "hist_dyn", "hist_count", "path", "path_len"])
+    "episode_discounted_return", "collision_counts", "reach_time", "t", "hist_agent", "hist_dyn", "hist_count",
+    "path", "path_len"])
 GuidanceState = namedtuple("GuidanceState", [
     "cost", "occupancy", "agent_pos", "agent_goal", "agent_done", "t", "path", "path_len", "waypoint_index",
     "waypoint", "work_cost", "search", "path_buf", "goal_fields"])
