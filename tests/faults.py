@@ -85,3 +85,21 @@ class KillWhenTrained:
         else:
             pid = int(Path(self.pid_file).read_text())
         os.kill(pid, signal.SIGKILL)
+
+
+class KillAtDispatch:
+    """A coordinator ``after_dispatch`` hook: in ``generation``, as soon as every member's call is out, kill
+    ``member_id``'s actor (``ray.kill``; ``for_good``: so that Ray will not restart it): it dies with its
+    generation's call in flight, however fast the generation would have been. Once."""
+
+    def __init__(self, generation: int, member_id: int, for_good: bool = False) -> None:
+        self.generation, self.member_id, self.for_good = generation, member_id, for_good
+        self.fired = False
+
+    def __call__(self, coordinator, generation, futures) -> None:
+        import ray
+
+        if generation != self.generation or self.fired:
+            return
+        self.fired = True
+        ray.kill(coordinator.members[self.member_id], no_restart=self.for_good)

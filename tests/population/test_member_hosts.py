@@ -187,9 +187,9 @@ def kill_host_mid_generation(ray, config, run_dir):
 @pytest.mark.parametrize("interaction", [[], SHARED], ids=["self", "shared"])
 def test_a_killed_host_of_two_members_recovers_both_with_the_values_of_a_control_run(tmp_path, local_ray,
                                                                                        interaction):
-    # Long enough generations (K = 40) that member 1 is still training when member 0's answer comes.
+    # The host runs member 1's generation after member 0's, so the kill at member 0's answer lands in it.
     config = load_config(SMOKE, [*TINY, *interaction, "population.size=4", "population.member_cpus=0.25",
-                                 "population.members_per_actor=2", "evolution.interval_episodes=40",
+                                 "population.members_per_actor=2", "evolution.interval_episodes=10",
                                  "run.max_generations=3"])
     run_dir = tmp_path / "kill"
     pid, new_pid, summaries = kill_host_mid_generation(local_ray, config, run_dir)

@@ -60,19 +60,22 @@ def test_resume_continues_from_the_last_complete_generation_without_duplicates(s
     assert refused.returncode == 2 and "--resume" in refused.stderr
 
 
-def kill_member_mid_generation(ray, config, run_dir, wait_s):
-    """Run generation 0, kill member 1 (Ray restarts it) ``wait_s`` into generation 1, run generation 2."""
+def kill_member_mid_generation(ray, config, run_dir):
+    """Run generation 0, kill member 1 (Ray restarts it) with its generation-1 call in flight (the
+    coordinator's after_dispatch hook), run generation 2."""
+    import sys
+
+    from faults import KillAtDispatch
+
     from mapper_pbt.population import remote
 
-    job = remote.launch(config, run_dir, run_dir.name)
+    ray.cloudpickle.register_pickle_by_value(sys.modules[KillAtDispatch.__module__])
+    job = remote.launch(config, run_dir, run_dir.name, hooks={"after_dispatch": KillAtDispatch(1, 1)})
     try:
         first = job.step()
         assert not first.failures, first.failures
         pid = ray.get(job.members[1].pid.remote())
-        ref = job.coordinator.step.remote()
-        time.sleep(wait_s)
-        ray.kill(job.members[1], no_restart=False)
-        second = ray.get(ref, timeout=240)
+        second = job.step()
         third = job.step()
         new_pid = ray.get(job.members[1].pid.remote())
     finally:
@@ -83,16 +86,15 @@ def kill_member_mid_generation(ray, config, run_dir, wait_s):
 def test_a_killed_member_restarts_from_its_checkpoint_and_loses_no_row(tmp_path, local_ray):
     from mapper_pbt.config import load_config
 
-    # Long enough generations (K = 40) that the kill lands while member 1 is training.
-    config = load_config(SMOKE, [*TINY, "evolution.interval_episodes=40", "run.max_generations=3"])
+    config = load_config(SMOKE, [*TINY, "evolution.interval_episodes=8", "run.max_generations=3"])
     run_dir = tmp_path / "kill"
-    pid, new_pid, second, third = kill_member_mid_generation(local_ray, config, run_dir, wait_s=1.0)
+    pid, new_pid, second, third = kill_member_mid_generation(local_ray, config, run_dir)
     # Ray restarted member 1 (a new process), whose constructor reloaded generation 0, and retried the call.
     assert new_pid != pid
     assert second.reports[1].restored_generation == 0, second
     assert not second.failures and not third.failures
     assert third.done
-    assert_rows_once(run_dir, (0, 1, 2), k=40)
+    assert_rows_once(run_dir, (0, 1, 2), k=8)
     run_job(tmp_path / "plain", config)  # the same run without the kill: the same values
     assert_same_rows(tmp_path / "plain", run_dir)
 
@@ -102,25 +104,29 @@ def test_a_member_killed_for_good_mid_generation_is_started_again_with_the_rows_
     lost when three nodes died at once: ActorUnschedulableError): the coordinator starts a fresh actor for the
     member, which reloads its checkpoint and runs the generation again, so selection sees every member and the
     run ends with every value of the run without the kill (before, the member was left out for good)."""
+    import sys
+
+    from faults import KillAtDispatch
+
     from mapper_pbt.config import load_config
     from mapper_pbt.population import remote
 
-    config = load_config(SMOKE, [*TINY, "evolution.interval_episodes=40", "run.max_generations=3"])
+    # Killed by the coordinator's after_dispatch hook, with its generation-1 call in flight (a 1 s sleep after
+    # the dispatch once landed after that generation on an idle machine, and the revival came a generation late).
+    config = load_config(SMOKE, [*TINY, "evolution.interval_episodes=8", "run.max_generations=3"])
     run_dir = tmp_path / "gone"
-    job = remote.launch(config, run_dir, run_dir.name)
+    local_ray.cloudpickle.register_pickle_by_value(sys.modules[KillAtDispatch.__module__])
+    job = remote.launch(config, run_dir, run_dir.name, hooks={"after_dispatch": KillAtDispatch(1, 1, for_good=True)})
     try:
         first = job.step()
-        ref = job.coordinator.step.remote()
-        time.sleep(1.0)
-        local_ray.kill(job.members[1], no_restart=True)
-        second = local_ray.get(ref, timeout=240)
+        second = job.step()
         third = job.step()
     finally:
         job.close()
     assert not first.failures and not second.failures and not third.failures, (second.failures, third.failures)
     assert second.reports[1].restored_generation == 0, second.reports[1]
     assert third.done
-    assert_rows_once(run_dir, (0, 1, 2), k=40)
+    assert_rows_once(run_dir, (0, 1, 2), k=8)
     run_job(tmp_path / "plain", config)
     assert_same_rows(tmp_path / "plain", run_dir)
 
