@@ -25,6 +25,9 @@ VARIANTS=(
   # the paper's Algorithm 1 as written (= jobs/algorithm1.yaml, tests/system/test_jobs.py): Monte-Carlo returns, one update
   # per episode, selection by the discounted R_i; one network per agent as in every arm here (issue 25)
   "algorithm1|--set population.interaction=shared --set a2c.returns=monte_carlo --set evolution.fitness=discounted_return"
+  # ... and with the paper's plain loss as well (a2c.recipe=paper: reward scale 1, raw advantages, no clipping):
+  # Algorithm 1 loss included, the run that says whether the "plain A2C collapses" result holds without n-step
+  "algorithm1-paper|--set population.interaction=shared --set a2c.returns=monte_carlo --set evolution.fitness=discounted_return --set a2c.recipe=paper"
 )
 SEEDS=${SEEDS:-"0 1 2"}
 ONLY=${ONLY:-.}  # a regular expression on the run name: run only those (e.g. ONLY='^self-' for one arm)
@@ -34,7 +37,7 @@ for seed in $SEEDS; do
     name=${entry%%|*}; overrides=${entry#*|}
     # 2 seeds suffice for the evolution-off and paper-recipe arms (the issue's minimum); 3 for the others
     # (ONLY='^algorithm1-' SEEDS="0 1 2" EXTRA="--set a2c.bf16=false": Algorithm 1's three seeds alone, in fp32)
-    if [[ $seed == 2 && $name != *-evo && $name != *-bf16 && $name != algorithm1 ]]; then continue; fi
+    if [[ $seed == 2 && $name != *-evo && $name != *-bf16 && $name != algorithm1* ]]; then continue; fi
     run="$name-s$seed"
     [[ $run =~ $ONLY ]] || continue
     # shellcheck disable=SC2086  # the overrides are words
