@@ -35,7 +35,8 @@ TARGET = 0.9
 FIGURES: dict[str, dict[str, str]] = {
     "recipe": {"shared-evo": "shared-evo", "shared-evo-bf16": "shared-evo", "self-evo": "self-evo",
                "shared-noevo": "shared-noevo", "self-noevo": "self-noevo", "shared-paper": "shared-paper",
-               "algorithm1": "Algorithm 1 (MC, discounted R_i)"},
+               "algorithm1": "Algorithm 1 (MC, discounted R_i)",
+               "algorithm1-paper": "Algorithm 1, its plain loss too"},
     "precision": {"shared-evo": "shared-evo", "shared-evo-bf16": "shared-evo"},
     "fig3": {"shared-evo": "MAPPER", "shared-evo-bf16": "MAPPER", "no-traj": "MAPPER w/o traj",
              "no-traj-bf16": "MAPPER w/o traj", "no-guid": "MAPPER w/o guid", "no-guid-bf16": "MAPPER w/o guid",
