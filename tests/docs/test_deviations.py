@@ -95,7 +95,8 @@ def mapper_stage2_sittings() -> dict[str, int]:
 def test_the_stage1_figures_of_the_deviations_are_the_recipe_rows():
     prose, arms = _prose(), _stage1_arms()
     final = {arm: _seeds(arms[arm].final_success) for arm in arms}
-    for arm in ("code", "shared-evo", "shared-paper", "self-evo", "shared-evo-bf16", "code-mask"):
+    for arm in ("code", "shared-evo", "shared-paper", "self-evo", "shared-evo-bf16", "code-mask", "algorithm1",
+                "algorithm1-paper"):
         assert final[arm] in prose, (arm, final[arm])
     assert f"final success {final['shared-paper']} in 2 seeds" in prose
     assert len(arms["shared-paper"]) == 2

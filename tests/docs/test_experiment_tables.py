@@ -517,3 +517,36 @@ def test_the_policy_the_readme_names_for_a_new_site_is_the_validation_suites_fir
     assert ranked.loc[ranked.index[0], "acting_override"] != "-"  # "a labelled variant"
     trained_as_it_acts = ranked[ranked.acting_override == "-"].index[0]
     assert f"The best policy trained the way it acts is\n**`{trained_as_it_acts}`**" in section
+
+
+def test_algorithm1_as_written_is_quoted_from_its_rows():
+    """docs/experiments/recipe/README.md, section 1c (issue 25): Algorithm 1 with this project's loss and with the
+    paper's plain loss too, beside today's recipe: every figure of its table and its bullets from the compact
+    rows, and what the bullets say of them."""
+    experiments = _experiments()
+    table = experiments.summary_table(pd.read_parquet(experiments.COMPACT).query("status == 'completed'"))
+    prose = (EXPERIMENTS / "recipe" / "README.md").read_text()
+    flat = " ".join(prose.split())
+
+    def seeds(values, fmt="{:.3f}"):
+        return " / ".join("-" if v is None or v != v else fmt.format(v) for v in values)
+
+    arm = {v: table[table.variant == v].sort_values("seed") for v in ("algorithm1", "algorithm1-paper", "shared-evo")}
+    ours, plain, today = arm["algorithm1"], arm["algorithm1-paper"], arm["shared-evo"]
+    today = today[today.precision == "fp32"]
+    assert ours.seed.tolist() == plain.seed.tolist() == today.seed.tolist() == [0, 1, 2]
+    for label, g in (("Algorithm 1, this project's loss (`algorithm1`)", ours),
+                     ("Algorithm 1, its plain loss too (`algorithm1-paper`)", plain),
+                     ("today's recipe (`shared-evo`, fp32)", today)):
+        to9 = [None if v != v or v is None else int(v) for v in g["agent_steps_to_0.9"]]
+        assert (f"| {label} | {seeds(g.final_success)} | {seeds(g['success_at_1.0M'])} | "
+                f"{seeds(to9, '{:,}')} |") in prose, label
+    assert f"(final success {seeds(ours.final_success)}), slower than today's recipe" in flat
+    assert (ours["success_at_1.0M"].to_numpy() < today["success_at_1.0M"].to_numpy()).all()  # "in every seed"
+    assert sum(v == v and v is not None for v in ours["agent_steps_to_0.9"]) == 1  # "one seed of three"
+    assert (ours.alerts > 0).sum() == 2  # "fired in two of its runs"
+    assert f"collapses in all three seeds** (final success {seeds(plain.final_success)}" in flat
+    assert (plain.final_success < 0.01).all()
+    assert (f"the collision rate {plain.final_collision_rate.min():.3f}-{plain.final_collision_rate.max():.3f}"
+            in flat)
+    assert f"the alert fired {', '.join(str(int(v)) for v in plain.alerts)} times" in flat
