@@ -1,6 +1,7 @@
 """Algorithm 1's selection, against the formula written out independently, and its properties."""
 
 import math
+from decimal import Decimal
 
 import numpy as np
 import pytest
@@ -14,13 +15,17 @@ returns_lists = st.lists(st.floats(-1e4, 1e4, allow_nan=False), min_size=1, max_
 
 def paper_formula(returns, eta):
     """p_i = 1 - exp(eta R_bar_i) / exp(eta R_bar_j), R_bar = R / (R_max - R_min), written as in the paper
-    (no shortcuts), with the stated R_max == R_min rule."""
+    (no shortcuts), with the stated R_max == R_min rule. The exponentials in decimal arithmetic (28 digits, an
+    exponent range no return reaches): in floats exp(eta R_bar) underflows to 0 for returns far from 0 against
+    their spread (hypothesis found [-6809, -6843] at eta 6: 0 / 0)."""
     spread = max(returns) - min(returns)
     if spread == 0:
         return [0.0] * len(returns), [0.0] * len(returns)
     normalized = [r / spread for r in returns]
     best = max(normalized)
-    return normalized, [1 - math.exp(eta * n) / math.exp(eta * best) for n in normalized]
+    exp = [(Decimal(eta) * Decimal(n)).exp() for n in normalized]
+    top = (Decimal(eta) * Decimal(best)).exp()
+    return normalized, [float(1 - e / top) for e in exp]
 
 
 def test_matches_the_paper_formula_on_a_hand_example():
@@ -38,6 +43,8 @@ def test_matches_the_paper_formula_on_a_hand_example():
 
 @settings(max_examples=200, deadline=None)
 @given(returns=returns_lists, eta=st.floats(0.0, 10.0), seed=st.integers(0, 2**32 - 1))
+@example(returns=[-6809.0, -6843.0], eta=6.0, seed=0)  # the float oracle's 0 / 0 (paper_formula)
+@example(returns=[-6808.0, -6863.0], eta=6.0, seed=0)  # its 1 - 0 against the product's 0.9975
 def test_matches_the_formula_and_the_draws(returns, eta, seed):
     result = select(returns, eta, np.random.default_rng(seed))
     normalized, p = paper_formula(returns, eta)
