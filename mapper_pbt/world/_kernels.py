@@ -328,6 +328,7 @@ def _score(s, rules):
     n_hist = s.hist_agent.shape[1]
     n_dyn = s.dyn_pos.shape[1]
     for b in range(n_worlds):
+        weight = math.pow(rules.discount, float(s.t[b]))  # discount^t: this step's weight in the discounted return
         for i in range(n_agents):
             s.reward[b, i] = 0.0
             s.reached[b, i] = False
@@ -365,7 +366,7 @@ def _score(s, rules):
             s.reward[b, i] = rew
             s.episode_return[b, i] += rew
             # the reward as stored (float32), earned at time t (the clock advances below)
-            s.episode_discounted_return[b, i] += float(s.reward[b, i]) * math.pow(rules.discount, float(s.t[b]))
+            s.episode_discounted_return[b, i] += float(s.reward[b, i]) * weight
         # History ring: index 0 is the most recent past step.
         for h in range(n_hist - 1, 0, -1):
             for i in range(n_agents):
