@@ -30,6 +30,12 @@ class ModelConfig(_Section):
                                      "cell entered, or for a diagonal at either cell it passes, as the world's "
                                      "rule without corner cutting) get probability 0 in acting and in the loss. "
                                      "False (default): the paper's network, which learns to avoid them.")
+    mask_occupied_moves: bool = Field(False, description="Beyond the paper: moves into a cell the agent's own "
+                                      "view shows occupied by another agent or a dynamic obstacle (channel 0 = "
+                                      "0.5 or 0 at the cell entered) get probability 0 in acting and in the loss: "
+                                      "the world blocks every move into a cell occupied at the previous step, so "
+                                      "such a move is a wait with a collision penalty. False (default): the "
+                                      "paper's network.")
 
     @model_validator(mode="after")
     def _check(self) -> ModelConfig:

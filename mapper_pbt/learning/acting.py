@@ -25,7 +25,7 @@ from ..config import Config, ConfigError, load_stored
 #: world. Corner cutting is the world's rule, not the policy's, so it is not among them.
 ACTING_FIELDS = ("guidance.mode", "guidance.carrot_lookahead", "guidance.waypoint_interval",
                  "guidance.waypoint_reach", "guidance.replan_interval", "model.mask_blocked_moves",
-                 "observation.trail_order")
+                 "model.mask_occupied_moves", "observation.trail_order")
 
 #: Where each acting field lives in a full config tree.
 _TREE_PATH = {"guidance": ("env", "guidance"), "observation": ("env", "observation"), "model": ("model",)}
@@ -44,6 +44,21 @@ def _get(config: Config, field: str) -> Any:
 def acting_of(config: Config) -> dict[str, Any]:
     """The acting fields of ``config`` (a policy's training config), as plain values."""
     return {field: _get(config, field) for field in ACTING_FIELDS}
+
+
+def default_of(field: str) -> Any:
+    """The default value of an acting field: what a policy trained before the field existed trained with (a
+    ``trained_acting`` record without it, as in older manifests)."""
+    from ..config import GuidanceConfig, ModelConfig, ObservationConfig
+
+    section, name = field.split(".")
+    model = {"guidance": GuidanceConfig, "observation": ObservationConfig, "model": ModelConfig}[section]
+    return model.model_fields[name].get_default(call_default_factory=True)
+
+
+def trained_value(trained: Mapping[str, Any], field: str) -> Any:
+    """``field`` of a ``trained_acting`` record; its default (``default_of``) where the record predates it."""
+    return trained[field] if field in trained else default_of(field)
 
 
 def normalise(override: Mapping[str, Any] | Iterable[tuple[str, Any]] | None, where: str = "acting") -> Override:

@@ -59,11 +59,14 @@ class ActorCritic(nn.Module):
         self.vector_dim = int(vector_dim)
         self.num_actions = int(num_actions)
         self.mask_blocked_moves = bool(model_cfg.mask_blocked_moves)
-        if self.mask_blocked_moves and (self.num_actions != NUM_ACTIONS or min(self.image_shape[1:]) < 3):
-            raise ModelError(f"model.mask_blocked_moves = true needs the {NUM_ACTIONS} grid actions and a view of "
-                             f"at least 3 x 3; got {self.num_actions} actions, image {self.image_shape}")
-        # not a parameter and not in the state dict: weights of masked and unmasked networks are interchangeable
+        self.mask_occupied_moves = bool(model_cfg.mask_occupied_moves)
+        for name in ("mask_blocked_moves", "mask_occupied_moves"):
+            if getattr(self, name) and (self.num_actions != NUM_ACTIONS or min(self.image_shape[1:]) < 3):
+                raise ModelError(f"model.{name} = true needs the {NUM_ACTIONS} grid actions and a view of at "
+                                 f"least 3 x 3; got {self.num_actions} actions, image {self.image_shape}")
+        # not parameters and not in the state dict: weights of masked and unmasked networks are interchangeable
         self.register_buffer("move_selector", blocked_move_selector(), persistent=False)
+        self.register_buffer("entered_selector", entered_cell_selector(), persistent=False)
 
         layers: list[nn.Module] = []
         in_channels = self.image_shape[0]
@@ -114,16 +117,32 @@ class ActorCritic(nn.Module):
         features = self.image_fc(self.conv(image).flatten(1))
         joint = self.shared(torch.cat((features, self.vector_fc(vector)), dim=1))
         logits = self.policy_head(joint)
-        if self.mask_blocked_moves:
-            logits = logits.masked_fill(self.blocked_moves(image), MASKED_LOGIT)
+        if self.mask_blocked_moves or self.mask_occupied_moves:
+            logits = logits.masked_fill(self.masked_moves(image), MASKED_LOGIT)
         return logits, self.value_head(joint).squeeze(-1)
+
+    def masked_moves(self, image: torch.Tensor) -> torch.Tensor:
+        """``[B, A]`` bool: the moves this network's masks remove (``blocked_moves``, ``occupied_moves``)."""
+        if self.mask_blocked_moves and self.mask_occupied_moves:
+            return self.blocked_moves(image) | self.occupied_moves(image)
+        return self.blocked_moves(image) if self.mask_blocked_moves else self.occupied_moves(image)
+
+    def _around(self, image: torch.Tensor) -> torch.Tensor:
+        rows, cols = self.image_shape[1] // 2, self.image_shape[2] // 2
+        return image[:, 0, rows - 1:rows + 2, cols - 1:cols + 2].float().reshape(-1, 9)
 
     def blocked_moves(self, image: torch.Tensor) -> torch.Tensor:
         """``[B, A]`` bool: the moves the image's channel 0 shows blocked by a static obstacle or the map's edge
         (value -1 in the 3 x 3 cells around the agent at the centre; ``blocked_move_selector``)."""
-        rows, cols = self.image_shape[1] // 2, self.image_shape[2] // 2
-        around = image[:, 0, rows - 1:rows + 2, cols - 1:cols + 2].float() < -0.5
-        return (around.reshape(-1, 9).float() @ self.move_selector.T) > 0.0
+        return ((self._around(image) < -0.5).float() @ self.move_selector.T) > 0.0
+
+    def occupied_moves(self, image: torch.Tensor) -> torch.Tensor:
+        """``[B, A]`` bool: the moves into a cell the image's channel 0 shows occupied by another agent (0.5) or a
+        dynamic obstacle (0): neither free (1) nor a static obstacle (-1). The centre is the agent itself and
+        waiting is never masked (``entered_cell_selector``)."""
+        around = self._around(image)
+        occupied = ((around > -0.5) & (around < 0.75)).float()
+        return (occupied @ self.entered_selector.T) > 0.0
 
 
 #: A logit no action can come back from (finite, so that log-probabilities and the entropy stay finite in fp32
@@ -144,6 +163,18 @@ def blocked_move_selector(num_actions: int = NUM_ACTIONS) -> torch.Tensor:
         cells = [(dr, dc)] + ([(dr, 0), (0, dc)] if dr and dc else [])
         for r, c in cells:
             selector[action, (1 + r) * 3 + (1 + c)] = 1.0
+    return selector
+
+
+def entered_cell_selector(num_actions: int = NUM_ACTIONS) -> torch.Tensor:
+    """``[A, 9]`` float: row a marks the one cell of the 3 x 3 neighbourhood (row-major) that action a enters.
+    Waiting enters none (its row is 0)."""
+    from ..world.actions import ACTION_DELTAS
+
+    selector = torch.zeros(num_actions, 9)
+    for action, (dr, dc) in enumerate(ACTION_DELTAS[:num_actions].tolist()):
+        if dr or dc:
+            selector[action, (1 + dr) * 3 + (1 + dc)] = 1.0
     return selector
 
 

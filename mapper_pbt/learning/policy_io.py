@@ -74,7 +74,7 @@ class PolicyCheckpoint:
             return ()
         now = acting.acting_of(self.config)
         return tuple((field, value) for field, value in sorted(now.items())
-                     if field in self.trained_acting and self.trained_acting[field] != value)
+                     if acting.trained_value(self.trained_acting, field) != value)
 
     @property
     def image_shape(self) -> tuple[int, int, int]:

@@ -60,6 +60,18 @@ def test_a_policy_acts_as_trained_unless_overridden():
         load_policy("mapper", act={"a2c.lr": 1.0})
 
 
+def test_an_acting_field_newer_than_a_manifest_is_read_as_its_default_there():
+    # mapper-code's manifest predates model.mask_occupied_moves: it trained without it, so acting with it is an
+    # override, labelled, and acting without it is none.
+    code = load_checkpoint("mapper-code")
+    assert "model.mask_occupied_moves" not in code.trained_acting and code.acting_override == ()
+    occupied = with_acting(code, acting.parse(["model.mask_occupied_moves=true"]))
+    assert occupied.acting_override == (("model.mask_occupied_moves", True),)
+    assert "[acting off-training: model.mask_occupied_moves=true]" in occupied.describe()
+    assert acting.default_of("model.mask_occupied_moves") is False
+    assert acting.default_of("guidance.mode") == "waypoints"
+
+
 def test_mapper_general_is_a_labelled_variant_of_mappers_training():
     general = load_checkpoint("mapper-general")
     assert general.trained_acting["guidance.mode"] == "waypoints"

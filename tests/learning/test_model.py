@@ -124,3 +124,62 @@ def test_masked_moves_are_exactly_those_the_worlds_move_rule_blocks():
     assert torch.equal(values, free_values)
     assert expected.any(axis=0)[1:].all() and not expected[:, 0].any()  # every move is blocked somewhere
     assert "move_selector" not in masked.state_dict()  # weights are interchangeable with the paper's network
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_occupied_mask_removes_exactly_the_moves_into_an_entity_and_the_world_blocks_each_of_them(seed):
+    # The oracle is the world itself: on crowded random worlds, the moves the mask removes are those whose
+    # target cell holds another entity in the world's own positions (not its images), and an agent made to take
+    # one is blocked with a collision (the world's rule: a cell occupied at the previous step blocks the mover).
+    import numpy as np
+
+    from mapper_pbt.config import env_config_from_kwargs
+    from mapper_pbt.learning.model import MASKED_LOGIT
+    from mapper_pbt.world.actions import ACTION_DELTAS
+    from mapper_pbt.world.batched import BatchedWorld
+
+    config = env_config_from_kwargs(map="random", random_height=10, random_width=12, random_density=0.15,
+                                    num_agents=14, num_dynamic=10, goal_range=None)
+    world = BatchedWorld(config, num_worlds=2, seed=seed)
+    world.reset()
+    torch.manual_seed(seed)
+    model = ActorCritic(ModelConfig(mask_occupied_moves=True))
+    plain = ActorCritic(ModelConfig())
+    plain.load_state_dict(model.state_dict())
+    rng = np.random.default_rng(seed)
+    height, width = world.maps[0].obstacles.shape
+    tried = 0
+    for _ in range(60):
+        images, vectors = torch.from_numpy(world.images), torch.from_numpy(world.vectors)
+        with torch.no_grad():
+            logits, _ = model(images, vectors)
+            free, _ = plain(images, vectors)
+        masked = (logits == MASKED_LOGIT).numpy().reshape(2, 14, 9)
+        assert torch.equal(logits[logits != MASKED_LOGIT], free[logits != MASKED_LOGIT])
+        actions = rng.integers(0, 9, size=(2, 14))
+        for b in range(2):
+            others = {tuple(c) for c in world.dyn_pos[b]}
+            others |= {tuple(world.agent_pos[b, j]) for j in range(14) if world.agent_visible[b, j]}
+            for i in range(14):
+                if not world.agent_visible[b, i]:
+                    continue
+                r, c = world.agent_pos[b, i]
+                expected = [a != 0 and 0 <= r + dr < height and 0 <= c + dc < width and (r + dr, c + dc) in others
+                            for a, (dr, dc) in enumerate(ACTION_DELTAS.tolist())]
+                assert masked[b, i].tolist() == expected, (b, i)
+                if any(expected) and not world.agent_done[b, i] and rng.random() < 0.5:
+                    actions[b, i] = int(rng.choice(np.flatnonzero(expected)))
+        before, chosen = world.agent_pos.copy(), actions.copy()
+        active = ~world.agent_done.copy()
+        result = world.step(actions.reshape(-1))
+        collision = result.collision.reshape(2, 14)
+        for b in range(2):
+            if world.t[b] == 0:
+                continue  # its episode ended at this step and the world reset
+            for i in range(14):
+                if active[b, i] and masked[b, i, chosen[b, i]]:
+                    tried += 1
+                    assert tuple(world.agent_pos[b, i]) == tuple(before[b, i])
+                    # blocked (a diagonal past a static corner into an entity counts as static: 1)
+                    assert collision[b, i] in (1, 2, 3), collision[b, i]
+    assert tried > 50  # the crowd made the agents try many masked moves
