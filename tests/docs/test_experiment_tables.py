@@ -550,3 +550,41 @@ def test_algorithm1_as_written_is_quoted_from_its_rows():
     assert (f"the collision rate {plain.final_collision_rate.min():.3f}-{plain.final_collision_rate.max():.3f}"
             in flat)
     assert f"the alert fired {', '.join(str(int(v)) for v in plain.alerts)} times" in flat
+
+
+def test_the_acting_probe_table_and_its_claims_are_the_validation_rows():
+    """docs/experiments/code_recipe/README.md, 'Acting probes': the table's every cell and the figures and orderings
+    the bullets state, recomputed from passages_validation.parquet."""
+    passages = _passages()
+    text = (EXPERIMENTS / "code_recipe" / "README.md").read_text()
+    section = text[text.index("### Acting probes"):]
+    prose = " ".join(section.split())
+    rows = pd.read_parquet(passages.VALIDATION)
+    table = passages.validation_table(rows).pivot(index="method", columns="setting", values="success")
+    ranked = passages.choice(rows).set_index("method")
+    settings = ["val_maze31_corridor1_a12_d6", "val_rooms35_door1_a16_d10", "val_warehouse33x45_aisle1_a20_d10",
+                "val_random32_a40_d30"]
+    probe = "mapper-code [acting: {}]".format
+    arms = {"as trained": "mapper-code", "`guidance.carrot_lookahead=1`": probe("guidance.carrot_lookahead=1"),
+            "`guidance.carrot_lookahead=2`": probe("guidance.carrot_lookahead=2"),
+            "`model.mask_occupied_moves=true`": probe("model.mask_occupied_moves=true"),
+            "LRA* (the reference)": "lra_star"}
+    for label, method in arms.items():
+        cells = [f"{table.loc[method, s]:.3f}" for s in settings]
+        tail = f"{ranked.loc[method, 'worst']:.3f} / {ranked.loc[method, 'mean']:.3f}" if method != "lra_star" else "-"
+        assert f"| {label} | " + " | ".join(cells) + f" | {tail} |" in section, label
+    one, three, two = table.loc[arms["`guidance.carrot_lookahead=1`"]], table.loc["mapper-code"], \
+        table.loc[arms["`guidance.carrot_lookahead=2`"]]
+    lra, occupied = table.loc["lra_star"], table.loc[arms["`model.mask_occupied_moves=true`"]]
+    assert (one > three).all()  # "lifts every setting"
+    assert ((lra - one).round(3) <= 0.02).sum() == 3 and one[settings[0]] > lra[settings[0]]  # "no more than 0.02
+    # below LRA* on three settings of four (above it on the maze)"
+    assert f"rooms stay {lra[settings[1]] - one[settings[1]]:.3f} below" in prose
+    assert ranked.loc[arms["`guidance.carrot_lookahead=1`"], "worst"] > ranked.loc["mapper-general", "worst"]
+    general = ranked.loc["mapper-general"]
+    assert f"`mapper-general` ({general.worst:.3f} / {general['mean']:.3f})" in prose
+    for s in (settings[2], settings[3]):  # two ahead: between the two on the warehouse and the crowd
+        assert three[s] < two[s] < one[s]
+    assert two[settings[0]] <= three[settings[0]]
+    assert all(abs(occupied[s] - three[s]) <= 0.01 for s in (settings[0], settings[2], settings[3]))
+    assert f"rooms {three[settings[1]]:.3f} -> {occupied[settings[1]]:.3f}" in prose

@@ -7,6 +7,8 @@
 #   python docs/experiments/code_recipe/passages.py --redraw                 the figure and summary from the compact rows
 #   PRESET=jobs/code_doors.yaml NAME=passages-doors bash docs/experiments/code_recipe/passages.sh ...
 #                                      the second curriculum (runs passages-doors-s<seed>), the same steps
+#   PASSAGES_STEPS=5600000 EXTRA="model.mask_occupied_moves=true" PRESET=jobs/code_doors.yaml NAME=doors-occ ...
+#                                      the same at a budget of agent-steps, with more overrides
 # An interrupted run resumes (--resume) when started again; a completed one is skipped.
 set -uo pipefail
 cd "$(dirname "$0")/../../.." || exit 2
@@ -18,6 +20,8 @@ NAME=${NAME:-passages}  # runs NAME-s<seed>; the validate step evaluates every N
 NAMES=${NAMES:-$NAME}
 BESIDE=${BESIDE-"mapper-code lra_star"}  # the methods validated beside the runs (BESIDE= when their rows are packed)
 PASSAGES_S=${PASSAGES_S:-3900}
+PASSAGES_STEPS=${PASSAGES_STEPS:-}  # set: each run stops at these agent-steps instead (PASSAGES_S unused)
+EXTRA=${EXTRA:-}                    # extra overrides of every run ("model.mask_occupied_moves=true")
 EPISODES=${EPISODES:-}  # empty: the validation suite's 20 episodes per setting
 source docs/experiments/common.sh
 mkdir -p "$OUT"
@@ -31,8 +35,11 @@ for step in $STEPS; do
         if [[ $state == completed ]]; then echo "skip $run (completed)"; continue; fi
         mode=(--run-id "$run" --init-from mapper-code); [[ -d $OUT/$run ]] && mode=(--resume "$run")
         echo "$(date -u +%FT%TZ) train $run ($state)"
+        budget=(--set run.max_wall_time_s="$PASSAGES_S")
+        [[ -n $PASSAGES_STEPS ]] && budget=(--set run.max_agent_steps="$PASSAGES_STEPS" --set run.max_wall_time_s=null)
+        extra=(); for item in $EXTRA; do extra+=(--set "$item"); done
         $BIN train "$PRESET" --output "$OUT" "${mode[@]}" --quiet --set run.seed="$seed" \
-          --set run.max_wall_time_s="$PASSAGES_S" >> "$OUT/$run.log" 2>&1 &
+          "${budget[@]}" "${extra[@]}" >> "$OUT/$run.log" 2>&1 &
       done
       wait ;;
     validate)
