@@ -38,6 +38,7 @@ PAPER = {
     "env.reward.off_route_weight": 0.3, "env.reward.goal": 30.0,
     "model.activation": "linear",          # code (its missing nonlinearity, a bug the notes say to fix)
     "model.mask_blocked_moves": False,
+    "model.mask_occupied_moves": False,
 }
 
 
@@ -159,3 +160,24 @@ def test_the_world_and_acting_figures_of_the_deviations_are_their_rows():
     probe = probe.query("kind == 'warehouse' and not masked")
     probe = probe.groupby("guidance").success.mean()
     assert f"{probe['waypoints5']:.3f} -> {probe['carrot3']:.3f} (warehouse, carrot 3 cells ahead, no mask" in prose
+
+
+def test_the_acting_probe_figures_of_the_deviations_are_the_validation_rows():
+    """The occupied-cell mask's and the carrot lookahead's rows quote the validation suite's acting probes."""
+    prose = _prose()
+    passages = script("code_recipe", "passages")
+    ranked = passages.choice(pd.read_parquet(passages.VALIDATION)).set_index("method")
+
+    def pair(method):
+        return f"{ranked.loc[method, 'worst']:.3f} / {ranked.loc[method, 'mean']:.3f}"
+
+    probe = "mapper-code [acting: {}]".format
+    assert (f"worst / mean setting {pair(probe('model.mask_occupied_moves=true'))} against "
+            f"{pair('mapper-code')} as trained") in prose
+    assert (f"worst / mean setting {pair(probe('guidance.carrot_lookahead=1'))} against {pair('mapper-code')} at 3"
+            in prose)
+    assert f"`2`: {pair(probe('guidance.carrot_lookahead=2'))}" in prose
+    table = passages.validation_table(pd.read_parquet(passages.VALIDATION)).set_index(["method", "setting"]).success
+    maze = "val_maze31_corridor1_a12_d6"
+    assert (f"the one-cell maze {table[probe('guidance.carrot_lookahead=1'), maze]:.3f} against "
+            f"{table['mapper-code', maze]:.3f}") in prose
