@@ -265,7 +265,7 @@ def _passages():
 
 
 def test_the_passage_table_has_each_runs_stages_and_its_summary_is_plain_means(tmp_path):
-    """docs/experiments/code_recipe/passages.py: only passages-s<seed> runs are compacted, each generation carries
+    """docs/experiments/code_recipe/passages.py: only curriculum runs (passages*, doors*) are compacted, each generation carries
     its stage, and a stage's summary row is the plain mean of its first and last 3 generations, in curriculum order."""
     passages = _passages()
     runs = tmp_path / "runs"
@@ -298,8 +298,11 @@ def test_the_second_curriculums_runs_are_compacted_beside_the_first(tmp_path):
     runs = tmp_path / "runs"
     synthetic_run(runs / "passages-s0", "passages-s0", "jobs/code_passages.yaml", generations=2)
     synthetic_run(runs / "passages-doors-s1", "passages-doors-s1", "jobs/code_doors.yaml", generations=3)
+    synthetic_run(runs / "doors-la1-s0", "doors-la1-s0", "jobs/code_doors.yaml", generations=1)
     frame = passages.compact(runs, tmp_path / "passages.parquet")
-    assert frame.groupby("run").generation.count().to_dict() == {"passages-doors-s1": 3, "passages-s0": 2}
+    assert frame.groupby("run").generation.count().to_dict() == {"passages-doors-s1": 3, "passages-s0": 2,
+                                                                 "doors-la1-s0": 1}
+    frame = frame[frame.run != "doors-la1-s0"].reset_index(drop=True)
     assert frame.groupby("run").seed.first().to_dict() == {"passages-doors-s1": 1, "passages-s0": 0}
     frame["stage"] = ["open", "doors", "wide-doors", "wide-doors", "one-cell-doors"]
     frame["own_success"] = 0.5

@@ -1,7 +1,7 @@
 """Compact results and figure of the passage curriculum (docs/experiments/code_recipe/passages.sh; issue 24).
 
     python docs/experiments/code_recipe/passages.py RUNS_DIR [--validation EVAL_RUN]
-        # compact RUNS_DIR/passages-s<seed> (and the validation suite's eval rows) into this folder, then draw
+        # compact RUNS_DIR/<curriculum>-s<seed> runs (and the validation suite's eval rows) into this folder, then draw
     python docs/experiments/code_recipe/passages.py --redraw
         # passages.png and passages_summary.md from the compact rows
 
@@ -32,6 +32,7 @@ VALIDATION = OUT / "passages_validation.parquet"
 LAYOUTS = OUT / "passages_layouts.parquet"
 STAGES = ("open", "doors", "tight",  # jobs/code_passages.yaml, open to tight
           "wide-doors", "one-cell-doors")  # jobs/code_doors.yaml (runs passages-doors-s<seed>)
+CURRICULA = ("passages", "doors")  # the variants compacted: passages, passages-doors, doors-la1 (not code-s0 ...)
 EDGE = 3  # generations averaged at a stage's start and end
 
 
@@ -77,7 +78,7 @@ def compact(runs_dir: Path, compact_path: Path = COMPACT, layouts_path: Path | N
     frames, layouts = [], []
     for run_dir in sorted(p for p in runs_dir.iterdir() if p.is_dir()):
         match = RUN_NAME.fullmatch(run_dir.name)
-        if not match or not match["variant"].startswith("passages"):
+        if not match or not match["variant"].startswith(CURRICULA):
             continue
         rows = run_rows(run_dir)
         if rows.empty:
@@ -87,8 +88,8 @@ def compact(runs_dir: Path, compact_path: Path = COMPACT, layouts_path: Path | N
             rows_of.insert(0, "run", run_dir.name)
             frame.append(rows_of)
     if not frames:
-        raise SystemExit(f"docs/experiments/code_recipe/passages.py: {runs_dir}: no passages-s<seed> run with a "
-                         "completed generation")
+        raise SystemExit(f"docs/experiments/code_recipe/passages.py: {runs_dir}: no passages*-s<seed> or "
+                         "doors*-s<seed> run with a completed generation")
     frame = merge_kept(pd.concat(frames, ignore_index=True), compact_path)
     frame = frame.sort_values(["seed", "generation"], ignore_index=True)
     frame.to_parquet(compact_path, index=False)
@@ -213,7 +214,7 @@ def redraw(frame: pd.DataFrame) -> None:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle("passage curricula from mapper-code, every seed\n(passages: jobs/code_passages.yaml; "
-                 "passages-doors: jobs/code_doors.yaml)", fontsize=10)
+                 "passages-doors: jobs/code_doors.yaml; doors-la1: the same, the carrot one cell ahead)", fontsize=10)
     fig.tight_layout()
     fig.savefig(OUT / "passages.png", dpi=110)
     text = "# Passage curriculum: every run, by stage\n\n" + markdown(summary(frame))
