@@ -266,7 +266,8 @@ def _passages():
 
 def test_the_passage_table_has_each_runs_stages_and_its_summary_is_plain_means(tmp_path):
     """docs/experiments/code_recipe/passages.py: only curriculum runs (passages*, doors*) are compacted, each
-    generation carries its stage, and a stage's summary row is the plain mean of its first and last 3 generations, in curriculum order."""
+    generation carries its stage, and a stage's summary row is the plain mean of its first and last 3 generations,
+    in curriculum order."""
     passages = _passages()
     runs = tmp_path / "runs"
     synthetic_run(runs / "passages-s0", "passages-s0", "jobs/code_passages.yaml", generations=7)
