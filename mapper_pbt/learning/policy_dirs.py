@@ -33,10 +33,14 @@ SHIPPED: dict[str, str] = {
     "mapper-code": "MAPPER trained as the authors' code trains it, with the blocked-move mask (beyond the paper): "
                    "jobs/code_stage1.yaml, then jobs/code_stage2.yaml --init-from it, both with "
                    "model.mask_blocked_moves=true (docs/experiments/code_recipe/README.md)",
+    "mapper-doors": "MAPPER-code fine-tuned on rooms, mazes and aisles (beyond the paper): jobs/code_doors.yaml "
+                    "--init-from mapper-code with env.guidance.carrot_lookahead=1, trained the way it acts "
+                    "(docs/experiments/code_recipe/README.md)",
 }
 #: The paper's column of each shipped name (``mapper-pbt report`` labels other policies by their config).
 METHODS = {"mapper": "MAPPER", "mapper-no-traj": "MAPPER w/o traj", "mapper-no-guid": "MAPPER w/o guid",
-           "primal-star": "PRIMAL*", "mapper-general": "MAPPER-general", "mapper-code": "MAPPER-code"}
+           "primal-star": "PRIMAL*", "mapper-general": "MAPPER-general", "mapper-code": "MAPPER-code",
+           "mapper-doors": "MAPPER-doors"}
 WEIGHTS_FILE = "weights.pt"
 MANIFEST_FILE = "manifest.json"
 MANIFEST_VERSION = 1

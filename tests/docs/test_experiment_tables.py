@@ -592,3 +592,48 @@ def test_the_acting_probe_table_and_its_claims_are_the_validation_rows():
     assert two[settings[0]] <= three[settings[0]]
     assert all(abs(occupied[s] - three[s]) <= 0.01 for s in (settings[0], settings[2], settings[3]))
     assert f"rooms {three[settings[1]]:.3f} -> {occupied[settings[1]]:.3f}" in prose
+
+
+def test_the_doors_curriculum_with_the_nearer_carrot_is_quoted_from_its_rows():
+    """docs/experiments/code_recipe/README.md, the doors-la1 section: stages, budgets, success by stage and layout and
+    the validation ranking, recomputed from the compact rows; the shipped mapper-doors is doors-la1-s1's weights."""
+    passages = _passages()
+    text = (EXPERIMENTS / "code_recipe" / "README.md").read_text()
+    prose = " ".join(text[text.index("### The doors curriculum trained with the carrot"):].split())
+    frame = pd.read_parquet(passages.COMPACT)
+    frame = frame[frame.run.str.startswith("doors-la1")]
+    table = passages.summary(frame).set_index(["run", "stage"])
+    s0, s1 = table.loc[("doors-la1-s0", "one-cell-doors")], table.loc[("doors-la1-s1", "one-cell-doors")]
+    assert table.loc[("doors-la1-s0", "wide-doors")].generations == "0-2"  # "seed 0 after generation 2"
+    assert table.loc[("doors-la1-s1", "wide-doors")].generations == "0-1"
+    assert s0.generations == "3-19" and s1.generations == "2-18"  # "17 generations ... each"
+    assert f"{s0.agent_steps_end / 1e6:.2f} M and {s1.agent_steps_end / 1e6:.2f} M agent-steps" in prose
+    assert (f"{s0.success_first3:.3f} -> {s0.success_last3:.3f} (seed 0) and {s1.success_first3:.3f} -> "
+            f"{s1.success_last3:.3f} (seed 1)") in prose
+    assert table.alerts.sum() == 0 and table.static_per_episode.sum() == 0
+    assert set(frame.precision) == {"bf16"}
+    layouts = pd.read_parquet(passages.LAYOUTS)
+
+    def edges(run, name):
+        g = layouts[(layouts.run == run) & (layouts.layout == name)].sort_values("generation")
+        return f"{g.own_success.head(3).mean():.3f} -> {g.own_success.tail(3).mean():.3f}"
+
+    assert (f"{edges('doors-la1-s0', 'rooms door=1')} (seed 0) and {edges('doors-la1-s1', 'rooms door=1')} "
+            "(seed 1)") in prose
+    for name in ("32_32", "maze corridor=2"):
+        assert f"{edges('doors-la1-s0', name)} and {edges('doors-la1-s1', name)}" in prose
+    rows = pd.read_parquet(passages.VALIDATION)
+    ranked = passages.choice(rows).set_index("method")
+    for method in ("doors-la1-s1", "doors-la1-s0", "mapper-code [acting: guidance.carrot_lookahead=1]", "mapper-code"):
+        assert f"{ranked.loc[method, 'worst']:.3f} / {ranked.loc[method, 'mean']:.3f}" in prose, method
+    assert ranked.index[0] == "doors-la1-s1"  # "ranks first of everything on the suite"
+    rooms = passages.validation_table(rows).set_index(["method", "setting"]).success
+    gap = rooms["lra_star", "val_rooms35_door1_a16_d10"] - rooms["doors-la1-s1", "val_rooms35_door1_a16_d10"]
+    assert f"still {gap:.3f} below LRA*" in prose
+    digest = rows[rows.method == "doors-la1-s1"].weights_digest.unique()
+    manifest = json.loads((ROOT / "policies" / "mapper-doors" / "manifest.json").read_text())
+    assert len(digest) == 1 and manifest["source"]["run_id"] == "doors-la1-s1"
+    from mapper_pbt.learning.policy_io import load_checkpoint, weights_digest
+
+    assert weights_digest(load_checkpoint("mapper-doors").weights) == digest[0]
+    assert manifest["trained_acting"]["guidance.carrot_lookahead"] == 1 and manifest["acting_override"] is None
