@@ -518,9 +518,20 @@ def test_the_policy_the_readme_names_for_a_new_site_is_the_validation_suites_fir
         assert f"`{run}`, ranks {every.loc[run, 'worst']:.3f} / {every.loc[run, 'mean']:.3f}" in folded
     for method in ("mapper-general", "mapper-code", "mapper"):
         assert f"{ranked.loc[method, 'worst']:.3f}" in section and f"{ranked.loc[method, 'mean']:.3f}" in section
-    assert ranked.loc[ranked.index[0], "acting_override"] != "-"  # "a labelled variant"
+    first = ranked.index[0]
+    if ranked.loc[first, "acting_override"] == "-":
+        assert f"**`{first}`**, today." in section and "It is trained the way it acts" in folded
+    else:
+        assert "It is a labelled variant" in folded
     trained_as_it_acts = ranked[ranked.acting_override == "-"].index[0]
-    assert f"The best policy trained the way it acts is\n**`{trained_as_it_acts}`**" in section
+    assert f"The best policy trained the way it acts is **`{trained_as_it_acts}`**" in folded
+    second = ranked.index[1]
+    if ranked.loc[second, "acting_override"] != "-":
+        assert f"`{second}`, second, is a labelled variant" in folded
+    probe = "mapper-code [acting: guidance.carrot_lookahead=1]"
+    assert f"{every.loc[probe, 'worst']:.3f} / {every.loc[probe, 'mean']:.3f}" in section
+    lra = passages.validation_table(pd.read_parquet(passages.VALIDATION)).set_index(["method", "setting"]).success
+    assert f"({lra['lra_star', 'val_rooms35_door1_a16_d10']:.3f} there)" in section
 
 
 def test_algorithm1_as_written_is_quoted_from_its_rows():
@@ -637,3 +648,5 @@ def test_the_doors_curriculum_with_the_nearer_carrot_is_quoted_from_its_rows():
 
     assert weights_digest(load_checkpoint("mapper-doors").weights) == digest[0]
     assert manifest["trained_acting"]["guidance.carrot_lookahead"] == 1 and manifest["acting_override"] is None
+    shipped, run = (rows[rows.method == m].sort_values(["setting", "episode"]) for m in ("mapper-doors", "doors-la1-s1"))
+    assert shipped.success_rate.tolist() == run.success_rate.tolist()  # the shipped name plays the run's episodes
