@@ -51,7 +51,9 @@ def test_the_mapper_code_section_says_what_the_packed_rows_say():
     """docs/results/README.md, the 2026-12-24 section: every cell of its three tables and the figures its prose
     quotes, recomputed from the packed rows."""
     page = (PACKED / "README.md").read_text()
-    section = page[page.index("## `table1/`, `generated/` and `goal_range/` (2026-12-24)"):]
+    start = page.index("## `table1/`, `generated/` and `goal_range/` (2026-12-24)")
+    end = page.find("\n## ", start + 1)
+    section = page[start:end if end > 0 else None]
     columns = {"LRA*": ("lra_star", None), "mapper-code sampled": ("mapper-code", "sampled"),
                "mapper-code greedy": ("mapper-code", "greedy"), "mapper-code": ("mapper-code", "sampled"),
                "mapper-general sampled (variant)": ("mapper-general", "sampled"),
