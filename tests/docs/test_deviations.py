@@ -181,3 +181,8 @@ def test_the_acting_probe_figures_of_the_deviations_are_the_validation_rows():
     maze = "val_maze31_corridor1_a12_d6"
     assert (f"the one-cell maze {table[probe('guidance.carrot_lookahead=1'), maze]:.3f} against "
             f"{table['mapper-code', maze]:.3f}") in prose
+    assert f"validation {pair('mapper-doors')}" in prose
+    gen = packed_success("generated")
+    within = {m: int(((gen[m] - gen["lra_star"]).round(3) >= -0.05).sum()) for m in ("mapper-doors", "mapper-code")}
+    assert (f"within 0.05 of LRA* on {within['mapper-doors']} of {len(gen)} settings, `mapper-code` on "
+            f"{within['mapper-code']}") in prose

@@ -108,3 +108,59 @@ def test_every_packed_row_of_a_learned_policy_carries_its_weights_digest_and_one
         assert (learned.groupby("method").weights_digest.nunique() == 1).all(), suite
         general = rows[rows.method == "mapper-general"]
         assert len(general) and (general.acting_override == "guidance.mode=carrot, model.mask_blocked_moves=true").all()
+
+
+def test_the_mapper_doors_section_says_what_the_packed_rows_say():
+    """docs/results/README.md, the 2026-12-25 section: every cell of its tables, its gaps to LRA* and the targets it
+    says are met or missed, recomputed from the packed rows."""
+    page = (PACKED / "README.md").read_text()
+    start = page.index("## `table1/`, `generated/` and `goal_range/` (2026-12-25)")
+    end = page.find("\n## ", start + 1)
+    section = page[start:end if end > 0 else None]
+    folded = " ".join(section.split())
+    columns = {"LRA*": ("lra_star", None), "mapper-doors sampled": ("mapper-doors", "sampled"),
+               "mapper-doors greedy": ("mapper-doors", "greedy"), "mapper-doors": ("mapper-doors", "sampled"),
+               "mapper-code sampled": ("mapper-code", "sampled"), "mapper-code": ("mapper-code", "sampled"),
+               "mapper-general (variant)": ("mapper-general", "sampled"),
+               "mapper-general sampled (variant)": ("mapper-general", "sampled")}
+    suites = ("table1", "generated", "goal_range")
+    tables = _tables(section)
+    assert len(tables) == len(suites)
+    means = {}
+    for suite, table in zip(suites, tables, strict=True):
+        rows = results.read(PACKED / suite, "eval")
+        assert sorted(row[0] for row in table[1:]) == sorted(set(rows.setting)), suite
+        for cells in table[1:]:
+            for name, text in zip(table[0][1:], cells[1:], strict=True):
+                name = name.replace(" [pick]", "")
+                if name == "mapper-doors - LRA*":
+                    expected = means[suite, cells[0], "mapper-doors"] - means[suite, cells[0], "LRA*"]
+                    assert abs(float(text) - expected) <= 0.001 + 1e-9, (suite, cells[0])
+                    continue
+                method, acting = columns[name]
+                mine = rows[(rows.setting == cells[0]) & (rows.method == method)
+                            & ((rows.acting == acting) if acting else rows.acting.isna())]
+                assert len(mine) == (100 if suite != "generated" else 50), (suite, cells[0], name)
+                means[suite, cells[0], name] = float(mine.success_rate.mean())
+                assert abs(float(text) - means[suite, cells[0], name]) <= 0.0005 + 1e-9, (suite, cells[0], name)
+    t1 = {s: means["table1", s, "mapper-doors sampled"] for s in set(results.read(PACKED / "table1", "eval").setting)}
+    below = sorted(s for s, v in t1.items() if v < 0.95)
+    assert f"met on {8 - len(below)} of 8" in folded
+    hard = ["60x65hard_a70_d100", "60x65hard_a130_d140"]
+    gaps = [means["table1", s, "LRA*"] - means["table1", s, "mapper-doors sampled"] for s in hard]
+    assert f"{gaps[0]:.3f} and {gaps[1]:.3f} below LRA*" in folded
+    gen = {s: means["generated", s, "mapper-doors"] - means["generated", s, "LRA*"]
+           for s in set(results.read(PACKED / "generated", "eval").setting)}
+    within = [s for s, g in gen.items() if g >= -0.05]
+    assert f"met on {len(within)} of 8" in folded
+    missed = sorted(g for s, g in gen.items() if g < -0.05)
+    assert f"by {-missed[-1]:.3f} and {-missed[0]:.3f}" in folded
+    rows = results.read(PACKED / "generated", "eval")
+    assert (rows[rows.method == "mapper-doors"].collisions_static == 0).all()  # "0 static-obstacle collisions"
+    t1rows = results.read(PACKED / "table1", "eval")
+    doors = t1rows[(t1rows.method == "mapper-doors") & (t1rows.acting == "sampled") & t1rows.setting.isin(hard)]
+    per_agent = doors.groupby("setting")[["collisions_agent", "collisions_dynamic"]].mean()
+    per_agent = per_agent.div(doors.groupby("setting").num_agents.first(), axis=0).loc[hard]
+    assert (f"{per_agent.collisions_agent.iloc[0]:.1f} and {per_agent.collisions_agent.iloc[1]:.1f} blocked moves "
+            "into other agents per agent") in folded
+    assert f"all-success in {int(doors.groupby('setting').all_success.sum().loc[hard[0]])} of 100" in folded
