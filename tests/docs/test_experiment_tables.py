@@ -648,5 +648,6 @@ def test_the_doors_curriculum_with_the_nearer_carrot_is_quoted_from_its_rows():
 
     assert weights_digest(load_checkpoint("mapper-doors").weights) == digest[0]
     assert manifest["trained_acting"]["guidance.carrot_lookahead"] == 1 and manifest["acting_override"] is None
-    shipped, run = (rows[rows.method == m].sort_values(["setting", "episode"]) for m in ("mapper-doors", "doors-la1-s1"))
+    shipped, run = (rows[rows.method == m].sort_values(["setting", "episode"])
+                    for m in ("mapper-doors", "doors-la1-s1"))
     assert shipped.success_rate.tolist() == run.success_rate.tolist()  # the shipped name plays the run's episodes
