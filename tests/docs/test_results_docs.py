@@ -47,18 +47,18 @@ def _tables(section: str) -> list[list[list[str]]]:
     return tables
 
 
-def test_the_mapper_code_section_says_what_the_packed_rows_say():
-    """docs/results/README.md, the 2026-12-24 section: every cell of its three tables and the figures its prose
-    quotes, recomputed from the packed rows."""
+def _section(heading: str) -> str:
+    """docs/results/README.md from ``heading`` to the next section."""
     page = (PACKED / "README.md").read_text()
-    start = page.index("## `table1/`, `generated/` and `goal_range/` (2026-12-24)")
+    start = page.index(heading)
     end = page.find("\n## ", start + 1)
-    section = page[start:end if end > 0 else None]
-    columns = {"LRA*": ("lra_star", None), "mapper-code sampled": ("mapper-code", "sampled"),
-               "mapper-code greedy": ("mapper-code", "greedy"), "mapper-code": ("mapper-code", "sampled"),
-               "mapper-general sampled (variant)": ("mapper-general", "sampled"),
-               "mapper-general (variant)": ("mapper-general", "sampled"), "mapper sampled": ("mapper", "sampled"),
-               "mapper": ("mapper", "sampled")}
+    return page[start:end if end > 0 else None]
+
+
+def _checked_means(section: str, columns: dict, policy: str) -> dict:
+    """Every cell of the section's Table I, generated and Fig. 4 tables recomputed from the packed rows (each
+    column ``columns[name]`` = (method, acting); a '<policy> - LRA*' column is the difference of the two means);
+    returns the means by (suite, setting, column)."""
     suites = ("table1", "generated", "goal_range")
     tables = _tables(section)
     assert len(tables) == len(suites)
@@ -69,10 +69,10 @@ def test_the_mapper_code_section_says_what_the_packed_rows_say():
         settings = [row[0] for row in table[1:]]
         assert sorted(settings) == sorted(set(rows.setting)), suite  # every setting of the suite, once
         for cells in table[1:]:
-            for name, text in zip(table[0][1:], cells[1:], strict=False):
+            for name, text in zip(table[0][1:], cells[1:], strict=True):
                 name = name.replace(" [pick]", "")  # the mark of a number resting on mapper's stage-1 seed pick
-                if name == "mapper-code - LRA*":
-                    expected = means[suite, cells[0], "mapper-code"] - means[suite, cells[0], "LRA*"]
+                if name == f"{policy} - LRA*":
+                    expected = means[suite, cells[0], policy] - means[suite, cells[0], "LRA*"]
                     assert abs(float(text) - expected) <= 0.001 + 1e-9, (suite, cells[0], name)
                     continue
                 method, acting = columns[name]
@@ -82,6 +82,19 @@ def test_the_mapper_code_section_says_what_the_packed_rows_say():
                 means[suite, cells[0], name] = float(mine.success_rate.mean())
                 # (to the third decimal; a mean on the half rounds either way with the summation order)
                 assert abs(float(text) - means[suite, cells[0], name]) <= 0.0005 + 1e-9, (suite, cells[0], name, text)
+    return means
+
+
+def test_the_mapper_code_section_says_what_the_packed_rows_say():
+    """docs/results/README.md, the 2026-12-24 section: every cell of its three tables and the figures its prose
+    quotes, recomputed from the packed rows."""
+    section = _section("## `table1/`, `generated/` and `goal_range/` (2026-12-24)")
+    columns = {"LRA*": ("lra_star", None), "mapper-code sampled": ("mapper-code", "sampled"),
+               "mapper-code greedy": ("mapper-code", "greedy"), "mapper-code": ("mapper-code", "sampled"),
+               "mapper-general sampled (variant)": ("mapper-general", "sampled"),
+               "mapper-general (variant)": ("mapper-general", "sampled"), "mapper sampled": ("mapper", "sampled"),
+               "mapper": ("mapper", "sampled")}
+    means = _checked_means(section, columns, "mapper-code")
     hard = ["60x65hard_a70_d100", "60x65hard_a130_d140"]
     gaps = [means["table1", s, "LRA*"] - means["table1", s, "mapper-code sampled"] for s in hard]
     assert f"{gaps[0]:.3f} and {gaps[1]:.3f} below LRA*" in section
@@ -113,36 +126,14 @@ def test_every_packed_row_of_a_learned_policy_carries_its_weights_digest_and_one
 def test_the_mapper_doors_section_says_what_the_packed_rows_say():
     """docs/results/README.md, the 2026-12-25 section: every cell of its tables, its gaps to LRA* and the targets it
     says are met or missed, recomputed from the packed rows."""
-    page = (PACKED / "README.md").read_text()
-    start = page.index("## `table1/`, `generated/` and `goal_range/` (2026-12-25)")
-    end = page.find("\n## ", start + 1)
-    section = page[start:end if end > 0 else None]
+    section = _section("## `table1/`, `generated/` and `goal_range/` (2026-12-25)")
     folded = " ".join(section.split())
     columns = {"LRA*": ("lra_star", None), "mapper-doors sampled": ("mapper-doors", "sampled"),
                "mapper-doors greedy": ("mapper-doors", "greedy"), "mapper-doors": ("mapper-doors", "sampled"),
                "mapper-code sampled": ("mapper-code", "sampled"), "mapper-code": ("mapper-code", "sampled"),
                "mapper-general (variant)": ("mapper-general", "sampled"),
                "mapper-general sampled (variant)": ("mapper-general", "sampled")}
-    suites = ("table1", "generated", "goal_range")
-    tables = _tables(section)
-    assert len(tables) == len(suites)
-    means = {}
-    for suite, table in zip(suites, tables, strict=True):
-        rows = results.read(PACKED / suite, "eval")
-        assert sorted(row[0] for row in table[1:]) == sorted(set(rows.setting)), suite
-        for cells in table[1:]:
-            for name, text in zip(table[0][1:], cells[1:], strict=True):
-                name = name.replace(" [pick]", "")
-                if name == "mapper-doors - LRA*":
-                    expected = means[suite, cells[0], "mapper-doors"] - means[suite, cells[0], "LRA*"]
-                    assert abs(float(text) - expected) <= 0.001 + 1e-9, (suite, cells[0])
-                    continue
-                method, acting = columns[name]
-                mine = rows[(rows.setting == cells[0]) & (rows.method == method)
-                            & ((rows.acting == acting) if acting else rows.acting.isna())]
-                assert len(mine) == (100 if suite != "generated" else 50), (suite, cells[0], name)
-                means[suite, cells[0], name] = float(mine.success_rate.mean())
-                assert abs(float(text) - means[suite, cells[0], name]) <= 0.0005 + 1e-9, (suite, cells[0], name)
+    means = _checked_means(section, columns, "mapper-doors")
     t1 = {s: means["table1", s, "mapper-doors sampled"] for s in set(results.read(PACKED / "table1", "eval").setting)}
     below = sorted(s for s, v in t1.items() if v < 0.95)
     assert f"met on {8 - len(below)} of 8" in folded
