@@ -7,8 +7,9 @@
 #   python docs/experiments/code_recipe/passages.py --redraw                 the figure and summary from the compact rows
 #   PRESET=jobs/code_doors.yaml NAME=passages-doors bash docs/experiments/code_recipe/passages.sh ...
 #                                      the second curriculum (runs passages-doors-s<seed>), the same steps
-#   PASSAGES_STEPS=5600000 EXTRA="model.mask_occupied_moves=true" PRESET=jobs/code_doors.yaml NAME=doors-occ ...
-#                                      the same at a budget of agent-steps, with more overrides
+#   PASSAGES_STEPS=5600000 EXTRA="env.guidance.carrot_lookahead=1" PRESET=jobs/code_doors.yaml NAME=doors-la1 ...
+#                                      the same at a budget of agent-steps, with more overrides (the runs that made
+#                                      mapper-doors; then NAMES=doors-la1 BESIDE= ... validate compact)
 # An interrupted run resumes (--resume) when started again; a completed one is skipped.
 set -uo pipefail
 cd "$(dirname "$0")/../../.." || exit 2
