@@ -223,18 +223,24 @@ def test_the_generated_suite_plays_every_episode_on_its_own_unseen_layout():
     assert kinds == set(generators.KINDS)
 
 
-def test_the_validation_suite_shares_no_episode_with_the_reported_suites():
-    """Choosing a policy on jobs/eval/validation.yaml tunes on none of Table I's or the generated suite's
-    episodes: every seed is an evaluation seed, and no seed of one suite is a seed of another."""
+def test_the_validation_suites_share_no_episode_with_the_reported_suites():
+    """Choosing a policy on jobs/eval/validation.yaml or validation_crowd.yaml tunes on none of Table I's or the
+    generated suite's episodes: every seed is an evaluation seed, no seed of one suite is a seed of another, and
+    every validation episode is played on a generated map (no Table I map)."""
+    import itertools
+
     from mapper_pbt.evaluation import suite as evaluation
 
     root = Path(__file__).resolve().parents[2] / "jobs" / "eval"
     seeds = {}
-    for name in ("validation", "table1", "generated"):
+    for name in ("validation", "validation_crowd", "table1", "generated"):
         suite = evaluation.load_suite(root / f"{name}.yaml")
         seeds[name] = {evaluation.episode_seed(suite.seed, s.name, e)
                        for s in suite.settings for e in range(s.episodes)}
+        assert len(seeds[name]) == sum(s.episodes for s in suite.settings), name
         assert min(seeds[name]) >= evaluation.EVAL_SEED_DOMAIN, name
-    assert not seeds["validation"] & seeds["table1"] and not seeds["validation"] & seeds["generated"]
-    validation = evaluation.load_suite(root / "validation.yaml")
-    assert all(s.world_config().map.startswith("generate:") for s in validation.settings)
+    for one, other in itertools.combinations(seeds, 2):
+        assert not seeds[one] & seeds[other], (one, other)
+    for name in ("validation", "validation_crowd"):
+        validation = evaluation.load_suite(root / f"{name}.yaml")
+        assert all(s.world_config().map.startswith("generate:") for s in validation.settings), name

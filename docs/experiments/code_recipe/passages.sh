@@ -10,6 +10,9 @@
 #   PASSAGES_STEPS=5600000 EXTRA="env.guidance.carrot_lookahead=1" PRESET=jobs/code_doors.yaml NAME=doors-la1 ...
 #                                      the same at a budget of agent-steps, with more overrides (the runs that made
 #                                      mapper-doors; then NAMES=doors-la1 BESIDE= ... validate compact)
+#   PASSAGES_STEPS=3000000 INIT=mapper-doors PRESET=jobs/code_crowd.yaml NAME=crowd ...
+#                                      the crowd stage from mapper-doors (and NAME=crowd-occ with
+#                                      EXTRA="model.mask_occupied_moves=true": trained with the occupied-cell mask)
 # An interrupted run resumes (--resume) when started again; a completed one is skipped.
 set -uo pipefail
 cd "$(dirname "$0")/../../.." || exit 2
@@ -23,6 +26,7 @@ BESIDE=${BESIDE-"mapper-code lra_star"}  # the methods validated beside the runs
 PASSAGES_S=${PASSAGES_S:-3900}
 PASSAGES_STEPS=${PASSAGES_STEPS:-}  # set: each run stops at these agent-steps instead (PASSAGES_S unused)
 EXTRA=${EXTRA:-}                    # extra overrides of every run ("model.mask_occupied_moves=true")
+INIT=${INIT:-mapper-code}           # the policy every run starts from (--init-from)
 EPISODES=${EPISODES:-}  # empty: the validation suite's 20 episodes per setting
 source docs/experiments/common.sh
 mkdir -p "$OUT"
@@ -34,7 +38,7 @@ for step in $STEPS; do
         run=$NAME-s$seed
         state=$(run_status "$OUT/$run")
         if [[ $state == completed ]]; then echo "skip $run (completed)"; continue; fi
-        mode=(--run-id "$run" --init-from mapper-code); [[ -d $OUT/$run ]] && mode=(--resume "$run")
+        mode=(--run-id "$run" --init-from "$INIT"); [[ -d $OUT/$run ]] && mode=(--resume "$run")
         echo "$(date -u +%FT%TZ) train $run ($state)"
         budget=(--set run.max_wall_time_s="$PASSAGES_S")
         [[ -n $PASSAGES_STEPS ]] && budget=(--set run.max_agent_steps="$PASSAGES_STEPS" --set run.max_wall_time_s=null)
