@@ -283,13 +283,20 @@ def lineage_grid(selection: pd.DataFrame, column: str = "source_member_id") -> p
 
 # ---------------------------------------------------------------------- evaluation aggregates
 def eval_label(method: str, checkpoint: str | None = None) -> str:
-    """The paper's column for an eval method: the training config of its checkpoint's run when it can be
-    read, else a guess from the method's name; the method's own name when neither says."""
+    """The paper's column for an eval method: a shipped policy's column (``policy_dirs.METHODS``: MAPPER-doors for
+    ``mapper-doors``, whose recipe alone would read MAPPER-code) when the method is one evaluated from its
+    shipped folder; else the training config of its checkpoint's run when it can be read, else a guess from the
+    method's name; the method's own name when none says."""
+    from ..learning.policy_dirs import METHODS
+
     if method == "lra_star":
         return "LRA*"
     if isinstance(checkpoint, str) and checkpoint:
         path = Path(checkpoint)
         manifest_file = path.parent / "manifest.json"  # a shipped policy: policies/<name>/weights.pt
+        if path.name == "weights.pt" and manifest_file.is_file() and method in METHODS \
+                and path.parent.name == method:
+            return METHODS[method]
         if path.name == "weights.pt" and manifest_file.is_file():
             try:
                 return method_label(json.loads(manifest_file.read_text()).get("config"))

@@ -203,6 +203,21 @@ def test_method_label_from_a_jobs_config(config, label):
     assert frames.method_label(json.loads(load_config(ROOT / config).model_dump_json())) == label
 
 
+def test_a_shipped_policys_eval_rows_carry_its_shipped_column_not_its_recipes():
+    """mapper-doors is the code's recipe fine-tuned (its config reads 'MAPPER-code (masked)'); its rows, evaluated
+    from its shipped folder, are labelled 'MAPPER-doors', as `policy list` names it. Another checkpoint under that
+    method name (a run directory's) is labelled by its config, and a shipped file under another name as well."""
+    from mapper_pbt.learning.policy_dirs import METHODS
+
+    for name in ("mapper-doors", "mapper-code", "mapper"):
+        weights = str(ROOT / "policies" / name / "weights.pt")
+        assert frames.eval_label(name, weights) == METHODS[name]
+    doors = json.loads((ROOT / "policies" / "mapper-doors" / "manifest.json").read_text())["config"]
+    assert frames.method_label(doors) == "MAPPER-code (masked)"
+    assert frames.eval_label("my-doors", str(ROOT / "policies" / "mapper-doors" / "weights.pt")) \
+        == "MAPPER-code (masked)"
+
+
 def test_a_policy_acting_with_carrot_guidance_or_masked_moves_is_not_the_papers_mapper():
     shipped = json.loads((ROOT / "policies" / "mapper-general" / "manifest.json").read_text())["config"]
     assert frames.method_label(shipped) == "MAPPER-general"
