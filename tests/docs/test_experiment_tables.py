@@ -293,17 +293,21 @@ def test_the_passage_table_has_each_runs_stages_and_its_summary_is_plain_means(t
 
 
 def test_the_second_curriculums_runs_are_compacted_beside_the_first(tmp_path):
-    """passages-doors-s<seed> (jobs/code_doors.yaml through passages.sh with NAME=passages-doors) land in the same
-    compact rows as passages-s<seed>, told apart by run, and their stages sort after the first curriculum's."""
+    """passages-doors-s<seed> (jobs/code_doors.yaml through passages.sh with NAME=passages-doors), doors-la1-s<seed>
+    and the crowd stage's crowd*-s<seed> land in the same compact rows as passages-s<seed>, told apart by run, and
+    their stages sort after the first curriculum's; another experiment's run in the folder is left out."""
     passages = _passages()
     runs = tmp_path / "runs"
     synthetic_run(runs / "passages-s0", "passages-s0", "jobs/code_passages.yaml", generations=2)
     synthetic_run(runs / "passages-doors-s1", "passages-doors-s1", "jobs/code_doors.yaml", generations=3)
     synthetic_run(runs / "doors-la1-s0", "doors-la1-s0", "jobs/code_doors.yaml", generations=1)
+    synthetic_run(runs / "crowd-occ-s1", "crowd-occ-s1", "jobs/code_crowd.yaml", generations=1)
+    synthetic_run(runs / "code-s0", "code-s0", "jobs/code_stage1.yaml", generations=1)  # not a curriculum's run
     frame = passages.compact(runs, tmp_path / "passages.parquet")
     assert frame.groupby("run").generation.count().to_dict() == {"passages-doors-s1": 3, "passages-s0": 2,
-                                                                 "doors-la1-s0": 1}
-    frame = frame[frame.run != "doors-la1-s0"].reset_index(drop=True)
+                                                                 "doors-la1-s0": 1, "crowd-occ-s1": 1}
+    assert passages.STAGES[-1] == "crowd"  # the crowd stage sorts after the doors curriculum's
+    frame = frame[~frame.run.isin(["doors-la1-s0", "crowd-occ-s1"])].reset_index(drop=True)
     assert frame.groupby("run").seed.first().to_dict() == {"passages-doors-s1": 1, "passages-s0": 0}
     frame["stage"] = ["open", "doors", "wide-doors", "wide-doors", "one-cell-doors"]
     frame["own_success"] = 0.5

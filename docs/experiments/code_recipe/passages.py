@@ -1,7 +1,7 @@
 """Compact results and figure of the passage curriculum (docs/experiments/code_recipe/passages.sh; issue 24).
 
-    python docs/experiments/code_recipe/passages.py RUNS_DIR [--validation EVAL_RUN]
-        # compact RUNS_DIR/<curriculum>-s<seed> runs (and the validation suite's eval rows) into this folder, then draw
+    python docs/experiments/code_recipe/passages.py RUNS_DIR [--validation EVAL_RUN] [--validation-crowd EVAL_RUN]
+        # compact RUNS_DIR/<curriculum>-s<seed> runs (and the validation suites' eval rows) into this folder, then draw
     python docs/experiments/code_recipe/passages.py --redraw
         # passages.png and passages_summary.md from the compact rows
 
@@ -11,7 +11,8 @@ a row per run and stage: generations spent there, agent-steps at its end, traini
 and last 3 generations (so a stage in which success fell while the return rose, the reward-hacking pattern, shows),
 collisions by kind and how often the alert fired. The validation table (jobs/eval/validation.yaml: seeds disjoint from
 every reported suite) has the mean success and static collisions per setting and policy: what chose the policy to
-ship.
+ship; the crowd validation table (jobs/eval/validation_crowd.yaml) the same for crowds, for the crowd stage
+(jobs/code_crowd.yaml, runs crowd-s<seed> and crowd-occ-s<seed>).
 """
 
 from __future__ import annotations
@@ -29,10 +30,13 @@ from mapper_pbt.analysis.pack import acting_key
 OUT = Path(__file__).resolve().parent  # this experiment's folder: its compact rows, figures and summary
 COMPACT = OUT / "passages.parquet"
 VALIDATION = OUT / "passages_validation.parquet"
+CROWD_VALIDATION = OUT / "crowd_validation.parquet"  # jobs/eval/validation_crowd.yaml's rows
 LAYOUTS = OUT / "passages_layouts.parquet"
 STAGES = ("open", "doors", "tight",  # jobs/code_passages.yaml, open to tight
-          "wide-doors", "one-cell-doors")  # jobs/code_doors.yaml (runs passages-doors-s<seed>)
-CURRICULA = ("passages", "doors")  # the variants compacted: passages, passages-doors, doors-la1 (not code-s0 ...)
+          "wide-doors", "one-cell-doors",  # jobs/code_doors.yaml (runs passages-doors-s<seed>)
+          "crowd")  # jobs/code_crowd.yaml (runs crowd-s<seed>, crowd-occ-s<seed>)
+# the variants compacted: passages, passages-doors, doors-la1, crowd, crowd-occ (not code-s0 ...)
+CURRICULA = ("passages", "doors", "crowd")
 EDGE = 3  # generations averaged at a stage's start and end
 
 
@@ -88,8 +92,8 @@ def compact(runs_dir: Path, compact_path: Path = COMPACT, layouts_path: Path | N
             rows_of.insert(0, "run", run_dir.name)
             frame.append(rows_of)
     if not frames:
-        raise SystemExit(f"docs/experiments/code_recipe/passages.py: {runs_dir}: no passages*-s<seed> or "
-                         "doors*-s<seed> run with a completed generation")
+        raise SystemExit(f"docs/experiments/code_recipe/passages.py: {runs_dir}: no passages*-s<seed>, "
+                         "doors*-s<seed> or crowd*-s<seed> run with a completed generation")
     frame = merge_kept(pd.concat(frames, ignore_index=True), compact_path)
     frame = frame.sort_values(["seed", "generation"], ignore_index=True)
     frame.to_parquet(compact_path, index=False)
@@ -228,6 +232,12 @@ def redraw(frame: pd.DataFrame) -> None:
                  + "\n# The trained policies ranked (worst setting, then mean, then static collisions; acting_override:"
                  " how a variant acts otherwise than it was trained)\n\n"
                  + markdown(choice(rows)))
+    if CROWD_VALIDATION.exists():
+        rows = pd.read_parquet(CROWD_VALIDATION)
+        text += ("\n# Crowd validation suite (jobs/eval/validation_crowd.yaml), what chooses after the crowd stage\n\n"
+                 + markdown(validation_table(rows))
+                 + "\n# The trained policies ranked on the crowds (worst setting, mean, static collisions)\n\n"
+                 + markdown(choice(rows)))
     (OUT / "passages_summary.md").write_text(text)
     print(text)
 
@@ -236,11 +246,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs_dir", nargs="?", type=Path)
     parser.add_argument("--validation", type=Path, help="an eval run of jobs/eval/validation.yaml")
+    parser.add_argument("--validation-crowd", type=Path, help="an eval run of jobs/eval/validation_crowd.yaml")
     parser.add_argument("--redraw", action="store_true")
     args = parser.parse_args()
     frame = compact(args.runs_dir) if args.runs_dir else pd.read_parquet(COMPACT)
     if args.validation:
         compact_validation(args.validation)
+    if args.validation_crowd:
+        compact_validation(args.validation_crowd, CROWD_VALIDATION)
     redraw(frame)
 
 

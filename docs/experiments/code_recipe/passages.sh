@@ -3,7 +3,9 @@
 # shipped mapper-code, one run per seed, PASSAGES_S seconds of wall time each (both seeds at once: a core each
 # on the 2-core machine), then the validation suite (jobs/eval/validation.yaml, seeds disjoint from Table I's
 # and the generated suite's) for every seed's run beside mapper-code and LRA*, which chooses the policy shipped.
-#   bash docs/experiments/code_recipe/passages.sh [RUNS_DIR] [STEP ...]      steps: train validate compact (default: all)
+#   bash docs/experiments/code_recipe/passages.sh [RUNS_DIR] [STEP ...]
+#       steps: train validate validate-crowd compact (default: train validate compact); validate-crowd: the crowd
+#       validation suite (jobs/eval/validation_crowd.yaml), the same methods, into RUNS_DIR/validation-crowd
 #   python docs/experiments/code_recipe/passages.py --redraw                 the figure and summary from the compact rows
 #   PRESET=jobs/code_doors.yaml NAME=passages-doors bash docs/experiments/code_recipe/passages.sh ...
 #                                      the second curriculum (runs passages-doors-s<seed>), the same steps
@@ -47,18 +49,22 @@ for step in $STEPS; do
           "${budget[@]}" "${extra[@]}" >> "$OUT/$run.log" 2>&1 &
       done
       wait ;;
-    validate)
+    validate|validate-crowd)
+      suite=jobs/eval/validation.yaml; eval_id=validation
+      [[ $step == validate-crowd ]] && suite=jobs/eval/validation_crowd.yaml eval_id=validation-crowd
       methods=()
       for method in $BESIDE; do methods+=(--method "$method"); done
       for name in $NAMES; do
         for seed in $SEEDS; do methods+=(--method "$name-s$seed=$OUT/$name-s$seed"); done
       done
-      resume=(); [[ -d $OUT/validation ]] && resume=(--resume)
+      resume=(); [[ -d $OUT/$eval_id ]] && resume=(--resume)
       episodes=(); [[ -n $EPISODES ]] && episodes=(--episodes "$EPISODES")
-      $BIN eval --suite jobs/eval/validation.yaml "${methods[@]}" "${episodes[@]}" --workers 2 --output "$OUT" \
-        --run-id validation "${resume[@]}" ;;
+      $BIN eval --suite "$suite" "${methods[@]}" "${episodes[@]}" --workers 2 --output "$OUT" \
+        --run-id "$eval_id" "${resume[@]}" ;;
     compact)
-      $PY docs/experiments/code_recipe/passages.py "$OUT" --validation "$OUT/validation" ;;
-    *) echo "passages.sh: unknown step '$step' (expected train, validate or compact)" >&2; exit 2 ;;
+      crowd=(); [[ -d $OUT/validation-crowd ]] && crowd=(--validation-crowd "$OUT/validation-crowd")
+      valid=(); [[ -d $OUT/validation ]] && valid=(--validation "$OUT/validation")
+      $PY docs/experiments/code_recipe/passages.py "$OUT" "${valid[@]}" "${crowd[@]}" ;;
+    *) echo "passages.sh: unknown step '$step' (expected train, validate, validate-crowd or compact)" >&2; exit 2 ;;
   esac
 done
