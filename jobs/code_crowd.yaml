@@ -23,6 +23,8 @@ model:
 
 a2c:
   lr: 1.0e-4                    # fine-tuning, as the doors curriculum
+  update_chunk: 2048            # a Monte-Carlo update of 9 slots of 36-agent episodes took 1.9 GB in one pass
+                                # (4 runs at once ran out of memory): the same gradient in chunks, 0.74 GB
 
 evolution:
   fitness: success_return       # ranks by success (return as tie-break), as the doors curriculum

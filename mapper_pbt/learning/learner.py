@@ -494,6 +494,57 @@ class A2CLearner:
                  "return_mean": target.mean(), "value_mean": values.mean()}
         return loss, {k: v.detach() for k, v in terms.items()}
 
+    def _chunked_backward(self, batch: RolloutBatch, chunk: int, critic_only: bool = False) -> dict[str, torch.Tensor]:
+        """:meth:`losses` and its backward in passes of at most ``chunk`` active samples (``a2c.update_chunk``):
+        the gradients accumulate to those of the one-pass loss, since every term is a sum over samples divided by
+        a count of the whole batch. Standardised advantages (``a2c.normalize_advantage``) need every sample's value
+        first: a forward without graph over the batch, chunk by chunk; raw ones are each chunk's own. Returns the
+        detached terms, as :meth:`losses`."""
+        returns = self.compute_returns(batch)
+        flat = np.flatnonzero(batch.active.reshape(-1))
+        images = batch.images.reshape(-1, *batch.images.shape[2:])[flat]
+        vectors = batch.vectors.reshape(-1, batch.vectors.shape[2])[flat]
+        actions = self._tensor(batch.actions.reshape(-1)[flat])
+        target = self._tensor(returns.reshape(-1)[flat].astype(np.float32))
+        n = len(flat)
+        parts = [slice(start, min(n, start + chunk)) for start in range(0, n, chunk)]
+
+        def forward(part: slice) -> tuple[torch.Tensor, torch.Tensor]:
+            with self._autocast():
+                logits, values = self.model(_image_tensor(images[part], self.channels_last).to(self.device),
+                                            self._tensor(vectors[part]))
+            return logits.float(), values.float()
+
+        standardised = self.a2c_cfg.normalize_advantage and n > 1
+        advantage = None  # raw advantages (the paper's and the code's recipe): each chunk's own, from its forward
+        if standardised:  # over the whole batch: every value first
+            with torch.no_grad():
+                advantage = target - torch.cat([forward(part)[1] for part in parts])
+            advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+        per_episode = self.a2c_cfg.entropy_reduction == "episode_sum"
+        bonus_count = episode_segments(batch.active, batch.dones) if per_episode else n
+        coef, entropy_coef = self.a2c_cfg.value_coef, self.hyperparameters["entropy_coef"]
+        sums = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "value_mean": 0.0}
+        self.optimizer.zero_grad(set_to_none=True)
+        for part in parts:
+            logits, values = forward(part)
+            log_probs = F.log_softmax(logits, dim=1)
+            entropies = -(log_probs.exp() * log_probs).sum(dim=1)
+            chosen = advantage[part] if advantage is not None else (target[part] - values).detach()
+            policy_sum = -(log_probs.gather(1, actions[part, None]).squeeze(1) * chosen).sum()
+            value_sum = (target[part] - values).pow(2).sum()
+            if critic_only:
+                loss = value_sum / n
+            else:
+                loss = policy_sum / n + coef * value_sum / n - entropy_coef * entropies.sum() / bonus_count
+            loss.backward()
+            for name, value in (("policy_loss", policy_sum), ("value_loss", value_sum),
+                                ("entropy", entropies.sum()), ("value_mean", values.sum())):
+                sums[name] += float(value.detach())
+        terms = {name: torch.tensor(value / n) for name, value in sums.items()}
+        terms["return_mean"] = target.mean().detach()
+        return terms
+
     def update(self, batch: RolloutBatch) -> dict[str, Any]:
         """One Adam step on ``batch``; returns ``policy_loss, value_loss, entropy, grad_norm`` (before
         clipping), ``samples`` (active agent-steps), ``samples_per_s``, plus ``return_mean, value_mean,
@@ -507,9 +558,13 @@ class A2CLearner:
             return self._stats({}, float("nan"), 0, start, skipped=True)
         self.model.train()
         warmup = self.critic_warmup
-        loss, terms = self.losses(batch, critic_only=warmup)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        chunk = self.a2c_cfg.update_chunk
+        if chunk is not None and samples > chunk:
+            terms = self._chunked_backward(batch, chunk, critic_only=warmup)
+        else:
+            loss, terms = self.losses(batch, critic_only=warmup)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
         if warmup:  # the value head alone: Adam leaves a parameter without a gradient (and its moments) as is
             critic = {id(p) for p in self.model.value_head.parameters()}
             for parameter in self.model.parameters():

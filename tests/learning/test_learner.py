@@ -512,3 +512,40 @@ def test_a_batch_pads_joins_cuts_and_copies_field_by_field_as_its_arrays_would()
                for n in RolloutBatch.TIME_FIELDS + RolloutBatch.BOOTSTRAP_FIELDS + ("collisions",))
     fields = [getattr(b, n) for n in RolloutBatch.TIME_FIELDS + RolloutBatch.BOOTSTRAP_FIELDS]
     assert b.nbytes == sum(x.nbytes for x in fields) + b.collisions.nbytes
+
+
+@pytest.mark.parametrize("a2c", [
+    dict(),                                                                   # the stable recipe, n-step
+    dict(recipe="paper", returns="monte_carlo", value_coef=0.001, entropy_reduction="episode_sum"),  # the code's
+    dict(critic_warmup_updates=1),                                            # the value head alone
+])
+def test_an_update_in_chunks_is_the_one_pass_update(a2c):
+    """a2c.update_chunk: a batch of 300 active samples in chunks of 64 moves the weights as one pass over it does
+    (the gradients add up; the advantages are standardised over the whole batch), and reports the same terms; a
+    batch no larger than the chunk takes the one-pass path itself, bit for bit."""
+    rng = np.random.default_rng(11)
+    batch = make_batch(rng, horizon=12, batch=30, done_p=0.15, inactive_p=0.15)
+    assert int(batch.active.sum()) > 4 * 64
+    one = A2CLearner(MODEL, A2CConfig(bf16=False, **a2c), SHAPE, seed=0)
+    chunked = A2CLearner(MODEL, A2CConfig(bf16=False, update_chunk=64, **a2c), SHAPE, seed=0)
+    for _ in range(2):  # the second update starts from Adam moments the first left
+        expected, got = one.update(clone(batch)), chunked.update(clone(batch))
+        for name in ("policy_loss", "value_loss", "entropy", "return_mean", "value_mean", "grad_norm"):
+            assert got[name] == pytest.approx(expected[name], rel=1e-4, abs=1e-6), name
+        assert got["samples"] == expected["samples"]
+        a, b = one.get_weights(), chunked.get_weights()
+        for name in a:
+            np.testing.assert_allclose(b[name], a[name], rtol=1e-4, atol=1e-6, err_msg=name)
+    small = make_batch(rng, horizon=4, batch=10)  # 40 samples: under the chunk, the one-pass path
+    one = A2CLearner(MODEL, A2CConfig(bf16=False, **a2c), SHAPE, seed=0)
+    chunked = A2CLearner(MODEL, A2CConfig(bf16=False, update_chunk=64, **a2c), SHAPE, seed=0)
+    assert one.update(clone(small)) | {"samples_per_s": 0, "update_s": 0} \
+        == chunked.update(clone(small)) | {"samples_per_s": 0, "update_s": 0}
+    assert weights_equal(one.get_weights(), chunked.get_weights())
+
+
+def test_update_chunk_refuses_a_chunk_too_small_to_be_meant():
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match="update_chunk"):
+        A2CConfig(update_chunk=8)
