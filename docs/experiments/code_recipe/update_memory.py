@@ -1,6 +1,6 @@
 """Peak memory of one Monte-Carlo update of a crowd's episodes, in one pass and in chunks (a2c.update_chunk).
 
-    python docs/experiments/code_recipe/update_memory.py CHUNK RECIPE      # CHUNK: none or samples; RECIPE: stable or paper
+    python docs/experiments/code_recipe/update_memory.py CHUNK RECIPE   # CHUNK: none or samples; RECIPE: stable, paper
 
 A batch of 36 agent columns x 300 steps (10,800 samples: a member's 9 slots of 4 crowd worlds of
 jobs/code_crowd.yaml, episodes of 300 steps), random observations, fp32; the process's peak resident memory before
