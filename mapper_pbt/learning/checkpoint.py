@@ -47,7 +47,7 @@ import torch
 from ..errors import MapperError
 from ..results.files import atomic_write
 from ..results.run_dir import RunDir, RunDirLike
-from ..results.storage import Location, location, reader, remove_tree
+from ..results.storage import Location, StorageUnavailable, location, reader, remove_tree
 
 
 class CheckpointError(MapperError, ValueError):
@@ -145,6 +145,8 @@ def load_state(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise CheckpointError(f"checkpoint {str(path)!r}: no such file")
     try:
         state = torch.load(reader(path), map_location="cpu", weights_only=True)
+    except StorageUnavailable:  # the store away past run.storage_retry_s: the run stops, the file is not damaged
+        raise
     except Exception as error:  # the unpickler raises several types; all mean the same to a caller
         raise CheckpointError(f"checkpoint {str(path)!r}: cannot load ({type(error).__name__}: "
                               f"{str(error).splitlines()[0] if str(error) else ''})") from None
@@ -208,6 +210,8 @@ def _read_latest(path: Location) -> dict[str, Any]:
     try:
         content = json.loads(path.read_bytes().decode("utf-8"))
         generation = content["generation"]
+    except StorageUnavailable:  # the store away past run.storage_retry_s: the run stops, the file is not damaged
+        raise
     except OSError as error:
         raise CheckpointError(f"{str(path)!r}: cannot read ({error.strerror or error})") from None
     except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as error:

@@ -72,7 +72,7 @@ from ..learning import checkpoint
 from ..learning.learner import A2CLearner, RolloutBatch
 from ..results.files import atomic_write, write_error
 from ..results.run_dir import RunDir, RunDirLike
-from ..results.storage import Location, replace, set_retry_limit
+from ..results.storage import Location, StorageUnavailable, replace, set_retry_limit
 from ..results.tables import ResultWriter, row_values, writer_has_rows
 from ..seeds import member_seed, member_seeds  # noqa: F401 - member_seed: imported from here by callers
 from .rollout import LocalRollouts, RolloutWorker
@@ -183,6 +183,8 @@ class Member(SharedRounds):
                     self.set_state(checkpoint.load_state(path), bool(record["reset_optimizer"]),
                                    record.get("hyperparameters"))
                     return
+        except StorageUnavailable:  # the store away past the limit: the run stops (not "state incomplete")
+            raise
         except (OSError, ValueError, KeyError, TypeError, MapperError):
             pass
         self.generation_state = (generation, "incomplete")

@@ -127,3 +127,34 @@ def test_a_table_read_in_an_outage_past_the_limit_stops_at_once_instead_of_listi
     # within the 1 s limit a request is asked again a few times (0.25 s, then 0.5 s apart); listing again after
     # the limit asked once more per attempt (20 attempts, each with its own listings)
     assert retried and int(retried[1]) <= 6, err
+
+
+def test_a_checkpoint_read_in_an_outage_past_the_limit_is_the_outage_not_a_damaged_checkpoint(relayed, limit,
+                                                                                             monkeypatch):
+    """A checkpoint file that exists but cannot be read because the store went away past the limit is
+    StorageUnavailable (the run stops with the outage's one-line error and its --resume command), not a
+    CheckpointError ("unreadable", "cannot load": a damaged file), nor, in a restarted member, "state incomplete".
+    The outage starts right after the store answered that the file is there (the relay stopped then)."""
+    from mapper_pbt.learning import checkpoint
+    from mapper_pbt.results.run_dir import RunDir
+
+    proxy, bucket = relayed
+    limit(1)
+    run = storage.location(f"{bucket}/checkpoints")
+    state = checkpoint.save_state(run / "state.pt", {"counters": {"episodes": 3}})
+    atomic_write(RunDir.of(run).latest, lambda handle: handle.write(b'{"generation": 4, "member_ids": [0]}'))
+    assert checkpoint.latest_complete(run) == 4 and checkpoint.load_state(state)["counters"]["episodes"] == 3
+    answered = storage.RemotePath.is_file
+
+    def is_file_then_outage(self):
+        there = answered(self)
+        proxy.stop()
+        return there
+
+    monkeypatch.setattr(storage.RemotePath, "is_file", is_file_then_outage)
+    for read in (lambda: checkpoint.latest_complete(run), lambda: checkpoint.load_state(state)):
+        try:
+            with pytest.raises(storage.StorageUnavailable, match=r"^the object store did not answer for "):
+                read()
+        finally:
+            proxy.start()
