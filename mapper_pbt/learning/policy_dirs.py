@@ -36,11 +36,14 @@ SHIPPED: dict[str, str] = {
     "mapper-doors": "MAPPER-code fine-tuned on rooms, mazes and aisles (beyond the paper): jobs/code_doors.yaml "
                     "--init-from mapper-code with env.guidance.carrot_lookahead=1, trained the way it acts "
                     "(docs/experiments/code_recipe/README.md)",
+    "mapper-crowd": "MAPPER-doors fine-tuned in crowds with the occupied-cell mask (beyond the paper): "
+                    "jobs/code_crowd.yaml --init-from mapper-doors with model.mask_occupied_moves=true, trained the "
+                    "way it acts (docs/experiments/code_recipe/README.md)",
 }
 #: The paper's column of each shipped name (``mapper-pbt report`` labels other policies by their config).
 METHODS = {"mapper": "MAPPER", "mapper-no-traj": "MAPPER w/o traj", "mapper-no-guid": "MAPPER w/o guid",
            "primal-star": "PRIMAL*", "mapper-general": "MAPPER-general", "mapper-code": "MAPPER-code",
-           "mapper-doors": "MAPPER-doors"}
+           "mapper-doors": "MAPPER-doors", "mapper-crowd": "MAPPER-crowd"}
 WEIGHTS_FILE = "weights.pt"
 MANIFEST_FILE = "manifest.json"
 MANIFEST_VERSION = 1

@@ -641,7 +641,10 @@ def test_the_doors_curriculum_with_the_nearer_carrot_is_quoted_from_its_rows():
     ranked = passages.choice(rows).set_index("method")
     for method in ("doors-la1-s1", "doors-la1-s0", "mapper-code [acting: guidance.carrot_lookahead=1]", "mapper-code"):
         assert f"{ranked.loc[method, 'worst']:.3f} / {ranked.loc[method, 'mean']:.3f}" in prose, method
-    assert ranked.index[0] == "doors-la1-s1"  # "ranks first of everything on the suite"
+    # "ranks first of everything on the suite": of everything validated until then (the crowd stage came after it)
+    later = rows.method.str.startswith("crowd-occ") | (
+        rows.method == "mapper-doors [acting: model.mask_occupied_moves=true]")
+    assert passages.choice(rows[~later]).method.iloc[0] == "doors-la1-s1"
     rooms = passages.validation_table(rows).set_index(["method", "setting"]).success
     gap = rooms["lra_star", "val_rooms35_door1_a16_d10"] - rooms["doors-la1-s1", "val_rooms35_door1_a16_d10"]
     assert f"still {gap:.3f} below LRA*" in prose
@@ -655,3 +658,79 @@ def test_the_doors_curriculum_with_the_nearer_carrot_is_quoted_from_its_rows():
     shipped, run = (rows[rows.method == m].sort_values(["setting", "episode"])
                     for m in ("mapper-doors", "doors-la1-s1"))
     assert shipped.success_rate.tolist() == run.success_rate.tolist()  # the shipped name plays the run's episodes
+
+
+def test_the_crowd_stage_is_quoted_from_its_rows():
+    """docs/experiments/code_recipe/README.md, 'The crowd stage': budgets, success by generation and layout, the
+    validation table over both suites and its claims, recomputed from the compact rows; the shipped mapper-crowd is
+    crowd-occ-s1's weights, trained with the occupied-cell mask, and the two unmasked runs left no rows."""
+    passages = _passages()
+    text = (EXPERIMENTS / "code_recipe" / "README.md").read_text()
+    section = text[text.index("### The crowd stage"):]
+    prose = " ".join(section.split())
+    frame = pd.read_parquet(passages.COMPACT)
+    assert not frame.run.isin(["crowd-s0", "crowd-s1"]).any()  # "no completed generation, no rows"
+    crowd = frame[frame.run.str.startswith("crowd-occ")].sort_values(["run", "generation"])
+    steps = crowd.groupby("run").agg(generations=("generation", "size"), end=("agent_steps", "last"))
+    assert steps.generations.tolist() == [3, 3]
+    assert f"({steps.end.iloc[0] / 1e6:.2f} M and {steps.end.iloc[1] / 1e6:.2f} M agent-steps" in prose
+    by_gen = [" -> ".join(f"{v:.3f}" for v in crowd[crowd.run == run].own_success) for run in steps.index]
+    assert f"{by_gen[0]} (seed 0) and {by_gen[1]} (seed 1)" in prose
+    assert crowd.alerts.sum() == 0 and crowd.collisions_static.sum() == 0 and set(crowd.precision) == {"fp32"}
+    layouts = pd.read_parquet(passages.LAYOUTS)
+    tail = passages.layout_summary(layouts[layouts.run.str.startswith("crowd-occ")]).set_index(["run", "layout"])
+    pair = "{:.3f} and {:.3f}".format
+    assert pair(*(tail.loc[(r, "rooms door=1..2"), "success"] for r in steps.index)) in prose
+    assert f"32x32 {pair(*(tail.loc[(r, '32_32'), 'success'] for r in steps.index))}" in prose
+    valid, crowds = pd.read_parquet(passages.VALIDATION), pd.read_parquet(passages.CROWD_VALIDATION)
+    ranked = {name: passages.choice(rows, sorted(set(rows.method) - {"lra_star"})).set_index("method")
+              for name, rows in (("passages", valid), ("crowds", crowds))}
+    both = passages.both_suites(valid, crowds).set_index("method")
+    masked = "mapper-doors [acting: model.mask_occupied_moves=true]"
+    labels = {"`crowd-occ-s0`": "crowd-occ-s0", "`crowd-occ-s1`": "crowd-occ-s1",
+              "`mapper-doors` acting with the occupied-cell mask (not trained with it)": masked,
+              "`mapper-doors` as trained": "mapper-doors", "`mapper-code` as trained": "mapper-code"}
+    cell = lambda t, m: f"{t.loc[m, 'worst']:.3f} / {t.loc[m, 'mean']:.3f}"  # noqa: E731
+    for label, method in labels.items():
+        assert (f"| {label} | {cell(ranked['passages'], method)} | {cell(ranked['crowds'], method)} | "
+                f"{cell(both, method)} |") in section, label
+    lra = {name: passages.validation_table(rows).query("method == 'lra_star'").success
+           for name, rows in (("passages", valid), ("crowds", crowds))}
+    assert (f"| LRA* (the reference) | {lra['passages'].min():.3f} / {lra['passages'].mean():.3f} | "
+            f"{lra['crowds'].min():.3f} / {lra['crowds'].mean():.3f} | - |") in section
+    gaps = []
+    for name in ("passages", "crowds"):  # "both masked runs rank above mapper-doors on both suites"
+        for run in ("crowd-occ-s0", "crowd-occ-s1"):
+            assert ranked[name].loc[run, "worst"] > ranked[name].loc["mapper-doors", "worst"]
+            assert ranked[name].loc[run, "mean"] > ranked[name].loc["mapper-doors", "mean"]
+            gaps += [abs(ranked[name].loc[run, c] - ranked[name].loc[masked, c]) for c in ("worst", "mean")]
+    assert f"worst and mean within {max(gaps) + 0.0005:.3f} of both runs'" in prose  # rounded up
+    assert ranked["passages"].loc["crowd-occ-s1", "worst"] < ranked["passages"].loc[masked, "worst"]
+    success = pd.concat([valid, crowds]).groupby(["method", "setting"]).success_rate.mean()
+    rooms, open22 = "val_rooms35_door1_a16_d10", "val_crowd_open22_a45_d30"
+    assert (f"{success['mapper-doors', rooms]:.3f} -> {success['crowd-occ-s0', rooms]:.3f} and "
+            f"{success['crowd-occ-s1', rooms]:.3f}") in prose
+    assert (f"{success['mapper-doors', open22]:.3f} -> {success['crowd-occ-s0', open22]:.3f} and "
+            f"{success['crowd-occ-s1', open22]:.3f}; `mapper-code` {success['mapper-code', open22]:.3f}, LRA* "
+            f"{success['lra_star', open22]:.3f}") in prose
+    assert f"({success[masked, rooms]:.3f} on the rooms, {success[masked, open22]:.3f} on the open crowd" in prose
+    bumps = crowds.groupby("method").collisions_agent.mean()
+    assert (f"from {bumps['mapper-doors']:,.0f} (`mapper-doors`) to {bumps['crowd-occ-s0']:,.0f} and "
+            f"{bumps['crowd-occ-s1']:,.0f}") in prose
+    assert both.index[0] == "crowd-occ-s1"  # the rule chose seed 1 ...
+    assert ranked["passages"].index[0] == "crowd-occ-s0"  # ... "seed 0 ranks first on the passages suite alone"
+    assert f"({cell(both, 'crowd-occ-s1')} against {cell(both, 'crowd-occ-s0')}:" in prose
+    manifest = json.loads((ROOT / "policies" / "mapper-crowd" / "manifest.json").read_text())
+    assert manifest["source"]["run_id"] == "crowd-occ-s1" and manifest["acting_override"] is None
+    assert manifest["trained_acting"]["model.mask_occupied_moves"] is True
+    assert manifest["trained_acting"]["guidance.carrot_lookahead"] == 1
+    from mapper_pbt.learning.policy_io import load_checkpoint, weights_digest
+
+    digest = valid[valid.method == "crowd-occ-s1"].weights_digest.unique()
+    assert len(digest) == 1 and weights_digest(load_checkpoint("mapper-crowd").weights) == digest[0]
+    assert crowds[crowds.method == "crowd-occ-s1"].weights_digest.unique().tolist() == [digest[0]]
+    left = passages.validation_table(crowds).set_index(["method", "setting"]).success
+    assert (f"the large rooms ({left['crowd-occ-s1', 'val_crowd_rooms_a100_d100']:.3f}, LRA* "
+            f"{left['lra_star', 'val_crowd_rooms_a100_d100']:.3f}) and the warehouse "
+            f"({left['crowd-occ-s1', 'val_crowd_warehouse45x61_a100_d100']:.3f}, LRA* "
+            f"{left['lra_star', 'val_crowd_warehouse45x61_a100_d100']:.3f})") in prose

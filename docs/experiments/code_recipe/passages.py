@@ -164,7 +164,12 @@ def choice(rows: pd.DataFrame, candidates: list[str] | None = None) -> pd.DataFr
     """The trained policies ranked as the shipped one is chosen: by the lowest success over the validation
     settings (a policy that jams in one kind of passage loses to one that is fair everywhere), then the mean
     success, then the fewest static collisions per episode. LRA* and other planners are shown, not ranked."""
-    table = validation_table(rows)
+    return _ranked(validation_table(rows), rows, candidates)
+
+
+def _ranked(table: pd.DataFrame, rows: pd.DataFrame, candidates: list[str] | None) -> pd.DataFrame:
+    """:func:`choice`'s ranking of a per-setting ``table`` (``validation_table``'s columns); ``rows``: the eval rows
+    it came from (their acting overrides)."""
     table = table[table.method.isin(candidates)] if candidates else table[table.method != "lra_star"]
     ranked = (table.groupby("method").agg(worst=("success", "min"), mean=("success", "mean"),
                                           static_per_episode=("static_per_episode", "mean"))
@@ -177,6 +182,15 @@ def choice(rows: pd.DataFrame, candidates: list[str] | None = None) -> pd.DataFr
                  if "acting_override" in rows else pd.Series(dtype=object))
     ranked["acting_override"] = ranked.method.map(overrides).astype(object).fillna("-")
     return ranked
+
+
+def both_suites(passages: pd.DataFrame, crowds: pd.DataFrame) -> pd.DataFrame:
+    """:func:`choice` over the settings of both validation suites (each suite's per-setting success, as its own
+    table has them), for the policies with rows in both: a policy chosen after the crowd stage must hold the
+    passages as well as the crowds."""
+    methods = sorted((set(passages.method) & set(crowds.method)) - {"lra_star"})
+    table = pd.concat([validation_table(passages), validation_table(crowds)], ignore_index=True)
+    return _ranked(table, pd.concat([passages, crowds], ignore_index=True), methods)
 
 
 def redraw(frame: pd.DataFrame) -> None:
@@ -218,7 +232,8 @@ def redraw(frame: pd.DataFrame) -> None:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle("passage curricula from mapper-code, every seed\n(passages: jobs/code_passages.yaml; "
-                 "passages-doors: jobs/code_doors.yaml; doors-la1: the same, the carrot one cell ahead)", fontsize=10)
+                 "passages-doors: jobs/code_doors.yaml; doors-la1: the same, the carrot one cell ahead; "
+                 "crowd-occ: jobs/code_crowd.yaml from mapper-doors, the occupied-cell mask)", fontsize=10)
     fig.tight_layout()
     fig.savefig(OUT / "passages.png", dpi=110)
     text = "# Passage curriculum: every run, by stage\n\n" + markdown(summary(frame))
@@ -238,6 +253,10 @@ def redraw(frame: pd.DataFrame) -> None:
                  + markdown(validation_table(rows))
                  + "\n# The trained policies ranked on the crowds (worst setting, mean, static collisions)\n\n"
                  + markdown(choice(rows)))
+    if VALIDATION.exists() and CROWD_VALIDATION.exists():
+        text += ("\n# Ranked over both validation suites (the methods with rows in both; worst of the 7 settings, "
+                 "then their mean): what chose mapper-crowd\n\n" + markdown(both_suites(pd.read_parquet(VALIDATION),
+                                                                                  pd.read_parquet(CROWD_VALIDATION))))
     (OUT / "passages_summary.md").write_text(text)
     print(text)
 
