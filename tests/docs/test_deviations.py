@@ -182,6 +182,12 @@ def test_the_acting_probe_figures_of_the_deviations_are_the_validation_rows():
     assert (f"the one-cell maze {table[probe('guidance.carrot_lookahead=1'), maze]:.3f} against "
             f"{table['mapper-code', maze]:.3f}") in prose
     assert f"validation {pair('mapper-doors')}" in prose
+    crowds = passages.choice(pd.read_parquet(passages.CROWD_VALIDATION)).set_index("method")
+    masked = "mapper-doors [acting: model.mask_occupied_moves=true]"
+    crowd_pair = lambda m: f"{crowds.loc[m, 'worst']:.3f} / {crowds.loc[m, 'mean']:.3f}"  # noqa: E731
+    assert (f"acting with it: passages suite {pair(masked)} against {pair('mapper-doors')} as trained, crowd suite "
+            f"{crowd_pair(masked)} against {crowd_pair('mapper-doors')}") in prose
+    assert f"(`mapper-crowd`, the crowd stage): {pair('crowd-occ-s1')} and {crowd_pair('crowd-occ-s1')}" in prose
     gen = packed_success("generated")
     within = {m: int(((gen[m] - gen["lra_star"]).round(3) >= -0.05).sum()) for m in ("mapper-doors", "mapper-code")}
     assert (f"within 0.05 of LRA* on {within['mapper-doors']} of {len(gen)} settings, `mapper-code` on "
