@@ -518,9 +518,18 @@ def test_the_policy_the_readme_names_for_a_new_site_is_the_validation_suites_fir
     ranked = every.loc[shipped]
     assert section.split("\n\n", 1)[1].startswith(f"**`{ranked.index[0]}`**")
     folded = " ".join(section.split())
-    for run in ("passages-doors-s0",):  # a run above a shipped policy is said to be one, with its figures
+    for run in ("crowd-occ-s0", "passages-doors-s0"):  # runs quoted beside the shipped ones are said to be runs
         assert f"`{run}`, ranks {every.loc[run, 'worst']:.3f} / {every.loc[run, 'mean']:.3f}" in folded
-    for method in ("mapper-general", "mapper-code", "mapper"):
+    assert every.loc["crowd-occ-s0", "worst"] > ranked.loc[ranked.index[0], "worst"]  # "above mapper-crowd there"
+    both = passages.both_suites(pd.read_parquet(passages.VALIDATION), pd.read_parquet(passages.CROWD_VALIDATION))
+    both = both.set_index("method")
+    assert both.loc["crowd-occ-s0", "worst"] < both.loc[ranked.index[0], "worst"]  # "below it over both suites"
+    crowds = passages.choice(pd.read_parquet(passages.CROWD_VALIDATION)).set_index("method")
+    shipped_crowds = crowds.loc[[m for m in crowds.index if m in ranked.index]]
+    assert shipped_crowds.index[0] == ranked.index[0]  # "and first on the crowd validation suite"
+    for method in (ranked.index[0], "mapper-doors"):
+        assert f"{crowds.loc[method, 'worst']:.3f} / {crowds.loc[method, 'mean']:.3f}" in folded
+    for method in ("mapper-doors", "mapper-general", "mapper-code", "mapper"):
         assert f"{ranked.loc[method, 'worst']:.3f}" in section and f"{ranked.loc[method, 'mean']:.3f}" in section
     first = ranked.index[0]
     if ranked.loc[first, "acting_override"] == "-":
@@ -642,8 +651,8 @@ def test_the_doors_curriculum_with_the_nearer_carrot_is_quoted_from_its_rows():
     for method in ("doors-la1-s1", "doors-la1-s0", "mapper-code [acting: guidance.carrot_lookahead=1]", "mapper-code"):
         assert f"{ranked.loc[method, 'worst']:.3f} / {ranked.loc[method, 'mean']:.3f}" in prose, method
     # "ranks first of everything on the suite": of everything validated until then (the crowd stage came after it)
-    later = rows.method.str.startswith("crowd-occ") | (
-        rows.method == "mapper-doors [acting: model.mask_occupied_moves=true]")
+    later = rows.method.str.startswith("crowd-occ") | rows.method.isin(
+        ["mapper-doors [acting: model.mask_occupied_moves=true]", "mapper-crowd"])
     assert passages.choice(rows[~later]).method.iloc[0] == "doors-la1-s1"
     rooms = passages.validation_table(rows).set_index(["method", "setting"]).success
     gap = rooms["lra_star", "val_rooms35_door1_a16_d10"] - rooms["doors-la1-s1", "val_rooms35_door1_a16_d10"]
