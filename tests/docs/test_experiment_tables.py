@@ -738,6 +738,10 @@ def test_the_crowd_stage_is_quoted_from_its_rows():
     digest = valid[valid.method == "crowd-occ-s1"].weights_digest.unique()
     assert len(digest) == 1 and weights_digest(load_checkpoint("mapper-crowd").weights) == digest[0]
     assert crowds[crowds.method == "crowd-occ-s1"].weights_digest.unique().tolist() == [digest[0]]
+    for rows in (valid, crowds):  # "validated again under its name ...: the run's rows, episode for episode"
+        shipped, run = (rows[rows.method == m].sort_values(["setting", "episode"])
+                        for m in ("mapper-crowd", "crowd-occ-s1"))
+        assert len(shipped) and shipped.success_rate.tolist() == run.success_rate.tolist()
     left = passages.validation_table(crowds).set_index(["method", "setting"]).success
     assert (f"the large rooms ({left['crowd-occ-s1', 'val_crowd_rooms_a100_d100']:.3f}, LRA* "
             f"{left['lra_star', 'val_crowd_rooms_a100_d100']:.3f}) and the warehouse "
