@@ -155,3 +155,54 @@ def test_the_mapper_doors_section_says_what_the_packed_rows_say():
     assert (f"{per_agent.collisions_agent.iloc[0]:.1f} and {per_agent.collisions_agent.iloc[1]:.1f} blocked moves "
             "into other agents per agent") in folded
     assert f"all-success in {int(doors.groupby('setting').all_success.sum().loc[hard[0]])} of 100" in folded
+
+
+def test_the_mapper_crowd_section_says_what_the_packed_rows_say():
+    """docs/results/README.md, the sixth sitting's section: every cell of its tables, its gaps to LRA*, greedy against
+    sampled and the targets it says are met or missed, recomputed from the packed rows."""
+    section = _section("## `table1/`, `generated/` and `goal_range/` (2026-12-25, sixth sitting)")
+    folded = " ".join(section.split())
+    columns = {"LRA*": ("lra_star", None), "mapper-crowd sampled": ("mapper-crowd", "sampled"),
+               "mapper-crowd greedy": ("mapper-crowd", "greedy"), "mapper-crowd": ("mapper-crowd", "sampled"),
+               "mapper-doors sampled": ("mapper-doors", "sampled"), "mapper-doors": ("mapper-doors", "sampled"),
+               "mapper-code sampled": ("mapper-code", "sampled")}
+    means = _checked_means(section, columns, "mapper-crowd")
+    settings = set(results.read(PACKED / "table1", "eval").setting)
+    t1 = {s: means["table1", s, "mapper-crowd sampled"] for s in settings}
+    doors = {s: means["table1", s, "mapper-doors sampled"] for s in settings}
+    met = (sum(v >= 0.95 for v in t1.values()), sum(v >= 0.95 for v in doors.values()))
+    assert f"met on {met[0]} of 8** (`mapper-doors` {met[1]})" in folded
+    hard = ["60x65hard_a70_d100", "60x65hard_a130_d140"]
+    for acting in ("sampled", "greedy"):
+        gaps = [means["table1", s, "LRA*"] - means["table1", s, f"mapper-crowd {acting}"] for s in hard]
+        assert f"{gaps[0]:.3f} and {gaps[1]:.3f} below" in folded, acting
+    crowded = ["20x20_a35_d30", "20x20_a45_d30", *hard]
+    lift = [means["table1", s, "mapper-crowd greedy"] - means["table1", s, "mapper-crowd sampled"] for s in crowded]
+    assert f"{min(lift):.3f} to {max(lift):.3f} above the sampled rows there" in folded
+    big = "120x130_a150_d40"
+    assert (f"{means['table1', big, 'mapper-crowd sampled'] - means['table1', big, 'mapper-crowd greedy']:.3f} below "
+            "on the 120x130 map") in folded
+    rows = results.read(PACKED / "table1", "eval")
+    crowd = rows[(rows.method == "mapper-crowd") & (rows.acting == "sampled") & rows.setting.isin(hard)]
+    per_agent = crowd.groupby("setting")[["collisions_agent", "collisions_dynamic"]].mean()
+    per_agent = per_agent.div(crowd.groupby("setting").num_agents.first(), axis=0).loc[hard]
+    assert (f"{per_agent.collisions_agent.iloc[0]:.1f} and {per_agent.collisions_agent.iloc[1]:.1f} blocked moves "
+            "into other agents per agent") in folded
+    assert (f"{per_agent.collisions_dynamic.iloc[0]:.1f} and {per_agent.collisions_dynamic.iloc[1]:.1f} into dynamic "
+            "obstacles") in folded
+    assert (crowd.collisions_static == 0).all()
+    wins = crowd.groupby("setting").all_success.sum().loc[hard].tolist()
+    assert f"all-success in {wins[0]} of 100 episodes with 70 agents" in folded and wins[1] == 0
+    gen = {s: means["generated", s, "mapper-crowd"] - means["generated", s, "LRA*"]
+           for s in set(results.read(PACKED / "generated", "eval").setting)}
+    gen_doors = {s: means["generated", s, "mapper-doors"] - means["generated", s, "LRA*"] for s in gen}
+    assert (f"met on {sum(g >= -0.05 for g in gen.values())} of 8**, rooms included (`mapper-doors`: "
+            f"{sum(g >= -0.05 for g in gen_doors.values())} of 8)") in folded
+    worst = sorted(gen, key=gen.get)[:3]
+    assert {s.split("x")[0].rstrip("0123456789") for s in worst} == {"rooms", "maze"}
+    for s in worst:
+        assert f"{-gen[s]:.3f}" in folded
+    generated = results.read(PACKED / "generated", "eval")
+    assert (generated[generated.method == "mapper-crowd"].collisions_static == 0).all()
+    fig4 = [means["goal_range", s, "mapper-crowd"] for s in set(results.read(PACKED / "goal_range", "eval").setting)]
+    assert f"{min(fig4):.3f}-{max(fig4):.3f} at every goal range" in folded
