@@ -82,8 +82,8 @@ class A2CConfig(_Section):
     update_chunk: int | None = Field(None, ge=64, le=2**24, description="Active samples per forward and backward "
                                      "pass of one update: a larger batch (a Monte-Carlo update of a crowd's "
                                      "episodes) is taken in chunks whose gradients add up to the one-pass "
-                                     "gradient (the advantages and their standardisation from the whole batch, "
-                                     "a forward without graph first), so an update's activations stay bounded. "
+                                     "gradient (standardised advantages from a forward without graph over the "
+                                     "whole batch first), so an update's activations stay bounded. "
                                      "None (default): one pass, as the paper and the code.")
     # max_grad_norm, normalize_advantage, reward_scale: defaults from STABLE_RECIPE, stated once above.
     max_grad_norm: float | None = Field(STABLE_RECIPE["max_grad_norm"], gt=0.0, description="Gradient clipping; "

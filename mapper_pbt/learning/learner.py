@@ -460,15 +460,20 @@ class A2CLearner:
         """Whether the next update trains the value head alone (``a2c.critic_warmup_updates``)."""
         return self.updates < self.a2c_cfg.critic_warmup_updates
 
-    def losses(self, batch: RolloutBatch, critic_only: bool = False) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """The total loss (with graph) and its detached terms; exposed for tests. Needs >= 1 active sample.
-        ``critic_only``: the loss is the value term alone, unweighted (the critic warm-up)."""
+    def _active_samples(self, batch: RolloutBatch) -> tuple[np.ndarray, np.ndarray, torch.Tensor, torch.Tensor]:
+        """The batch's active samples, flattened: images and vectors (numpy), actions and return targets (tensors)."""
         returns = self.compute_returns(batch)
         flat = np.flatnonzero(batch.active.reshape(-1))
         images = batch.images.reshape(-1, *batch.images.shape[2:])[flat]
         vectors = batch.vectors.reshape(-1, batch.vectors.shape[2])[flat]
         actions = self._tensor(batch.actions.reshape(-1)[flat])
         target = self._tensor(returns.reshape(-1)[flat].astype(np.float32))
+        return images, vectors, actions, target
+
+    def losses(self, batch: RolloutBatch, critic_only: bool = False) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The total loss (with graph) and its detached terms; exposed for tests. Needs >= 1 active sample.
+        ``critic_only``: the loss is the value term alone, unweighted (the critic warm-up)."""
+        images, vectors, actions, target = self._active_samples(batch)
         with self._autocast():
             logits, values = self.model(_image_tensor(images, self.channels_last).to(self.device),
                                         self._tensor(vectors))
@@ -500,13 +505,8 @@ class A2CLearner:
         a count of the whole batch. Standardised advantages (``a2c.normalize_advantage``) need every sample's value
         first: a forward without graph over the batch, chunk by chunk; raw ones are each chunk's own. Returns the
         detached terms, as :meth:`losses`."""
-        returns = self.compute_returns(batch)
-        flat = np.flatnonzero(batch.active.reshape(-1))
-        images = batch.images.reshape(-1, *batch.images.shape[2:])[flat]
-        vectors = batch.vectors.reshape(-1, batch.vectors.shape[2])[flat]
-        actions = self._tensor(batch.actions.reshape(-1)[flat])
-        target = self._tensor(returns.reshape(-1)[flat].astype(np.float32))
-        n = len(flat)
+        images, vectors, actions, target = self._active_samples(batch)
+        n = len(images)
         parts = [slice(start, min(n, start + chunk)) for start in range(0, n, chunk)]
 
         def forward(part: slice) -> tuple[torch.Tensor, torch.Tensor]:
