@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from mapper_pbt import report, results
@@ -123,6 +124,16 @@ def test_every_packed_row_of_a_learned_policy_carries_its_weights_digest_and_one
         assert len(general) and (general.acting_override == "guidance.mode=carrot, model.mask_blocked_moves=true").all()
 
 
+def _hard_map_bumps(method: str) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """A policy's sampled Table I rows on the hard 60x65 map (70 then 130 agents) and, per setting, its blocked moves
+    into other agents and into dynamic obstacles per agent per episode."""
+    hard = ["60x65hard_a70_d100", "60x65hard_a130_d140"]
+    rows = results.read(PACKED / "table1", "eval")
+    mine = rows[(rows.method == method) & (rows.acting == "sampled") & rows.setting.isin(hard)]
+    per_agent = mine.groupby("setting")[["collisions_agent", "collisions_dynamic"]].mean()
+    return mine, per_agent.div(mine.groupby("setting").num_agents.first(), axis=0).loc[hard]
+
+
 def test_the_mapper_doors_section_says_what_the_packed_rows_say():
     """docs/results/README.md, the 2026-12-25 section: every cell of its tables, its gaps to LRA* and the targets it
     says are met or missed, recomputed from the packed rows."""
@@ -148,10 +159,7 @@ def test_the_mapper_doors_section_says_what_the_packed_rows_say():
     assert f"by {-missed[-1]:.3f} and {-missed[0]:.3f}" in folded
     rows = results.read(PACKED / "generated", "eval")
     assert (rows[rows.method == "mapper-doors"].collisions_static == 0).all()  # "0 static-obstacle collisions"
-    t1rows = results.read(PACKED / "table1", "eval")
-    doors = t1rows[(t1rows.method == "mapper-doors") & (t1rows.acting == "sampled") & t1rows.setting.isin(hard)]
-    per_agent = doors.groupby("setting")[["collisions_agent", "collisions_dynamic"]].mean()
-    per_agent = per_agent.div(doors.groupby("setting").num_agents.first(), axis=0).loc[hard]
+    doors, per_agent = _hard_map_bumps("mapper-doors")
     assert (f"{per_agent.collisions_agent.iloc[0]:.1f} and {per_agent.collisions_agent.iloc[1]:.1f} blocked moves "
             "into other agents per agent") in folded
     assert f"all-success in {int(doors.groupby('setting').all_success.sum().loc[hard[0]])} of 100" in folded
@@ -182,10 +190,7 @@ def test_the_mapper_crowd_section_says_what_the_packed_rows_say():
     big = "120x130_a150_d40"
     assert (f"{means['table1', big, 'mapper-crowd sampled'] - means['table1', big, 'mapper-crowd greedy']:.3f} below "
             "on the 120x130 map") in folded
-    rows = results.read(PACKED / "table1", "eval")
-    crowd = rows[(rows.method == "mapper-crowd") & (rows.acting == "sampled") & rows.setting.isin(hard)]
-    per_agent = crowd.groupby("setting")[["collisions_agent", "collisions_dynamic"]].mean()
-    per_agent = per_agent.div(crowd.groupby("setting").num_agents.first(), axis=0).loc[hard]
+    crowd, per_agent = _hard_map_bumps("mapper-crowd")
     assert (f"{per_agent.collisions_agent.iloc[0]:.1f} and {per_agent.collisions_agent.iloc[1]:.1f} blocked moves "
             "into other agents per agent") in folded
     assert (f"{per_agent.collisions_dynamic.iloc[0]:.1f} and {per_agent.collisions_dynamic.iloc[1]:.1f} into dynamic "
