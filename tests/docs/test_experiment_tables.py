@@ -651,7 +651,7 @@ def test_the_doors_curriculum_with_the_nearer_carrot_is_quoted_from_its_rows():
     for method in ("doors-la1-s1", "doors-la1-s0", "mapper-code [acting: guidance.carrot_lookahead=1]", "mapper-code"):
         assert f"{ranked.loc[method, 'worst']:.3f} / {ranked.loc[method, 'mean']:.3f}" in prose, method
     # "ranks first of everything on the suite": of everything validated until then (the crowd stage came after it)
-    later = rows.method.str.startswith("crowd-occ") | rows.method.isin(
+    later = rows.method.str.startswith("crowd") | rows.method.isin(
         ["mapper-doors [acting: model.mask_occupied_moves=true]", "mapper-crowd"])
     assert passages.choice(rows[~later]).method.iloc[0] == "doors-la1-s1"
     rooms = passages.validation_table(rows).set_index(["method", "setting"]).success
@@ -678,7 +678,11 @@ def test_the_crowd_stage_is_quoted_from_its_rows():
     section = text[text.index("### The crowd stage"):]
     prose = " ".join(section.split())
     frame = pd.read_parquet(passages.COMPACT)
-    assert not frame.run.isin(["crowd-s0", "crowd-s1"]).any()  # "no completed generation, no rows"
+    plain = frame[frame.run.isin(["crowd-s0", "crowd-s1"])].sort_values(["run", "generation"])
+    assert plain.groupby("run").size().tolist() == [3, 3]  # the stage as written, run again after update_chunk
+    by_gen = [" -> ".join(f"{v:.3f}" for v in plain[plain.run == run].own_success) for run in ("crowd-s0", "crowd-s1")]
+    assert f"{by_gen[0]} and {by_gen[1]} without" in prose
+    assert f"3 generations each, {plain.groupby('run').wall_time_s.last().max() / 60:.0f} minutes" in prose
     crowd = frame[frame.run.str.startswith("crowd-occ")].sort_values(["run", "generation"])
     steps = crowd.groupby("run").agg(generations=("generation", "size"), end=("agent_steps", "last"))
     assert steps.generations.tolist() == [3, 3]
@@ -698,7 +702,8 @@ def test_the_crowd_stage_is_quoted_from_its_rows():
     masked = "mapper-doors [acting: model.mask_occupied_moves=true]"
     labels = {"`crowd-occ-s0`": "crowd-occ-s0", "`crowd-occ-s1`": "crowd-occ-s1",
               "`mapper-doors` acting with the occupied-cell mask (not trained with it)": masked,
-              "`mapper-doors` as trained": "mapper-doors", "`mapper-code` as trained": "mapper-code"}
+              "`mapper-doors` as trained": "mapper-doors", "`mapper-code` as trained": "mapper-code",
+              "`crowd-s0` (the stage without the mask)": "crowd-s0", "`crowd-s1` (the stage without the mask)": "crowd-s1"}
     cell = lambda t, m: f"{t.loc[m, 'worst']:.3f} / {t.loc[m, 'mean']:.3f}"  # noqa: E731
     for label, method in labels.items():
         assert (f"| {label} | {cell(ranked['passages'], method)} | {cell(ranked['crowds'], method)} | "
@@ -724,6 +729,9 @@ def test_the_crowd_stage_is_quoted_from_its_rows():
             f"{success['lra_star', open22]:.3f}") in prose
     assert f"({success[masked, rooms]:.3f} on the rooms, {success[masked, open22]:.3f} on the open crowd" in prose
     bumps = crowds.groupby("method").collisions_agent.mean()
+    assert (f"`crowd-s0` and `crowd-s1` score {cell(ranked['crowds'], 'crowd-s0')} and "
+            f"{cell(ranked['crowds'], 'crowd-s1')} there, `mapper-doors`'s {cell(ranked['crowds'], 'mapper-doors')}, "
+            f"with {bumps['crowd-s0']:,.0f} and {bumps['crowd-s1']:,.0f} agent collisions") in prose
     assert (f"from {bumps['mapper-doors']:,.0f} (`mapper-doors`) to {bumps['crowd-occ-s0']:,.0f} and "
             f"{bumps['crowd-occ-s1']:,.0f}") in prose
     assert both.index[0] == "crowd-occ-s1"  # the rule chose seed 1 ...
