@@ -703,7 +703,7 @@ def test_the_crowd_stage_is_quoted_from_its_rows():
     labels = {"`crowd-occ-s0`": "crowd-occ-s0", "`crowd-occ-s1`": "crowd-occ-s1",
               "`mapper-doors` acting with the occupied-cell mask (not trained with it)": masked,
               "`mapper-doors` as trained": "mapper-doors", "`mapper-code` as trained": "mapper-code",
-              "`crowd-s0` (the stage without the mask)": "crowd-s0", "`crowd-s1` (the stage without the mask)": "crowd-s1"}
+              **{f"`{run}` (the stage without the mask)": run for run in ("crowd-s0", "crowd-s1")}}
     cell = lambda t, m: f"{t.loc[m, 'worst']:.3f} / {t.loc[m, 'mean']:.3f}"  # noqa: E731
     for label, method in labels.items():
         assert (f"| {label} | {cell(ranked['passages'], method)} | {cell(ranked['crowds'], method)} | "
