@@ -30,8 +30,9 @@ import torch.nn.functional as F
 from ..config import A2CConfig, ModelConfig
 from ..errors import MapperError
 from ..world.actions import NUM_ACTIONS
+from .chunked import chunked_backward
 from .model import ActorCritic
-from .returns import nstep_returns
+from .returns import episode_segments, nstep_returns
 
 #: The collision penalties a learner can hold apart from the world's (``evolution.explore``), in the order of
 #: the world's collision kinds 1..3.
@@ -344,14 +345,6 @@ def _softmax(logits: np.ndarray) -> np.ndarray:
     return shifted / shifted.sum(axis=1, keepdims=True)
 
 
-def episode_segments(active: np.ndarray, dones: np.ndarray) -> int:
-    """How many agent trajectories (pieces of one agent's episode) the ``[T, B]`` batch holds: an active
-    sample starts one where it is the first step, or the step before it was inactive or ended (``dones``)."""
-    starts = active.copy()
-    starts[1:] &= ~active[:-1] | dones[:-1]
-    return max(int(starts.sum()), 1)
-
-
 class A2CLearner:
     """n-step advantage actor-critic with one Adam optimiser (lr = ``a2c_cfg.lr``).
 
@@ -460,6 +453,13 @@ class A2CLearner:
         """Whether the next update trains the value head alone (``a2c.critic_warmup_updates``)."""
         return self.updates < self.a2c_cfg.critic_warmup_updates
 
+    def _outputs(self, images: np.ndarray, vectors: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """The network's logits and values (fp32, with graph) for these samples, under the learner's autocast."""
+        with self._autocast():
+            logits, values = self.model(_image_tensor(images, self.channels_last).to(self.device),
+                                        self._tensor(vectors))
+        return logits.float(), values.float()
+
     def _active_samples(self, batch: RolloutBatch) -> tuple[np.ndarray, np.ndarray, torch.Tensor, torch.Tensor]:
         """The batch's active samples, flattened: images and vectors (numpy), actions and return targets (tensors)."""
         returns = self.compute_returns(batch)
@@ -474,11 +474,8 @@ class A2CLearner:
         """The total loss (with graph) and its detached terms; exposed for tests. Needs >= 1 active sample.
         ``critic_only``: the loss is the value term alone, unweighted (the critic warm-up)."""
         images, vectors, actions, target = self._active_samples(batch)
-        with self._autocast():
-            logits, values = self.model(_image_tensor(images, self.channels_last).to(self.device),
-                                        self._tensor(vectors))
-        log_probs = F.log_softmax(logits.float(), dim=1)
-        values = values.float()
+        logits, values = self._outputs(images, vectors)
+        log_probs = F.log_softmax(logits, dim=1)
         entropies = -(log_probs.exp() * log_probs).sum(dim=1)
         entropy = entropies.mean()
         if self.a2c_cfg.entropy_reduction == "episode_sum":
@@ -499,51 +496,16 @@ class A2CLearner:
                  "return_mean": target.mean(), "value_mean": values.mean()}
         return loss, {k: v.detach() for k, v in terms.items()}
 
-    def _chunked_backward(self, batch: RolloutBatch, chunk: int, critic_only: bool = False) -> dict[str, torch.Tensor]:
-        """:meth:`losses` and its backward in passes of at most ``chunk`` active samples (``a2c.update_chunk``):
-        the gradients accumulate to those of the one-pass loss, since every term is a sum over samples divided by
-        a count of the whole batch. Standardised advantages (``a2c.normalize_advantage``) need every sample's value
-        first: a forward without graph over the batch, chunk by chunk; raw ones are each chunk's own. Returns the
-        detached terms, as :meth:`losses`."""
+    def _chunked_backward(self, batch: RolloutBatch, chunk: int, critic_only: bool) -> dict[str, torch.Tensor]:
+        """The backward of :meth:`losses` in chunks of ``a2c.update_chunk`` samples (:mod:`.chunked`)."""
         images, vectors, actions, target = self._active_samples(batch)
-        n = len(images)
-        parts = [slice(start, min(n, start + chunk)) for start in range(0, n, chunk)]
-
-        def forward(part: slice) -> tuple[torch.Tensor, torch.Tensor]:
-            with self._autocast():
-                logits, values = self.model(_image_tensor(images[part], self.channels_last).to(self.device),
-                                            self._tensor(vectors[part]))
-            return logits.float(), values.float()
-
-        standardised = self.a2c_cfg.normalize_advantage and n > 1
-        advantage = None  # raw advantages (the paper's and the code's recipe): each chunk's own, from its forward
-        if standardised:  # over the whole batch: every value first
-            with torch.no_grad():
-                advantage = target - torch.cat([forward(part)[1] for part in parts])
-            advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
         per_episode = self.a2c_cfg.entropy_reduction == "episode_sum"
-        bonus_count = episode_segments(batch.active, batch.dones) if per_episode else n
-        coef, entropy_coef = self.a2c_cfg.value_coef, self.hyperparameters["entropy_coef"]
-        sums = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "value_mean": 0.0}
+        bonus_count = episode_segments(batch.active, batch.dones) if per_episode else len(target)
         self.optimizer.zero_grad(set_to_none=True)
-        for part in parts:
-            logits, values = forward(part)
-            log_probs = F.log_softmax(logits, dim=1)
-            entropies = -(log_probs.exp() * log_probs).sum(dim=1)
-            chosen = advantage[part] if advantage is not None else (target[part] - values).detach()
-            policy_sum = -(log_probs.gather(1, actions[part, None]).squeeze(1) * chosen).sum()
-            value_sum = (target[part] - values).pow(2).sum()
-            if critic_only:
-                loss = value_sum / n
-            else:
-                loss = policy_sum / n + coef * value_sum / n - entropy_coef * entropies.sum() / bonus_count
-            loss.backward()
-            for name, value in (("policy_loss", policy_sum), ("value_loss", value_sum),
-                                ("entropy", entropies.sum()), ("value_mean", values.sum())):
-                sums[name] += float(value.detach())
-        terms = {name: torch.tensor(value / n) for name, value in sums.items()}
-        terms["return_mean"] = target.mean().detach()
-        return terms
+        return chunked_backward(lambda part: self._outputs(images[part], vectors[part]), actions, target, chunk,
+                                standardise=self.a2c_cfg.normalize_advantage, bonus_count=bonus_count,
+                                value_coef=self.a2c_cfg.value_coef, entropy_coef=self.hyperparameters["entropy_coef"],
+                                critic_only=critic_only)
 
     def update(self, batch: RolloutBatch) -> dict[str, Any]:
         """One Adam step on ``batch``; returns ``policy_loss, value_loss, entropy, grad_norm`` (before

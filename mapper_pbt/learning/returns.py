@@ -76,3 +76,11 @@ def nstep_returns_reference(
                 total += discount * float(bootstrap_values[b])
             returns[t, b] = total
     return returns
+
+
+def episode_segments(active: np.ndarray, dones: np.ndarray) -> int:
+    """How many agent trajectories (pieces of one agent's episode) the ``[T, B]`` batch holds: an active
+    sample starts one where it is the first step, or the step before it was inactive or ended (``dones``)."""
+    starts = active.copy()
+    starts[1:] &= ~active[:-1] | dones[:-1]
+    return max(int(starts.sum()), 1)
