@@ -294,10 +294,9 @@ def eval_label(method: str, checkpoint: str | None = None) -> str:
     if isinstance(checkpoint, str) and checkpoint:
         path = Path(checkpoint)
         manifest_file = path.parent / "manifest.json"  # a shipped policy: policies/<name>/weights.pt
-        if path.name == "weights.pt" and manifest_file.is_file() and method in METHODS \
-                and path.parent.name == method:
-            return METHODS[method]
         if path.name == "weights.pt" and manifest_file.is_file():
+            if path.parent.name == method and method in METHODS:
+                return METHODS[method]
             try:
                 return method_label(json.loads(manifest_file.read_text()).get("config"))
             except (OSError, ValueError, AttributeError):

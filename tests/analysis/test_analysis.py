@@ -205,8 +205,8 @@ def test_method_label_from_a_jobs_config(config, label):
 
 def test_a_shipped_policys_eval_rows_carry_its_shipped_column_not_its_recipes():
     """mapper-doors is the code's recipe fine-tuned (its config reads 'MAPPER-code (masked)'); its rows, evaluated
-    from its shipped folder, are labelled 'MAPPER-doors', as `policy list` names it. Another checkpoint under that
-    method name (a run directory's) is labelled by its config, and a shipped file under another name as well."""
+    from its shipped folder, are labelled 'MAPPER-doors', as `policy list` names it (and so for mapper-code and
+    mapper). The shipped file evaluated under another method name is labelled by its config."""
     from mapper_pbt.learning.policy_dirs import METHODS
 
     for name in ("mapper-doors", "mapper-code", "mapper"):

@@ -133,8 +133,9 @@ def test_a_checkpoint_read_in_an_outage_past_the_limit_is_the_outage_not_a_damag
                                                                                              monkeypatch):
     """A checkpoint file that exists but cannot be read because the store went away past the limit is
     StorageUnavailable (the run stops with the outage's one-line error and its --resume command), not a
-    CheckpointError ("unreadable", "cannot load": a damaged file), nor, in a restarted member, "state incomplete".
-    The outage starts right after the store answered that the file is there (the relay stopped then)."""
+    CheckpointError ("unreadable", "cannot load": a damaged file): the newest complete generation's marker and a
+    state file. The outage starts right after the store answered that the file is there (the relay stopped then).
+    (A restarted member's replay of a replacement lets it through the same way; not tested here.)"""
     from mapper_pbt.learning import checkpoint
     from mapper_pbt.results.run_dir import RunDir
 

@@ -232,9 +232,10 @@ def test_the_validation_suites_share_no_episode_with_the_reported_suites():
     from mapper_pbt.evaluation import suite as evaluation
 
     root = Path(__file__).resolve().parents[2] / "jobs" / "eval"
+    suites = {name: evaluation.load_suite(root / f"{name}.yaml")
+              for name in ("validation", "validation_crowd", "table1", "generated")}
     seeds = {}
-    for name in ("validation", "validation_crowd", "table1", "generated"):
-        suite = evaluation.load_suite(root / f"{name}.yaml")
+    for name, suite in suites.items():
         seeds[name] = {evaluation.episode_seed(suite.seed, s.name, e)
                        for s in suite.settings for e in range(s.episodes)}
         assert len(seeds[name]) == sum(s.episodes for s in suite.settings), name
@@ -242,5 +243,4 @@ def test_the_validation_suites_share_no_episode_with_the_reported_suites():
     for one, other in itertools.combinations(seeds, 2):
         assert not seeds[one] & seeds[other], (one, other)
     for name in ("validation", "validation_crowd"):
-        validation = evaluation.load_suite(root / f"{name}.yaml")
-        assert all(s.world_config().map.startswith("generate:") for s in validation.settings), name
+        assert all(s.world_config().map.startswith("generate:") for s in suites[name].settings), name
